@@ -1,0 +1,41 @@
+add_library(lapreg_core STATIC
+  geometry/camera.cc
+  geometry/pose_io.cc
+  geometry/se3.cc
+  model/intrinsics_io.cc
+  model/mesh.cc
+  model/mesh_io.cc
+  model/patient.cc
+  render/rasterizer.cc
+  util/atomic_output.cc
+  util/npy.cc
+)
+target_include_directories(lapreg_core PUBLIC ${PROJECT_SOURCE_DIR}/src)
+target_link_libraries(lapreg_core
+  PUBLIC Eigen3::Eigen nlohmann_json::nlohmann_json ${OpenCV_LIBS} OpenMP::OpenMP_CXX
+         Threads::Threads
+  PRIVATE ${VTK_LIBRARIES})
+vtk_module_autoinit(TARGETS lapreg_core MODULES ${VTK_LIBRARIES})
+target_compile_options(lapreg_core PRIVATE -Wall -Wextra)
+
+if(LAPREG_HAVE_CUDA)
+  target_sources(lapreg_core PRIVATE render/rasterizer_cuda.cu)
+  target_compile_definitions(lapreg_core PUBLIC LAPREG_HAVE_CUDA=1)
+  target_link_libraries(lapreg_core PUBLIC CUDA::cudart)
+  # Float results must round as on the CPU: no fused multiply-add contraction.
+  set_source_files_properties(render/rasterizer_cuda.cu PROPERTIES COMPILE_OPTIONS "-fmad=false;--expt-relaxed-constexpr")
+endif()
+
+if(LAPREG_BUILD_TESTS)
+  enable_testing()
+  find_package(GTest REQUIRED)
+  add_executable(lapreg_tests
+    geometry/se3_test.cc
+  )
+  target_link_libraries(lapreg_tests PRIVATE lapreg_core GTest::gtest GTest::gtest_main)
+  # Tests find ../shared/data beside the checkout (or $LAPREG_DATA) and skip when it is absent.
+  target_compile_definitions(lapreg_tests PRIVATE
+    LAPREG_SOURCE_DIR="${PROJECT_SOURCE_DIR}" LAPREG_BINARY_DIR="${PROJECT_BINARY_DIR}")
+  include(GoogleTest)
+  gtest_discover_tests(lapreg_tests DISCOVERY_TIMEOUT 60)
+endif()

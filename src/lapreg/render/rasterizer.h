@@ -1,0 +1,62 @@
+// Batched triangle rasterisation: for every pose of a batch, which face each pixel sees and at
+// what depth. The CPU version runs here; rasterizer_cuda.h has the CUDA one, which shares its
+// geometry (raster_geometry.h) and output layout.
+#pragma once
+
+#include <cstdint>
+#include <string>
+#include <vector>
+
+#include "lapreg/geometry/camera.h"
+#include "lapreg/geometry/se3.h"
+#include "lapreg/model/mesh.h"
+
+namespace lapreg {
+
+struct RasterSettings {
+  int height = 128;                     // render rows
+  int width = 128;                      // render columns
+  float znear = 1.0f;                   // mm; triangles are clipped to z >= znear
+  float zfar = 10000.0f;                // mm; fragments beyond are discarded
+  float coincident_tolerance_mm = 0.1f; // depth bias per priority level (see FragmentKey)
+  int num_threads = 0;                  // CPU threads; 0 = all available
+
+  /// InputError naming the offending field unless the settings make sense.
+  void Validate() const;
+};
+
+/// A mesh as the rasteriser reads it: flat arrays, and a priority per face (0 = lowest).
+struct RasterMesh {
+  std::vector<float> vertices;        // [V, 3] model frame, mm
+  std::vector<int32_t> faces;         // [F, 3]
+  std::vector<uint8_t> face_priority; // [F]
+
+  static RasterMesh From(const TriMesh& mesh, std::vector<uint8_t> face_priority = {});
+  int num_vertices() const { return int(vertices.size() / 3); }
+  int num_faces() const { return int(faces.size() / 3); }
+};
+
+/// Rasteriser output, laid out like PyTorch3D's Fragments with one face per pixel.
+struct Fragments {
+  int batch = 0, height = 0, width = 0;
+  std::vector<int32_t> pix_to_face;  // [B, H, W]; -1 = background
+  std::vector<float> zbuf;           // [B, H, W]; camera z in mm; -1 = background
+
+  size_t Index(int b, int y, int x) const { return (size_t(b) * height + y) * width + x; }
+};
+
+/// The render camera: `full` intrinsics scaled to the settings' resolution.
+Intrinsics RenderIntrinsics(const Intrinsics& full, const RasterSettings& settings);
+
+/// Rasterises `mesh` seen from each of `cam_from_model` (the nearest face wins; ties by the
+/// fragment key of raster_geometry.h). Runs in parallel over images on the CPU.
+Fragments Rasterize(const RasterMesh& mesh, const Intrinsics& render_camera,
+                    const std::vector<Mat4>& cam_from_model, const RasterSettings& settings);
+
+/// One image into caller buffers of H*W entries each (no allocation: the inner loop of
+/// environments). `key_scratch` holds H*W uint64.
+void RasterizeOne(const RasterMesh& mesh, const Intrinsics& render_camera, const Mat4& pose,
+                  const RasterSettings& settings, int32_t* pix_to_face, float* zbuf,
+                  uint64_t* key_scratch, std::vector<float>* vertex_scratch);
+
+}  // namespace lapreg
