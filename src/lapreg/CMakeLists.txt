@@ -6,6 +6,8 @@ add_library(lapreg_core STATIC
   model/mesh.cc
   model/mesh_io.cc
   model/patient.cc
+  model/shapes.cc
+  render/raster_reference.cc
   render/rasterizer.cc
   util/atomic_output.cc
   util/npy.cc
@@ -31,6 +33,7 @@ if(LAPREG_BUILD_TESTS)
   find_package(GTest REQUIRED)
   add_executable(lapreg_tests
     geometry/se3_test.cc
+    render/rasterizer_test.cc
   )
   target_link_libraries(lapreg_tests PRIVATE lapreg_core GTest::gtest GTest::gtest_main)
   # Tests find ../shared/data beside the checkout (or $LAPREG_DATA) and skip when it is absent.

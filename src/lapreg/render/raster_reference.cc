@@ -1,0 +1,52 @@
+#include "lapreg/render/raster_reference.h"
+
+#include <cmath>
+#include <limits>
+
+namespace lapreg {
+
+Fragments RasterizeReference(const RasterMesh& mesh, const Intrinsics& k, const Mat4& pose,
+                             const RasterSettings& s) {
+  Fragments out;
+  out.batch = 1;
+  out.height = s.height;
+  out.width = s.width;
+  out.pix_to_face.assign(size_t(s.height) * s.width, -1);
+  out.zbuf.assign(size_t(s.height) * s.width, -1.0f);
+  std::vector<Vec3> cam(mesh.num_vertices());
+  for (int i = 0; i < mesh.num_vertices(); ++i) {
+    const Vec3 p(mesh.vertices[3 * i], mesh.vertices[3 * i + 1], mesh.vertices[3 * i + 2]);
+    cam[i] = pose.topLeftCorner<3, 3>() * p + pose.topRightCorner<3, 1>();
+  }
+  for (int y = 0; y < s.height; ++y)
+    for (int x = 0; x < s.width; ++x) {
+      const Vec3 dir((x - k.cx) / k.fx, (y - k.cy) / k.fy, 1.0);  // z = t along this ray
+      double best = std::numeric_limits<double>::infinity();
+      int best_face = -1;
+      for (int f = 0; f < mesh.num_faces(); ++f) {
+        const Vec3& a = cam[mesh.faces[3 * f]];
+        const Vec3 e1 = cam[mesh.faces[3 * f + 1]] - a, e2 = cam[mesh.faces[3 * f + 2]] - a;
+        const Vec3 p = dir.cross(e2);
+        const double det = e1.dot(p);
+        if (std::abs(det) < 1e-15) continue;
+        const Vec3 tv = -a;
+        const double u = tv.dot(p) / det;
+        if (u < 0 || u > 1) continue;
+        const Vec3 q = tv.cross(e1);
+        const double v = dir.dot(q) / det;
+        if (v < 0 || u + v > 1) continue;
+        const double t = e2.dot(q) / det;
+        if (t < s.znear || t > s.zfar) continue;
+        const double key = t - s.coincident_tolerance_mm * mesh.face_priority[f];
+        if (key < best) best = key, best_face = f;
+      }
+      if (best_face >= 0) {
+        out.pix_to_face[size_t(y) * s.width + x] = best_face;
+        out.zbuf[size_t(y) * s.width + x] =
+            float(best + s.coincident_tolerance_mm * mesh.face_priority[best_face]);
+      }
+    }
+  return out;
+}
+
+}  // namespace lapreg

@@ -1,0 +1,244 @@
+#include "lapreg/render/rasterizer.h"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <random>
+
+#include "lapreg/model/shapes.h"
+#include "lapreg/render/raster_geometry.h"
+#include "lapreg/render/raster_reference.h"
+#include "lapreg/render/rasterizer_cuda.h"
+
+namespace lapreg {
+namespace {
+
+RasterSettings Settings128() {
+  RasterSettings s;
+  s.height = s.width = 128;
+  return s;
+}
+
+Intrinsics Camera128() {
+  Intrinsics k;
+  k.width = k.height = 128;
+  k.fx = k.fy = 100;
+  k.cx = k.cy = 63.5;
+  return k;
+}
+
+int Covered(const Fragments& f, int b = 0) {
+  int n = 0;
+  for (int i = 0; i < f.height * f.width; ++i) n += f.pix_to_face[b * f.height * f.width + i] >= 0;
+  return n;
+}
+
+// A square facing the camera at depth d, spanning [-a, a]^2 in x and y.
+TriMesh Square(float a, float d, int cells = 1) {
+  return MakeGrid({-a, -a, d}, {2 * a, 0, 0}, {0, 2 * a, 0}, cells, cells);
+}
+
+TEST(Rasterizer, SquareAtKnownDepthHasExactPixelCountAndDepth) {
+  // Projected edges at 63.5 +- 20.25: pixel centres 44..83, 40 per side.
+  const Fragments f = Rasterize(RasterMesh::From(Square(20.25f, 100.f)), Camera128(),
+                                {Mat4::Identity()}, Settings128());
+  EXPECT_EQ(Covered(f), 40 * 40);
+  for (int i = 0; i < 128 * 128; ++i)
+    if (f.pix_to_face[i] >= 0) ASSERT_NEAR(f.zbuf[i], 100.f, 1e-3f);
+  EXPECT_EQ(f.pix_to_face[f.Index(0, 43, 43)], -1);
+  EXPECT_GE(f.pix_to_face[f.Index(0, 44, 44)], 0);
+  EXPECT_EQ(f.zbuf[f.Index(0, 0, 0)], -1.f);
+}
+
+TEST(Rasterizer, SharedEdgesThroughPixelCentresLeaveNoGapsAndNoDoubleCoverage) {
+  // A 7x5 grid whose vertices fall exactly on pixel centres: every pixel centre on an inner edge
+  // or vertex must be covered by exactly one triangle.
+  const Intrinsics k = Camera128();
+  // Half-width a puts the grid's border at 63.5 +- a; with a = 31.5 (63 px) and 9 or 7 cells,
+  // and a = 22.5 (45 px) with 9 cells, every grid line and diagonal vertex lies on pixel
+  // centres; 7 cells of 45 px give off-centre lines for contrast.
+  for (float a : {31.5f, 22.5f}) {
+    for (int cells : {7, 9}) {
+      const TriMesh grid = Square(a, 100.f, cells);
+      const RasterMesh m = RasterMesh::From(grid);
+      std::vector<int> count(128 * 128, 0);
+      std::vector<raster::ScreenVert> sv;
+      for (const auto& v : grid.vertices)
+        sv.push_back(raster::Project({v.x(), v.y(), v.z()},
+                                     {float(k.fx), float(k.fy), float(k.cx), float(k.cy)}));
+      for (const auto& f : grid.faces) {
+        raster::Triangle t;
+        if (!raster::Setup(sv[f[0]], sv[f[1]], sv[f[2]], 128, 128, &t)) continue;
+        for (int y = t.y0; y <= t.y1; ++y)
+          for (int x = t.x0; x <= t.x1; ++x) {
+            float iz;
+            count[y * 128 + x] += raster::Sample(t, float(x), float(y), &iz);
+          }
+      }
+      const float lo = 63.5f - a, hi = 63.5f + a;
+      for (int y = 0; y < 128; ++y)
+        for (int x = 0; x < 128; ++x) {
+          const bool strictly_inside = x > lo && x < hi && y > lo && y < hi;
+          if (strictly_inside) ASSERT_EQ(count[y * 128 + x], 1) << "pixel " << x << "," << y;
+          ASSERT_LE(count[y * 128 + x], 1) << "pixel " << x << "," << y;
+        }
+      const Fragments frag = Rasterize(m, k, {Mat4::Identity()}, Settings128());
+      int inside = 0;
+      for (int y = 0; y < 128; ++y)
+        for (int x = 0; x < 128; ++x) inside += (x > lo && x < hi && y > lo && y < hi);
+      EXPECT_GE(Covered(frag), inside);
+    }
+  }
+}
+
+TEST(Rasterizer, SphereSilhouetteRadiusWithinOnePixel) {
+  const float R = 30.f, d = 200.f;
+  const TriMesh sphere = MakeIcosphere({0, 0, d}, R, 6);  // 81920 faces: polygonal error < 0.02%
+  const Fragments f =
+      Rasterize(RasterMesh::From(sphere), Camera128(), {Mat4::Identity()}, Settings128());
+  const double r = 100.0 * R / std::sqrt(d * d - R * R);
+  for (int y = 0; y < 128; ++y)
+    for (int x = 0; x < 128; ++x) {
+      const double rho = std::hypot(x - 63.5, y - 63.5);
+      const bool covered = f.pix_to_face[f.Index(0, y, x)] >= 0;
+      if (rho < r - 1.0) ASSERT_TRUE(covered) << x << "," << y;
+      if (rho > r + 1.0) ASSERT_FALSE(covered) << x << "," << y;
+    }
+  // The nearest point of the sphere is on the axis at d - R.
+  EXPECT_NEAR(f.zbuf[f.Index(0, 63, 63)], d - R, 0.2f);
+}
+
+TEST(Rasterizer, NearerOfTwoOverlappingSquaresWins) {
+  TriMesh scene = Square(20.f, 150.f);
+  const int far_faces = int(scene.faces.size());
+  TriMesh near = MakeGrid({-5, -5, 100}, {30, 0, 0}, {0, 30, 0}, 1, 1);
+  scene.Append(near);
+  const Fragments f =
+      Rasterize(RasterMesh::From(scene), Camera128(), {Mat4::Identity()}, Settings128());
+  int near_px = 0, far_px = 0;
+  for (int i = 0; i < 128 * 128; ++i) {
+    if (f.pix_to_face[i] < 0) continue;
+    if (f.pix_to_face[i] >= far_faces) {
+      ++near_px;
+      EXPECT_NEAR(f.zbuf[i], 100.f, 1e-3f);
+    } else {
+      ++far_px;
+      EXPECT_NEAR(f.zbuf[i], 150.f, 1e-3f);
+    }
+  }
+  // Near square: x, y in [-5, 25] at depth 100 -> pixels 59..88 (30 x 30).
+  EXPECT_EQ(near_px, 30 * 30);
+  EXPECT_GT(far_px, 0);
+  EXPECT_GE(f.pix_to_face[f.Index(0, 70, 70)], far_faces);
+}
+
+TEST(Rasterizer, PoseBehindCameraRendersBackground) {
+  Mat4 behind = Mat4::Identity();
+  behind(2, 3) = -300;  // the square at z = 100 ends up at z = -200
+  const Fragments f = Rasterize(RasterMesh::From(Square(20.f, 100.f)), Camera128(), {behind},
+                                Settings128());
+  EXPECT_EQ(Covered(f), 0);
+}
+
+TEST(Rasterizer, TriangleCrossingNearPlaneIsClippedAndMatchesReference) {
+  TriMesh tri;
+  tri.vertices = {{-40, -30, 80}, {50, -10, 120}, {0, 40, -60}};
+  tri.faces = {{0, 1, 2}};
+  RasterSettings s = Settings128();
+  s.znear = 10.f;
+  const RasterMesh m = RasterMesh::From(tri);
+  const Fragments f = Rasterize(m, Camera128(), {Mat4::Identity()}, s);
+  const Fragments ref = RasterizeReference(m, Camera128(), Mat4::Identity(), s);
+  int agree = 0, covered = 0;
+  for (int i = 0; i < 128 * 128; ++i) {
+    agree += (f.pix_to_face[i] >= 0) == (ref.pix_to_face[i] >= 0);
+    if (f.pix_to_face[i] >= 0) {
+      ++covered;
+      ASSERT_GE(f.zbuf[i], s.znear * (1 - 1e-5f));
+      ASSERT_NEAR(f.zbuf[i], ref.zbuf[i], 1e-3f * ref.zbuf[i]);
+    }
+  }
+  EXPECT_GT(covered, 1000);
+  EXPECT_GE(agree, 128 * 128 - 128);  // differences only on the boundary
+}
+
+TEST(Rasterizer, CoincidentPartsResolveByPriorityNotOrder) {
+  const TriMesh sq = Square(20.f, 100.f, 4);
+  TriMesh scene = sq;
+  scene.Append(sq);
+  const int n = int(sq.faces.size());
+  for (int high_first = 0; high_first < 2; ++high_first) {
+    std::vector<uint8_t> prio(2 * n, 0);
+    for (int i = 0; i < n; ++i) prio[high_first ? i : n + i] = 1;
+    const Fragments f =
+        Rasterize(RasterMesh::From(scene, prio), Camera128(), {Mat4::Identity()}, Settings128());
+    for (int i = 0; i < 128 * 128; ++i) {
+      if (f.pix_to_face[i] < 0) continue;
+      ASSERT_EQ(prio[f.pix_to_face[i]], 1);
+      ASSERT_NEAR(f.zbuf[i], 100.f, 1e-3f);  // the true depth, not the biased one
+    }
+  }
+}
+
+TEST(Rasterizer, BatchMatchesSingleImagesAndIsDeterministicAcrossThreads) {
+  const TriMesh sphere = MakeIcosphere({0, 0, 0}, 40.f, 3);
+  const RasterMesh m = RasterMesh::From(sphere);
+  std::vector<Mat4> poses;
+  std::mt19937 rng(5);
+  std::uniform_real_distribution<double> u(-0.3, 0.3);
+  for (int i = 0; i < 9; ++i)
+    poses.push_back(Se3Exp((Vec6() << 100 * u(rng), 100 * u(rng), 250, u(rng), u(rng), u(rng))
+                               .finished()));
+  RasterSettings one = Settings128(), two = Settings128();
+  one.num_threads = 1;
+  two.num_threads = 2;
+  const Fragments a = Rasterize(m, Camera128(), poses, one);
+  const Fragments b = Rasterize(m, Camera128(), poses, two);
+  EXPECT_EQ(a.pix_to_face, b.pix_to_face);
+  EXPECT_EQ(a.zbuf, b.zbuf);
+  const Fragments single = Rasterize(m, Camera128(), {poses[4]}, one);
+  EXPECT_TRUE(std::equal(single.pix_to_face.begin(), single.pix_to_face.end(),
+                         a.pix_to_face.begin() + 4 * 128 * 128));
+}
+
+TEST(Rasterizer, IntrinsicsScaleKeepsPixelEdgesAligned) {
+  Intrinsics full;
+  full.width = 1920;
+  full.height = 1080;
+  full.fx = full.fy = 1279.81;
+  full.cx = 955.17;
+  full.cy = 499.17;
+  const Intrinsics k = full.Scaled(128, 128);
+  EXPECT_NEAR(k.fx, 1279.81 * 128 / 1920, 1e-9);
+  EXPECT_NEAR(k.fy, 1279.81 * 128 / 1080, 1e-9);
+  EXPECT_NEAR(k.cx, (955.17 + 0.5) * 128 / 1920 - 0.5, 1e-9);
+  // The image's left edge (-0.5) and right edge (W - 0.5) map onto the new image's edges.
+  Intrinsics c;
+  c.width = 100, c.height = 50, c.fx = c.fy = 10, c.cx = 49.5, c.cy = 24.5;
+  const Intrinsics h = c.Scaled(50, 25);
+  EXPECT_NEAR(h.cx, 24.5, 1e-12);
+  EXPECT_NEAR(h.cy, 12.0, 1e-12);
+}
+
+TEST(Rasterizer, CudaMatchesCpu) {
+  if (CudaDeviceCount() == 0) GTEST_SKIP() << "no CUDA device (or a build without CUDA)";
+  const TriMesh sphere = MakeIcosphere({0, 0, 0}, 40.f, 4);
+  const RasterMesh m = RasterMesh::From(sphere);
+  std::vector<Mat4> poses;
+  std::mt19937 rng(11);
+  std::uniform_real_distribution<double> u(-0.4, 0.4);
+  for (int i = 0; i < 32; ++i)
+    poses.push_back(Se3Exp((Vec6() << 100 * u(rng), 100 * u(rng), 40 + 300 * (u(rng) + 0.4),
+                            u(rng), u(rng), u(rng))
+                               .finished()));
+  const RasterSettings s = Settings128();
+  const Fragments cpu = Rasterize(m, Camera128(), poses, s);
+  CudaRasterizer gpu(m, s);
+  const Fragments g = gpu.Rasterize(Camera128(), poses);
+  size_t agree = 0;
+  for (size_t i = 0; i < cpu.pix_to_face.size(); ++i) agree += cpu.pix_to_face[i] == g.pix_to_face[i];
+  EXPECT_GE(double(agree) / cpu.pix_to_face.size(), 0.999);
+}
+
+}  // namespace
+}  // namespace lapreg
