@@ -3,12 +3,17 @@ add_library(lapreg_core STATIC
   geometry/pose_io.cc
   geometry/se3.cc
   model/intrinsics_io.cc
+  model/labelled.cc
   model/mesh.cc
   model/mesh_io.cc
   model/patient.cc
+  model/phantom.cc
   model/shapes.cc
+  render/observation.cc
+  render/picture.cc
   render/raster_reference.cc
   render/rasterizer.cc
+  render/view_search.cc
   util/atomic_output.cc
   util/npy.cc
 )
@@ -28,6 +33,16 @@ if(LAPREG_HAVE_CUDA)
   set_source_files_properties(render/rasterizer_cuda.cu PROPERTIES COMPILE_OPTIONS "-fmad=false;--expt-relaxed-constexpr")
 endif()
 
+add_library(lapreg_cli STATIC cli/commands.cc cli/patient_commands.cc cli/render_commands.cc)
+target_link_libraries(lapreg_cli PUBLIC lapreg_core)
+if(TARGET CLI11::CLI11)
+  target_link_libraries(lapreg_cli PUBLIC CLI11::CLI11)
+endif()
+add_executable(lapreg cli/main.cc)
+target_link_libraries(lapreg PRIVATE lapreg_cli)
+# The executable is build/lapreg.
+set_target_properties(lapreg PROPERTIES RUNTIME_OUTPUT_DIRECTORY ${PROJECT_BINARY_DIR})
+
 if(LAPREG_BUILD_TESTS)
   enable_testing()
   find_package(GTest REQUIRED)
@@ -35,7 +50,7 @@ if(LAPREG_BUILD_TESTS)
     geometry/se3_test.cc
     render/rasterizer_test.cc
   )
-  target_link_libraries(lapreg_tests PRIVATE lapreg_core GTest::gtest GTest::gtest_main)
+  target_link_libraries(lapreg_tests PRIVATE lapreg_cli GTest::gtest GTest::gtest_main)
   # Tests find ../shared/data beside the checkout (or $LAPREG_DATA) and skip when it is absent.
   target_compile_definitions(lapreg_tests PRIVATE
     LAPREG_SOURCE_DIR="${PROJECT_SOURCE_DIR}" LAPREG_BINARY_DIR="${PROJECT_BINARY_DIR}")

@@ -49,3 +49,23 @@ int DropDegenerateFaces(TriMesh& mesh) {
 }
 
 }  // namespace lapreg
+
+namespace lapreg {
+TriMesh Submesh(const TriMesh& mesh, const std::vector<int>& face_ids) {
+  TriMesh out;
+  std::vector<int> remap(mesh.vertices.size(), -1);
+  for (int f : face_ids) {
+    Eigen::Vector3i face;
+    for (int k = 0; k < 3; ++k) {
+      int& r = remap[mesh.faces[f][k]];
+      if (r < 0) {
+        r = int(out.vertices.size());
+        out.vertices.push_back(mesh.vertices[mesh.faces[f][k]]);
+      }
+      face[k] = r;
+    }
+    out.faces.push_back(face);
+  }
+  return out;
+}
+}  // namespace lapreg

@@ -24,3 +24,8 @@ struct TriMesh {
 int DropDegenerateFaces(TriMesh& mesh);
 
 }  // namespace lapreg
+
+namespace lapreg {
+/// The faces `face_ids` of `mesh` with only the vertices they use, re-indexed in order.
+TriMesh Submesh(const TriMesh& mesh, const std::vector<int>& face_ids);
+}  // namespace lapreg

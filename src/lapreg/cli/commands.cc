@@ -1,0 +1,43 @@
+#include "lapreg/cli/commands.h"
+
+#include <iostream>
+
+#include "lapreg/util/errors.h"
+
+namespace lapreg {
+
+int RunCli(int argc, const char* const* argv) {
+  CLI::App app{"lapreg: register a preoperative liver model to laparoscopic frames"};
+  app.require_subcommand(1);
+  app.set_version_flag("--version", "lapreg 0.1.0");
+  cli::AddPatientCommands(app);
+  cli::AddRenderCommands(app);
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::CallForHelp& e) {
+    return app.exit(e);
+  } catch (const CLI::CallForAllHelp& e) {
+    return app.exit(e);
+  } catch (const CLI::CallForVersion& e) {
+    return app.exit(e);
+  } catch (const CLI::ParseError& e) {
+    // Includes bad values thrown from callbacks as CLI::ValidationError.
+    std::cerr << "lapreg: " << e.what() << "\n";
+    return 2;
+  } catch (const InputError& e) {
+    std::cerr << "lapreg: " << e.what() << "\n";
+    return 2;
+  } catch (const std::exception& e) {
+    std::cerr << "lapreg: internal error: " << e.what() << "\n";
+    return 1;
+  }
+  return 0;
+}
+
+int RunCli(const std::vector<std::string>& args) {
+  std::vector<const char*> argv;
+  for (const auto& a : args) argv.push_back(a.c_str());
+  return RunCli(int(argv.size()), argv.data());
+}
+
+}  // namespace lapreg

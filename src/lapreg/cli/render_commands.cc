@@ -1,0 +1,124 @@
+// Subcommands that draw: render, overlay, and the demo.
+#include <chrono>
+#include <iostream>
+#include <opencv2/imgcodecs.hpp>
+
+#include "lapreg/cli/commands.h"
+#include "lapreg/geometry/pose_io.h"
+#include "lapreg/render/observation.h"
+#include "lapreg/render/picture.h"
+#include "lapreg/util/atomic_output.h"
+#include "lapreg/util/errors.h"
+#include "lapreg/util/npy.h"
+
+namespace fs = std::filesystem;
+
+namespace lapreg::cli {
+namespace {
+
+cv::Mat ReadImage(const fs::path& path) {
+  ReadFileOrFail(path);  // existence and readability, with our message
+  cv::Mat image = cv::imread(path.string(), cv::IMREAD_UNCHANGED);
+  if (image.empty()) FailInput(path, "not a readable image");
+  return image;
+}
+
+/// PREFIX.png and PREFIX.npy for one observation, both or neither.
+void WriteObservation(const std::string& prefix, const std::vector<float>& obs, int H, int W) {
+  StagedPath npy(prefix + ".npy", StagedPath::Kind::kFile);
+  WriteFileAtomic(npy.path(), EncodeNpy({kNumChannels, H, W}, obs.data()));
+  StagedPath png(prefix + ".png", StagedPath::Kind::kFile);
+  WritePng(png.path(), ObservationPicture(obs.data(), H, W));
+  npy.Commit();
+  png.Commit();
+}
+
+}  // namespace
+
+void AddRenderCommands(CLI::App& app) {
+  {
+    auto* cmd = app.add_subcommand("render", "Render a patient's six-channel observation");
+    struct Args {
+      std::string patient, pose, out;
+      bool reference = false;
+      int size = 128;
+    };
+    auto a = std::make_shared<Args>();
+    cmd->add_option("--patient", a->patient, "Patient folder")->required();
+    auto* pose = cmd->add_option("--pose", a->pose, "Pose file (cam_from_model)");
+    auto* ref = cmd->add_flag("--reference", a->reference, "Use the patient's reference pose");
+    pose->excludes(ref);
+    cmd->add_option("--size", a->size, "Render size in pixels (square)")->capture_default_str();
+    cmd->add_option("--out", a->out, "Output prefix: writes PREFIX.png and PREFIX.npy")->required();
+    cmd->callback([=] {
+      if (a->pose.empty() && !a->reference) FailInput("--pose", "give --pose FILE or --reference");
+      if (a->size < 8 || a->size > 4096) FailInput("--size", "must lie in 8..4096");
+      const Mat4 T = a->pose.empty() ? *LoadPatientWithReference(a->patient).reference_pose
+                                     : ReadPoseFile(a->pose);
+      const Patient patient = LoadPatient(a->patient);
+      ObservationSettings s;
+      s.raster.height = s.raster.width = a->size;
+      const Renderer renderer(patient, s);
+      std::vector<float> obs(size_t(kNumChannels) * a->size * a->size);
+      renderer.Observe({T}, obs.data());
+      WriteObservation(a->out, obs, a->size, a->size);
+      std::cout << "wrote " << a->out << ".png and " << a->out << ".npy (float32 [6, " << a->size
+                << ", " << a->size << "])\n";
+    });
+  }
+  {
+    auto* cmd = app.add_subcommand("overlay", "Draw the model at a pose over a frame");
+    struct Args {
+      std::string patient, pose, image, out;
+    };
+    auto a = std::make_shared<Args>();
+    cmd->add_option("--patient", a->patient, "Patient folder")->required();
+    cmd->add_option("--pose", a->pose, "Pose file (cam_from_model)")->required();
+    cmd->add_option("--image", a->image, "Frame (PNG or any image OpenCV reads)")->required();
+    cmd->add_option("--out", a->out, "Output PNG")->required();
+    cmd->callback([=] {
+      const Patient patient = LoadPatient(a->patient);
+      const Mat4 T = ReadPoseFile(a->pose);
+      const cv::Mat frame = ReadImage(a->image);
+      if (frame.cols != patient.intrinsics.width || frame.rows != patient.intrinsics.height)
+        FailInput(a->image, "frame is " + std::to_string(frame.cols) + "x" +
+                                std::to_string(frame.rows) + " but the patient's camera is " +
+                                std::to_string(patient.intrinsics.width) + "x" +
+                                std::to_string(patient.intrinsics.height));
+      ObservationSettings s;
+      s.raster.height = frame.rows;
+      s.raster.width = frame.cols;
+      s.band_radius = std::max(1, frame.cols / 640);  // a thin line at full resolution
+      s.exclusion_radius = std::max(1, frame.cols / 200);
+      const Renderer renderer(patient, s);
+      std::vector<float> obs(size_t(kNumChannels) * frame.rows * frame.cols);
+      renderer.Observe({T}, obs.data());
+      WritePng(a->out, OverlayPicture(frame, obs.data()));
+      std::cout << "wrote " << a->out << "\n";
+    });
+  }
+  {
+    auto* cmd = app.add_subcommand(
+        "demo", "Run lapreg on the built-in phantom (for now: make it and render its reference "
+                "view; registration is not built yet)");
+    auto out = std::make_shared<std::string>("out/demo");
+    cmd->add_option("--out", *out, "Output folder")->capture_default_str();
+    cmd->callback([=] {
+      const auto t0 = std::chrono::steady_clock::now();
+      const fs::path dir(*out);
+      std::cout << "[1/2] phantom patient -> " << (dir / "phantom").string() << "\n";
+      if (RunCli({"lapreg", "phantom", "--out", (dir / "phantom").string()}) != 0)
+        throw std::runtime_error("phantom failed");
+      std::cout << "[2/2] reference-view observation -> " << (dir / "reference").string() << "\n";
+      if (RunCli({"lapreg", "render", "--patient", (dir / "phantom").string(), "--reference",
+                  "--out", (dir / "reference").string()}) != 0)
+        throw std::runtime_error("render failed");
+      const double s =
+          std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+      std::cout << "demo done in " << s << " s. Look at " << (dir / "reference.png").string()
+                << ". Training and registration are not built yet.\n";
+    });
+  }
+}
+
+}  // namespace lapreg::cli

@@ -1,0 +1,151 @@
+#include "lapreg/render/observation.h"
+
+#include <omp.h>
+
+#include <algorithm>
+#include <cmath>
+#include <opencv2/imgproc.hpp>
+
+#include "lapreg/util/errors.h"
+
+namespace lapreg {
+
+const char* ChannelName(int channel) {
+  static const char* const kNames[kNumChannels] = {"ligament",   "ridge right", "ridge left",
+                                                   "silhouette", "inv. depth",  "liver mask"};
+  return channel >= 0 && channel < kNumChannels ? kNames[channel] : "?";
+}
+
+void ObservationSettings::Validate() const {
+  raster.Validate();
+  if (!(depth_percentile > 0.0f && depth_percentile <= 1.0f))
+    FailInput("depth_percentile", "must lie in (0, 1]");
+  if (band_radius < 0 || exclusion_radius < 0)
+    FailInput("observation settings", "band and exclusion radii must be >= 0");
+}
+
+namespace {
+int ScaledRadius(const RasterSettings& r, double radius_at_128) {
+  const double scale = std::sqrt(double(r.height) * r.width) / 128.0;
+  return std::max(1, int(std::lround(radius_at_128 * scale)));
+}
+}  // namespace
+
+int ObservationSettings::BandRadius() const {
+  return band_radius > 0 ? band_radius : ScaledRadius(raster, 1.0);
+}
+int ObservationSettings::ExclusionRadius() const {
+  return exclusion_radius > 0 ? exclusion_radius : ScaledRadius(raster, 7.0);
+}
+
+Renderer::Renderer(const Patient& patient, const ObservationSettings& settings)
+    : settings_(settings), face_component_(patient.face_component) {
+  settings_.Validate();
+  camera_ = RenderIntrinsics(patient.intrinsics, settings_.raster);
+  num_components_ = int(patient.components.size());
+  std::vector<uint8_t> priority(patient.face_component.size());
+  for (size_t f = 0; f < priority.size(); ++f)
+    priority[f] = uint8_t(patient.components[patient.face_component[f]].priority);
+  mesh_ = RasterMesh::From(patient.mesh, std::move(priority));
+  for (const auto& c : patient.components) component_is_landmark_.push_back(c.is_landmark);
+}
+
+Fragments Renderer::Rasterize(const std::vector<Mat4>& poses) const {
+  return lapreg::Rasterize(mesh_, camera_, poses, settings_.raster);
+}
+
+void Renderer::Observe(const std::vector<Mat4>& poses, float* out,
+                       const uint8_t* visibility) const {
+  const RasterSettings& r = settings_.raster;
+  const size_t npix = size_t(r.height) * r.width;
+  const int threads = r.num_threads > 0 ? r.num_threads : omp_get_max_threads();
+#pragma omp parallel num_threads(threads)
+  {
+    std::vector<int32_t> pix_to_face(npix);
+    std::vector<float> zbuf(npix);
+    std::vector<uint64_t> keys(npix);
+    std::vector<float> vscratch;
+#pragma omp for schedule(dynamic)
+    for (int b = 0; b < int(poses.size()); ++b) {
+      RasterizeOne(mesh_, camera_, poses[b], r, pix_to_face.data(), zbuf.data(), keys.data(),
+                   &vscratch);
+      FromBuffers(pix_to_face.data(), zbuf.data(), out + size_t(b) * kNumChannels * npix,
+                  visibility);
+    }
+  }
+}
+
+void Renderer::FromFragments(const Fragments& f, int b, float* out,
+                             const uint8_t* visibility) const {
+  const size_t npix = size_t(f.height) * f.width;
+  FromBuffers(f.pix_to_face.data() + b * npix, f.zbuf.data() + b * npix, out, visibility);
+}
+
+std::vector<int> Renderer::ComponentPixelCounts(const Fragments& f, int b) const {
+  std::vector<int> counts(num_components_, 0);
+  const size_t npix = size_t(f.height) * f.width;
+  const int32_t* p2f = f.pix_to_face.data() + b * npix;
+  for (size_t i = 0; i < npix; ++i)
+    if (p2f[i] >= 0) ++counts[face_component_[p2f[i]]];
+  return counts;
+}
+
+void Renderer::FromBuffers(const int32_t* pix_to_face, const float* zbuf, float* out,
+                           const uint8_t* visibility) const {
+  const int H = height(), W = width();
+  const int npix = H * W;
+  // One pass over the pixels: per-structure masks as 0/255 bytes for OpenCV's morphology.
+  cv::Mat liver(H, W, CV_8U), exclude(H, W, CV_8U);
+  uint8_t* lv = liver.ptr<uint8_t>();
+  uint8_t* ex = exclude.ptr<uint8_t>();
+  float* ch_lm[3] = {out + kChLigament * npix, out + kChRidgeRight * npix,
+                     out + kChRidgeLeft * npix};
+  float* depth = out + kChDepth * npix;
+  float* mask = out + kChMask * npix;
+  for (int i = 0; i < npix; ++i) {
+    const int f = pix_to_face[i];
+    const int c = f >= 0 ? face_component_[f] : -1;
+    for (int k = 0; k < 3; ++k) ch_lm[k][i] = c == kLigament + k ? 1.0f : 0.0f;
+    lv[i] = c >= 0 ? 255 : 0;
+    ex[i] = (c >= 0 && (component_is_landmark_[c] || c >= kFirstExtraPart)) ? 255 : 0;
+    mask[i] = c >= 0 ? 1.0f : 0.0f;
+    depth[i] = c >= 0 ? 1.0f / zbuf[i] : 0.0f;
+  }
+
+  const int rb = settings_.BandRadius(), re = settings_.ExclusionRadius();
+  cv::Mat band, excl_dilated;
+  cv::dilate(liver, band, cv::getStructuringElement(cv::MORPH_RECT, {2 * rb + 1, 2 * rb + 1}));
+  cv::dilate(exclude, excl_dilated,
+             cv::getStructuringElement(cv::MORPH_RECT, {2 * re + 1, 2 * re + 1}));
+  const uint8_t* bd = band.ptr<uint8_t>();
+  const uint8_t* xd = excl_dilated.ptr<uint8_t>();
+  float* sil = out + kChSilhouette * npix;
+  for (int i = 0; i < npix; ++i) sil[i] = (bd[i] && !lv[i] && !xd[i]) ? 1.0f : 0.0f;
+
+  // Channel 4: relative inverse depth over the (visible) liver.
+  std::vector<float> values;
+  values.reserve(npix);
+  for (int i = 0; i < npix; ++i)
+    if (lv[i] && (!visibility || visibility[i])) values.push_back(depth[i]);
+  if (!values.empty()) {
+    if (settings_.depth == DepthNormalization::kPercentile) {
+      const size_t k = std::min(values.size() - 1,
+                                size_t(std::floor(settings_.depth_percentile * (values.size() - 1))));
+      std::nth_element(values.begin(), values.begin() + k, values.end());
+      const float scale = 1.0f / values[k];
+      for (int i = 0; i < npix; ++i) depth[i] = std::min(depth[i] * scale, 1.0f);
+    } else {
+      const auto [lo, hi] = std::minmax_element(values.begin(), values.end());
+      const float range = *hi - *lo;
+      for (int i = 0; i < npix; ++i)
+        depth[i] = lv[i] ? (range > 0 ? std::clamp((depth[i] - *lo) / range, 0.0f, 1.0f) : 1.0f)
+                         : 0.0f;
+    }
+  }
+  if (visibility)
+    for (int c = 0; c < kNumChannels; ++c)
+      for (int i = 0; i < npix; ++i)
+        if (!visibility[i]) out[c * npix + i] = 0.0f;
+}
+
+}  // namespace lapreg
