@@ -47,7 +47,10 @@ if(LAPREG_BUILD_TESTS)
   enable_testing()
   find_package(GTest REQUIRED)
   add_executable(lapreg_tests
+    cli/cli_test.cc
     geometry/se3_test.cc
+    model/patient_test.cc
+    render/observation_test.cc
     render/rasterizer_test.cc
   )
   target_link_libraries(lapreg_tests PRIVATE lapreg_cli GTest::gtest GTest::gtest_main)

@@ -13,6 +13,11 @@ int RunCli(int argc, const char* const* argv) {
   cli::AddPatientCommands(app);
   cli::AddRenderCommands(app);
   try {
+    if (argc > 1 && argv[1][0] != '-') {
+      bool known = false;
+      for (const CLI::App* sub : app.get_subcommands({})) known |= sub->get_name() == argv[1];
+      if (!known) FailInput(argv[1], "unknown command (see lapreg --help)");
+    }
     app.parse(argc, argv);
   } catch (const CLI::CallForHelp& e) {
     return app.exit(e);

@@ -8,7 +8,6 @@
 #include <vtkGenericDataObjectReader.h>
 #include <vtkIdList.h>
 #include <vtkNew.h>
-#include <vtkOBJReader.h>
 #include <vtkObject.h>
 #include <vtkPLYReader.h>
 #include <vtkPoints.h>
@@ -24,6 +23,7 @@
 #include <cctype>
 #include <cmath>
 #include <fstream>
+#include <sstream>
 
 #include "lapreg/util/atomic_output.h"
 #include "lapreg/util/errors.h"
@@ -96,11 +96,72 @@ vtkSmartPointer<vtkDataSet> ReadDataSet(const fs::path& path) {
     vtkNew<vtkSTLReader> r;
     return RunReader(r.Get(), path);
   }
-  if (ext == ".obj") {
-    vtkNew<vtkOBJReader> r;
-    return RunReader(r.Get(), path);
+  FailInput(path,
+            "unknown mesh format '" + ext + "' (expected .vtk, .vtp, .vtu, .ply, .stl, .obj)");
+}
+
+// OBJ is read here rather than by vtkOBJReader: when faces carry normals or texture coordinates
+// ("f 1//1 2//2 3//3", as in ../shared/data/livers), VTK duplicates a point per face corner,
+// which loses the vertex numbering that edge labels refer to. Only v and f records matter.
+TriMesh ReadObj(const fs::path& path) {
+  std::istringstream in(ReadFileOrFail(path));
+  TriMesh mesh;
+  std::string line;
+  int line_no = 0;
+  auto bad = [&](const std::string& what) {
+    FailInput(path, "line " + std::to_string(line_no) + ": " + what);
+  };
+  while (std::getline(in, line)) {
+    ++line_no;
+    std::istringstream ls(line);
+    std::string tag;
+    if (!(ls >> tag)) continue;
+    if (tag == "v") {
+      std::string sx, sy, sz;
+      if (!(ls >> sx >> sy >> sz)) bad("a vertex needs three coordinates");
+      float c[3];
+      const std::string* parts[3] = {&sx, &sy, &sz};
+      for (int k = 0; k < 3; ++k) {
+        try {
+          c[k] = std::stof(*parts[k]);
+        } catch (const std::exception&) {
+          bad("'" + *parts[k] + "' is not a number");
+        }
+      }
+      mesh.vertices.emplace_back(c[0], c[1], c[2]);
+    } else if (tag == "f") {
+      std::vector<int> ids;
+      std::string corner;
+      while (ls >> corner) {
+        long idx = 0;
+        try {
+          idx = std::stol(corner.substr(0, corner.find('/')));
+        } catch (const std::exception&) {
+          bad("bad face index '" + corner + "'");
+        }
+        // 1-based; negative indices count back from the latest vertex.
+        const long resolved = idx > 0 ? idx - 1 : long(mesh.vertices.size()) + idx;
+        if (idx == 0 || resolved < 0) bad("face index " + std::to_string(idx) + " out of range");
+        ids.push_back(int(resolved));
+      }
+      if (ids.size() < 3) bad("a face needs at least three vertices");
+      for (size_t k = 1; k + 1 < ids.size(); ++k) mesh.faces.emplace_back(ids[0], ids[k], ids[k + 1]);
+    }
   }
-  FailInput(path, "unknown mesh format '" + ext + "' (expected .vtk, .vtp, .vtu, .ply, .stl, .obj)");
+  for (const auto& f : mesh.faces)
+    if (f.maxCoeff() >= int(mesh.vertices.size()))
+      FailInput(path, "face index " + std::to_string(f.maxCoeff() + 1) + " beyond the " +
+                          std::to_string(mesh.vertices.size()) + " vertices");
+  return mesh;
+}
+
+void CheckAndClean(TriMesh& mesh, const fs::path& path) {
+  if (mesh.vertices.empty()) FailInput(path, "mesh has no points");
+  for (size_t i = 0; i < mesh.vertices.size(); ++i)
+    if (!mesh.vertices[i].allFinite())
+      FailInput(path, "vertex " + std::to_string(i) + " has a NaN or infinite coordinate");
+  DropDegenerateFaces(mesh);
+  if (mesh.faces.empty()) FailInput(path, "mesh has no triangles");
 }
 
 }  // namespace
@@ -112,6 +173,11 @@ TriMesh ReadMesh(const fs::path& path) {
   if (!std::ifstream(path).good()) FailInput(path, "cannot open file");
   if (fs::file_size(path, ec) == 0) FailInput(path, "empty file");
   vtkObject::GlobalWarningDisplayOff();
+  if (Lower(path.extension().string()) == ".obj") {
+    TriMesh mesh = ReadObj(path);
+    CheckAndClean(mesh, path);
+    return mesh;
+  }
 
   vtkSmartPointer<vtkDataSet> ds = ReadDataSet(path);
   if (!ds || ds->GetNumberOfPoints() == 0) FailInput(path, "mesh has no points");
@@ -136,9 +202,7 @@ TriMesh ReadMesh(const fs::path& path) {
   for (vtkIdType i = 0; i < np; ++i) {
     double p[3];
     out->GetPoint(i, p);
-    if (!(std::isfinite(p[0]) && std::isfinite(p[1]) && std::isfinite(p[2])))
-      FailInput(path, "vertex " + std::to_string(i) + " has a NaN or infinite coordinate");
-    mesh.vertices[i] = Eigen::Vector3f(float(p[0]), float(p[1]), float(p[2]));
+    mesh.vertices[i] = Eigen::Vector3d(p[0], p[1], p[2]).cast<float>();
   }
   vtkCellArray* polys = out->GetPolys();
   vtkNew<vtkIdList> ids;
@@ -147,8 +211,7 @@ TriMesh ReadMesh(const fs::path& path) {
     if (ids->GetNumberOfIds() != 3) continue;
     mesh.faces.emplace_back(int(ids->GetId(0)), int(ids->GetId(1)), int(ids->GetId(2)));
   }
-  DropDegenerateFaces(mesh);
-  if (mesh.faces.empty()) FailInput(path, "mesh has no triangles");
+  CheckAndClean(mesh, path);
   return mesh;
 }
 

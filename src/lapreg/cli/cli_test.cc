@@ -1,0 +1,211 @@
+#include <gtest/gtest.h>
+
+#include <fstream>
+#include <opencv2/imgcodecs.hpp>
+#include <set>
+#include <nlohmann/json.hpp>
+
+#include "lapreg/cli/commands.h"
+#include "lapreg/geometry/pose_io.h"
+#include "lapreg/util/npy.h"
+#include "lapreg/util/testing.h"
+
+namespace lapreg {
+namespace {
+
+namespace fs = std::filesystem;
+using testing::TempDir;
+
+struct Result {
+  int code;
+  std::string out, err;
+};
+
+Result RunLapreg(std::vector<std::string> args) {
+  args.insert(args.begin(), "lapreg");
+  ::testing::internal::CaptureStdout();
+  ::testing::internal::CaptureStderr();
+  const int code = RunCli(args);
+  return {code, ::testing::internal::GetCapturedStdout(), ::testing::internal::GetCapturedStderr()};
+}
+
+// Bad input: exit 2, exactly one line on stderr that contains `needle`.
+void ExpectBadInput(const Result& r, const std::string& needle) {
+  EXPECT_EQ(r.code, 2) << r.err;
+  EXPECT_NE(r.err.find(needle), std::string::npos) << r.err;
+  EXPECT_EQ(std::count(r.err.begin(), r.err.end(), '\n'), 1) << r.err;
+}
+
+void Write(const fs::path& p, const std::string& text) { std::ofstream(p) << text; }
+
+bool NothingBesides(const fs::path& dir, const std::set<std::string>& allowed) {
+  for (const auto& e : fs::directory_iterator(dir))
+    if (!allowed.count(e.path().filename().string())) return false;
+  return true;
+}
+
+class Cli : public ::testing::Test {
+ protected:
+  static void SetUpTestSuite() {
+    tmp_ = new TempDir;
+    ASSERT_EQ(RunCli({"lapreg", "phantom", "--out", (*tmp_ / "phantom").string()}), 0);
+  }
+  static void TearDownTestSuite() { delete tmp_; }
+  static fs::path Phantom() { return *tmp_ / "phantom"; }
+  static TempDir* tmp_;
+};
+TempDir* Cli::tmp_ = nullptr;
+
+TEST_F(Cli, InfoJsonListsComponentsIntrinsicsAndPose) {
+  const Result r = RunLapreg({"info", "--patient", Phantom().string(), "--json"});
+  ASSERT_EQ(r.code, 0) << r.err;
+  const auto j = nlohmann::json::parse(r.out);
+  ASSERT_EQ(j["components"].size(), 5u);
+  EXPECT_EQ(j["components"][0]["name"], "liver");
+  EXPECT_EQ(j["components"][0]["vertices"], 2562);
+  EXPECT_EQ(j["components"][0]["faces"], 5120);
+  EXPECT_EQ(j["intrinsics"]["width"], 1920);
+  EXPECT_EQ(j["reference_pose"].size(), 4u);
+  EXPECT_GT(j["reference_pose"][2][3].get<double>(), 100.0);  // liver in front of the camera
+  EXPECT_EQ(RunLapreg({"info", "--patient", Phantom().string()}).code, 0);
+}
+
+TEST_F(Cli, RenderWritesPictureAndNpyOfSixChannels) {
+  TempDir out;
+  const Result r = RunLapreg({"render", "--patient", Phantom().string(), "--reference", "--size", "64",
+                        "--out", (out / "ref").string()});
+  ASSERT_EQ(r.code, 0) << r.err;
+  const NpyArray a = ReadNpy(out / "ref.npy");
+  EXPECT_EQ(a.shape, (std::vector<int64_t>{6, 64, 64}));
+  double mask = 0;
+  for (int i = 0; i < 64 * 64; ++i) mask += a.data[5 * 64 * 64 + i];
+  EXPECT_GT(mask, 200);
+  EXPECT_TRUE(fs::exists(out / "ref.png"));
+  EXPECT_TRUE(NothingBesides(out.path(), {"ref.npy", "ref.png"}));
+}
+
+TEST_F(Cli, PhantomIsDeterministic) {
+  TempDir out;
+  ASSERT_EQ(RunLapreg({"phantom", "--out", (out / "a").string(), "--seed", "4"}).code, 0);
+  ASSERT_EQ(RunLapreg({"phantom", "--out", (out / "b").string(), "--seed", "4"}).code, 0);
+  auto read = [](const fs::path& p) {
+    std::ifstream in(p, std::ios::binary);
+    return std::string(std::istreambuf_iterator<char>(in), {});
+  };
+  EXPECT_EQ(read(out / "a" / "liver.vtk"), read(out / "b" / "liver.vtk"));
+  EXPECT_EQ(nlohmann::json::parse(read(out / "a" / "patient.json"))["reference_pose"],
+            nlohmann::json::parse(read(out / "b" / "patient.json"))["reference_pose"]);
+}
+
+TEST_F(Cli, OverlayDrawsOverAFrameOfTheCamerasSize) {
+  TempDir out;
+  WritePoseFile(out / "pose.json", LoadPatient(Phantom()).reference_pose.value());
+  cv::Mat frame(1080, 1920, CV_8UC3, cv::Scalar(30, 30, 30));
+  cv::imwrite((out / "frame.png").string(), frame);
+  const Result r = RunLapreg({"overlay", "--patient", Phantom().string(), "--pose",
+                        (out / "pose.json").string(), "--image", (out / "frame.png").string(),
+                        "--out", (out / "o.png").string()});
+  ASSERT_EQ(r.code, 0) << r.err;
+  const cv::Mat o = cv::imread((out / "o.png").string());
+  ASSERT_EQ(o.size(), frame.size());
+  EXPECT_GT(cv::countNonZero(cv::Mat(o != frame).reshape(1)), 10000);  // something was drawn
+  cv::Mat small(100, 100, CV_8UC3, cv::Scalar(0));
+  cv::imwrite((out / "small.png").string(), small);
+  ExpectBadInput(RunLapreg({"overlay", "--patient", Phantom().string(), "--pose",
+                      (out / "pose.json").string(), "--image", (out / "small.png").string(),
+                      "--out", (out / "o2.png").string()}),
+                 "small.png: frame is 100x100");
+  EXPECT_FALSE(fs::exists(out / "o2.png"));
+}
+
+TEST_F(Cli, ImportLabelledAndInitPatientOnSharedData) {
+  LAPREG_REQUIRE_SHARED_DATA(data);
+  TempDir out;
+  const fs::path L = data / "livers";
+  Result r = RunLapreg({"import-labelled", "--obj", (L / "obj" / "LiTS-23.obj").string(), "--edges",
+                  (L / "edges" / "LiTS-23.edges").string(), "--seg",
+                  (L / "seg" / "LiTS-23.eseg").string(), "--out", (out / "lits23").string()});
+  ASSERT_EQ(r.code, 0) << r.err;
+  Patient p = LoadPatient(out / "lits23");
+  EXPECT_EQ(p.NumParts(), 4);
+  EXPECT_TRUE(p.reference_pose.has_value());
+  const fs::path P = data / "patient4";
+  r = RunLapreg({"init-patient", "--liver", (P / "model/liver.ply").string(), "--ligament",
+           (P / "model/ligament.vtk").string(), "--ridge-right",
+           (P / "model/right_ridge.vtk").string(), "--ridge-left",
+           (P / "model/left_ridge.vtk").string(), "--part",
+           "bottom=" + (P / "model/bottom.vtk").string(), "--intrinsics",
+           (P / "intrinsics.txt").string(), "--image-size", "1920x1080", "--out",
+           (out / "p4").string()});
+  ASSERT_EQ(r.code, 0) << r.err;
+  p = LoadPatient(out / "p4");
+  EXPECT_EQ(p.NumParts(), 5);
+  EXPECT_EQ(p.name, "p4");
+  EXPECT_TRUE(NothingBesides(out / "p4", {"patient.json"}));  // parts are referenced, not copied
+}
+
+TEST_F(Cli, BadInputExitsTwoWithOneLineAndLeavesNoOutput) {
+  TempDir t;
+  const std::string out = (t / "out").string();
+  Write(t / "empty.obj", "");
+  Write(t / "nan.obj", "v 0 0 nan\nv 1 0 0\nv 0 1 0\nf 1 2 3\n");
+  Write(t / "t.obj", "v 0 0 0\nv 1 0 0\nv 0 1 0\nv 1 1 0\nf 1 2 3\nf 2 4 3\n");
+  Write(t / "t.edges", "0 1\n1 2\n2 0\n1 3\n3 2\n");
+  Write(t / "short.eseg", "1\n2\n");
+  Write(t / "nolig.eseg", "3\n3\n1\n1\n1\n");
+  Write(t / "k.txt", "1000 0 640\n0 1000 360\n0 0 1\n");
+  Write(t / "bad_k.txt", "0 0 640\n0 1000 360\n0 0 1\n");
+  Write(t / "pose.json", "{\"cam_from_model\": [[1, 0, 0]]}");
+  const std::string liver = (Phantom() / "liver.vtk").string();
+
+  ExpectBadInput(RunLapreg({"import-labelled", "--obj", (t / "missing.obj").string(), "--edges",
+                      (t / "t.edges").string(), "--seg", (t / "short.eseg").string(), "--out", out}),
+                 "missing.obj: no such file");
+  ExpectBadInput(RunLapreg({"import-labelled", "--obj", (t / "empty.obj").string(), "--edges",
+                      (t / "t.edges").string(), "--seg", (t / "short.eseg").string(), "--out", out}),
+                 "empty.obj: empty file");
+  ExpectBadInput(RunLapreg({"import-labelled", "--obj", (t / "nan.obj").string(), "--edges",
+                      (t / "t.edges").string(), "--seg", (t / "short.eseg").string(), "--out", out}),
+                 "NaN");
+  ExpectBadInput(RunLapreg({"import-labelled", "--obj", (t / "t.obj").string(), "--edges",
+                      (t / "t.edges").string(), "--seg", (t / "short.eseg").string(), "--out", out}),
+                 "short.eseg: 2 labels for 5 edges");
+  ExpectBadInput(RunLapreg({"import-labelled", "--obj", (t / "t.obj").string(), "--edges",
+                      (t / "t.edges").string(), "--seg", (t / "nolig.eseg").string(), "--out", out}),
+                 "nolig.eseg: no edge labelled 2");
+  ExpectBadInput(RunLapreg({"init-patient", "--liver", (t / "x.unknown").string(), "--intrinsics",
+                      (t / "k.txt").string(), "--image-size", "1280x720", "--out", out}),
+                 "x.unknown");
+  Write(t / "x.unknown", "data");
+  ExpectBadInput(RunLapreg({"init-patient", "--liver", (t / "x.unknown").string(), "--intrinsics",
+                      (t / "k.txt").string(), "--image-size", "1280x720", "--out", out}),
+                 "unknown mesh format");
+  ExpectBadInput(RunLapreg({"init-patient", "--liver", liver, "--intrinsics",
+                      (t / "bad_k.txt").string(), "--image-size", "1280x720", "--out", out}),
+                 "bad_k.txt: focal lengths");
+  ExpectBadInput(RunLapreg({"init-patient", "--liver", liver, "--intrinsics", (t / "k.txt").string(),
+                      "--image-size", "1280by720", "--out", out}),
+                 "--image-size");
+  ExpectBadInput(RunLapreg({"init-patient", "--liver", liver, "--intrinsics", (t / "k.txt").string(),
+                      "--image-size", "1280x720", "--reference-pose",
+                      (t / "pose.json").string(), "--out", out}),
+                 "pose.json: pose must be 4 rows of 4");
+  ExpectBadInput(RunLapreg({"render", "--patient", Phantom().string(), "--pose",
+                      (t / "pose.json").string(), "--out", (t / "r").string()}),
+                 "pose.json");
+  ExpectBadInput(RunLapreg({"render", "--patient", (t / "nowhere").string(), "--reference", "--out",
+                      (t / "r").string()}),
+                 "nowhere: no such patient folder");
+  ExpectBadInput(RunLapreg({"render", "--patient", Phantom().string(), "--reference", "--size", "0",
+                      "--out", (t / "r").string()}),
+                 "--size");
+  ExpectBadInput(RunLapreg({"phantom", "--out", out, "--seed", "many"}), "--seed");
+  ExpectBadInput(RunLapreg({"info"}), "--patient");
+  ExpectBadInput(RunLapreg({"no-such-command"}), "no-such-command");
+  EXPECT_TRUE(NothingBesides(t.path(), {"empty.obj", "nan.obj", "t.obj", "t.edges", "short.eseg",
+                                        "nolig.eseg", "k.txt", "bad_k.txt", "pose.json",
+                                        "x.unknown"}));
+}
+
+}  // namespace
+}  // namespace lapreg

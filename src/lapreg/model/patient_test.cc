@@ -1,0 +1,261 @@
+#include "lapreg/model/patient.h"
+
+#include <gtest/gtest.h>
+
+#include <fstream>
+
+#include "lapreg/geometry/pose_io.h"
+#include "lapreg/model/intrinsics_io.h"
+#include "lapreg/model/labelled.h"
+#include "lapreg/model/mesh_io.h"
+#include "lapreg/model/phantom.h"
+#include "lapreg/util/errors.h"
+#include "lapreg/util/testing.h"
+
+namespace lapreg {
+namespace {
+
+namespace fs = std::filesystem;
+using testing::TempDir;
+
+void Write(const fs::path& p, const std::string& text) { std::ofstream(p) << text; }
+
+TEST(MeshIo, ReadsEveryPatient4PartIncludingTheUnstructuredGrid) {
+  LAPREG_REQUIRE_SHARED_DATA(data);
+  const fs::path m = data / "patient4" / "model";
+  EXPECT_EQ(ReadMesh(m / "liver.ply").vertices.size(), 2520u);
+  EXPECT_EQ(ReadMesh(m / "liver.ply").faces.size(), 4999u);
+  const TriMesh bottom = ReadMesh(m / "bottom.vtk");  // UNSTRUCTURED_GRID, DataFile 5.1
+  EXPECT_GT(bottom.faces.size(), 1000u);
+  for (const char* f : {"left_ridge.vtk", "right_ridge.vtk", "ligament.vtk"})
+    EXPECT_GT(ReadMesh(m / f).faces.size(), 100u) << f;
+}
+
+TEST(MeshIo, RoundTripsThroughVtkAndReadsOtherFormats) {
+  TempDir tmp;
+  const Phantom ph = MakePhantom(0);
+  WriteVtk(tmp / "liver.vtk", ph.liver.mesh);
+  const TriMesh back = ReadMesh(tmp / "liver.vtk");
+  ASSERT_EQ(back.vertices.size(), ph.liver.mesh.vertices.size());
+  ASSERT_EQ(back.faces.size(), ph.liver.mesh.faces.size());
+  EXPECT_EQ(back.faces[17], ph.liver.mesh.faces[17]);
+  EXPECT_TRUE(back.vertices[5].isApprox(ph.liver.mesh.vertices[5]));
+  // ASCII STL and OBJ, written by hand: a quad (triangulated) and a triangle.
+  Write(tmp / "t.obj", "v 0 0 0\nv 1 0 0\nv 1 1 0\nv 0 1 0\nf 1 2 3 4\n");
+  EXPECT_EQ(ReadMesh(tmp / "t.obj").faces.size(), 2u);
+  Write(tmp / "t.stl",
+        "solid t\nfacet normal 0 0 1\nouter loop\nvertex 0 0 0\nvertex 1 0 0\nvertex 0 1 0\n"
+        "endloop\nendfacet\nendsolid t\n");
+  EXPECT_EQ(ReadMesh(tmp / "t.stl").faces.size(), 1u);
+}
+
+TEST(MeshIo, DropsAndCountsDegenerateFaces) {
+  TempDir tmp;
+  Write(tmp / "d.obj", "v 0 0 0\nv 1 0 0\nv 0 1 0\nv 2 0 0\nf 1 2 3\nf 1 2 4\nf 1 1 3\n");
+  const TriMesh m = ReadMesh(tmp / "d.obj");
+  EXPECT_EQ(m.faces.size(), 1u);
+  EXPECT_GE(m.dropped_degenerate, 1);  // the collinear face; VTK may drop the repeated one itself
+}
+
+void ExpectInputError(const std::function<void()>& f, const std::string& needle) {
+  try {
+    f();
+    ADD_FAILURE() << "no InputError; expected one mentioning '" << needle << "'";
+  } catch (const InputError& e) {
+    EXPECT_NE(std::string(e.what()).find(needle), std::string::npos) << e.what();
+  }
+}
+
+TEST(MeshIo, BadFilesGiveOneClearError) {
+  TempDir tmp;
+  ExpectInputError([&] { ReadMesh(tmp / "missing.ply"); }, "missing.ply: no such file");
+  Write(tmp / "x.abc", "hello");
+  ExpectInputError([&] { ReadMesh(tmp / "x.abc"); }, "unknown mesh format");
+  Write(tmp / "empty.obj", "");
+  ExpectInputError([&] { ReadMesh(tmp / "empty.obj"); }, "empty.obj: empty file");
+  Write(tmp / "nopoly.obj", "v 0 0 0\nv 1 0 0\n");
+  ExpectInputError([&] { ReadMesh(tmp / "nopoly.obj"); }, "nopoly.obj");
+  Write(tmp / "nan.obj", "v 0 0 nan\nv 1 0 0\nv 0 1 0\nf 1 2 3\n");
+  ExpectInputError([&] { ReadMesh(tmp / "nan.obj"); }, "NaN or infinite");
+  Write(tmp / "junk.vtk", "this is not a vtk file at all\n");
+  ExpectInputError([&] { ReadMesh(tmp / "junk.vtk"); }, "junk.vtk");
+  Write(tmp / "junk.ply", "ply\nformat nonsense\n");
+  ExpectInputError([&] { ReadMesh(tmp / "junk.ply"); }, "junk.ply");
+}
+
+TEST(Intrinsics, ReadsMatrixTextAndOpenCvCalibration) {
+  TempDir tmp;
+  Write(tmp / "k.txt", "1000 0 640\n0 1010 360\n0 0 1\n");
+  Intrinsics k = ReadIntrinsicsFile(tmp / "k.txt", 1280, 720);
+  EXPECT_EQ(k.width, 1280);
+  EXPECT_DOUBLE_EQ(k.fy, 1010);
+  EXPECT_DOUBLE_EQ(k.cy, 360);
+  ExpectInputError([&] { ReadIntrinsicsFile(tmp / "k.txt", std::nullopt, std::nullopt); },
+                   "no image size");
+  Write(tmp / "c.yaml",
+        "%YAML:1.0\n---\nimage_width: 1920\nimage_height: 1080\ncamera_matrix: !!opencv-matrix\n"
+        "   rows: 3\n   cols: 3\n   dt: d\n   data: [ 1279.8, 0., 955.2, 0., 1279.8, 499.2, 0., 0., "
+        "1. ]\n");
+  k = ReadIntrinsicsFile(tmp / "c.yaml", std::nullopt, std::nullopt);
+  EXPECT_EQ(k.width, 1920);
+  EXPECT_EQ(k.height, 1080);
+  EXPECT_DOUBLE_EQ(k.cx, 955.2);
+  Write(tmp / "neg.txt", "-5 0 640\n0 1010 360\n0 0 1\n");
+  ExpectInputError([&] { ReadIntrinsicsFile(tmp / "neg.txt", 1280, 720); }, "must be positive");
+  Write(tmp / "short.txt", "1 2 3\n");
+  ExpectInputError([&] { ReadIntrinsicsFile(tmp / "short.txt", 1280, 720); }, "expected 9");
+}
+
+TEST(PoseIo, RoundTripsAndRejectsMalformedFiles) {
+  TempDir tmp;
+  const Mat4 T = Se3Exp((Vec6() << 1, 2, 300, 0.1, 0.2, -0.3).finished());
+  WritePoseFile(tmp / "p.json", T);
+  EXPECT_LT((ReadPoseFile(tmp / "p.json") - T).norm(), 1e-12);
+  Write(tmp / "bad.json", "{\"cam_from_model\": [[1,0,0],[0,1,0],[0,0,1]]}");
+  ExpectInputError([&] { ReadPoseFile(tmp / "bad.json"); }, "4 rows of 4");
+  Write(tmp / "scaled.json",
+        "{\"cam_from_model\": [[2,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,1]]}");
+  ExpectInputError([&] { ReadPoseFile(tmp / "scaled.json"); }, "not a rotation");
+  Write(tmp / "text.json", "not json");
+  ExpectInputError([&] { ReadPoseFile(tmp / "text.json"); }, "not valid JSON");
+  Write(tmp / "nokey.json", "{\"pose\": 1}");
+  ExpectInputError([&] { ReadPoseFile(tmp / "nokey.json"); }, "cam_from_model");
+}
+
+TEST(Patient, Patient4LoadsWithItsFiveParts) {
+  LAPREG_REQUIRE_SHARED_DATA(data);
+  const fs::path m = data / "patient4" / "model";
+  PatientSpec spec;
+  spec.name = "patient4";
+  spec.parts = {{"liver", m / "liver.ply"},
+                {"ligament", m / "ligament.vtk"},
+                {"ridge_right", m / "right_ridge.vtk"},
+                {"ridge_left", m / "left_ridge.vtk"},
+                {"bottom", m / "bottom.vtk"}};
+  spec.intrinsics = ReadIntrinsicsFile(data / "patient4" / "intrinsics.txt", 1920, 1080);
+  TempDir tmp;
+  Write(tmp / "patient.json", PatientJson(spec, tmp.path()));
+  const Patient p = LoadPatient(tmp.path());
+  EXPECT_EQ(p.NumParts(), 5);
+  ASSERT_EQ(p.components.size(), 5u);
+  EXPECT_EQ(p.components[kLiver].num_vertices, 2520);
+  EXPECT_EQ(p.components[kLiver].num_faces, 4999);
+  EXPECT_EQ(p.components[kFirstExtraPart].name, "bottom");
+  EXPECT_EQ(p.face_component.size(), p.mesh.faces.size());
+  EXPECT_EQ(p.face_component.back(), kFirstExtraPart);
+  EXPECT_NEAR(p.intrinsics.fx, 1279.8129504, 1e-9);
+  EXPECT_FALSE(p.reference_pose.has_value());  // none in this patient.json
+}
+
+TEST(Patient, ReadsScikitSurgeryModelsJson) {
+  TempDir tmp;
+  const Phantom ph = MakePhantom(0);
+  const LandmarkParts lm = SplitLandmarks(ph.liver, "phantom");
+  WriteVtk(tmp / "liver.vtk", ph.liver.mesh);
+  WriteVtk(tmp / "lig.vtk", lm.ligament);
+  WriteVtk(tmp / "tumour.vtk", ph.tumour);
+  Write(tmp / "models.json",
+        R"({"surfaces": {"liver": {"file": "liver.vtk", "colour": [255, 0, 0]},
+                         "Falciform ligament": {"file": "lig.vtk", "colour": [0, 255, 0]},
+                         "Tumour": {"file": "tumour.vtk", "colour": [0, 0, 255]},
+                         "portal vein": {"file": "missing_but_ignored.vtk"}}})");
+  Write(tmp / "intrinsics.txt", "1279.8 0 955.2\n0 1279.8 499.2\n0 0 1\n");
+  const Patient p = LoadPatient(tmp.path());
+  EXPECT_EQ(p.components[kLiver].num_faces, int(ph.liver.mesh.faces.size()));
+  EXPECT_EQ(p.components[kLigament].num_faces, int(lm.ligament.faces.size()));
+  EXPECT_EQ(p.components[kRidgeRight].num_faces, 0);
+  ASSERT_TRUE(p.tumour.has_value());
+  EXPECT_EQ(p.intrinsics.width, 1920);
+}
+
+TEST(Patient, MalformedPatientJsonNamesTheProblem) {
+  TempDir tmp;
+  ExpectInputError([&] { LoadPatient(tmp.path()); }, "no patient.json");
+  Write(tmp / "patient.json", R"({"parts": {"ligament": "x.vtk"}, "intrinsics": {}})");
+  ExpectInputError([&] { LoadPatient(tmp.path()); }, "missing width");
+  Write(tmp / "patient.json",
+        R"({"parts": {"liver": "nope.ply"}, "intrinsics": {"width": 10, "height": 10, "fx": 5,
+            "fy": 5, "cx": 5, "cy": 5}})");
+  ExpectInputError([&] { LoadPatient(tmp.path()); }, "nope.ply: no such file");
+  Write(tmp / "patient.json",
+        R"({"parts": {"liver": "nope.ply"}, "intrinsics": {"width": 10, "height": 10, "fx": 0,
+            "fy": 5, "cx": 5, "cy": 5}})");
+  ExpectInputError([&] { LoadPatient(tmp.path()); }, "focal lengths");
+  WriteVtk(tmp / "lig.vtk", MakePhantom(0).tumour);
+  Write(tmp / "patient.json",
+        R"({"parts": {"ligament": "lig.vtk"}, "intrinsics": {"width": 10, "height": 10, "fx": 5,
+            "fy": 5, "cx": 5, "cy": 5}})");
+  ExpectInputError([&] { LoadPatient(tmp.path()); }, "no \"liver\" part");
+}
+
+TEST(Phantom, IsDeterministicLiverSizedAndHasAllParts) {
+  const Phantom a = MakePhantom(0), b = MakePhantom(0), c = MakePhantom(3);
+  EXPECT_EQ(a.liver.mesh.vertices, b.liver.mesh.vertices);
+  EXPECT_EQ(a.liver.labels, b.liver.labels);
+  EXPECT_NE(a.liver.mesh.vertices, c.liver.mesh.vertices);
+  const Eigen::Vector3f size = a.liver.mesh.BoundsMax() - a.liver.mesh.BoundsMin();
+  EXPECT_NEAR(size.x(), 200, 10);
+  EXPECT_NEAR(size.y(), 150, 10);
+  EXPECT_NEAR(size.z(), 100, 10);
+  // Closed: every edge has exactly two faces.
+  std::map<std::pair<int, int>, int> edge_faces;
+  for (const auto& f : a.liver.mesh.faces)
+    for (int k = 0; k < 3; ++k) ++edge_faces[std::minmax(f[k], f[(k + 1) % 3])];
+  for (const auto& [e, n] : edge_faces) ASSERT_EQ(n, 2);
+  const LandmarkParts lm = SplitLandmarks(a.liver, "phantom");
+  EXPECT_GT(lm.ligament.faces.size(), 20u);
+  EXPECT_GT(lm.ridge_right.faces.size(), 10u);
+  EXPECT_GT(lm.ridge_left.faces.size(), 10u);
+  // The right ridge lies on the larger lobe's side: +x, with the ligament at about x = -25 mm.
+  EXPECT_GT(lm.ridge_right.Centroid().x(), lm.ridge_left.Centroid().x());
+  EXPECT_GT(a.bottom.faces.size(), 100u);
+  // The tumour lies inside the liver's bounding box, clear of its walls.
+  EXPECT_TRUE((a.tumour.BoundsMin().array() > a.liver.mesh.BoundsMin().array()).all());
+  EXPECT_TRUE((a.tumour.BoundsMax().array() < a.liver.mesh.BoundsMax().array()).all());
+}
+
+TEST(Labelled, AllLiversImportWithFourNonEmptyParts) {
+  LAPREG_REQUIRE_SHARED_DATA(data);
+  const fs::path livers = data / "livers";
+  int count = 0;
+  for (const auto& entry : fs::directory_iterator(livers / "obj")) {
+    const std::string name = entry.path().stem().string();
+    SCOPED_TRACE(name);
+    const LabelledMesh lm = ReadLabelledMesh(entry.path(), livers / "edges" / (name + ".edges"),
+                                             livers / "seg" / (name + ".eseg"));
+    const LandmarkParts parts = SplitLandmarks(lm, name);
+    EXPECT_GT(lm.mesh.faces.size(), 1000u);
+    EXPECT_FALSE(parts.ligament.faces.empty());
+    EXPECT_FALSE(parts.ridge_right.faces.empty());
+    EXPECT_FALSE(parts.ridge_left.faces.empty());
+    ++count;
+  }
+  EXPECT_EQ(count, 190);
+}
+
+TEST(Labelled, BadLabelFilesNameTheFile) {
+  TempDir tmp;
+  Write(tmp / "t.obj", "v 0 0 0\nv 1 0 0\nv 0 1 0\nv 1 1 0\nf 1 2 3\nf 2 4 3\n");
+  Write(tmp / "t.edges", "0 1\n1 2\n2 0\n1 3\n3 2\n");
+  Write(tmp / "short.eseg", "1\n2\n3\n");
+  ExpectInputError([&] { ReadLabelledMesh(tmp / "t.obj", tmp / "t.edges", tmp / "short.eseg"); },
+                   "3 labels for 5 edges");
+  Write(tmp / "nolig.eseg", "1\n3\n3\n1\n1\n");
+  ExpectInputError([&] { ReadLabelledMesh(tmp / "t.obj", tmp / "t.edges", tmp / "nolig.eseg"); },
+                   "no edge labelled 2 (ligament)");
+  Write(tmp / "bad.eseg", "1\n7\n3\n1\n1\n");
+  ExpectInputError([&] { ReadLabelledMesh(tmp / "t.obj", tmp / "t.edges", tmp / "bad.eseg"); },
+                   "label 7");
+  Write(tmp / "far.edges", "0 1\n1 2\n2 0\n1 9\n3 2\n");
+  Write(tmp / "ok.eseg", "2\n3\n1\n1\n1\n");
+  ExpectInputError([&] { ReadLabelledMesh(tmp / "t.obj", tmp / "far.edges", tmp / "ok.eseg"); },
+                   "out of range");
+  Write(tmp / "notedge.edges", "0 1\n1 2\n0 3\n1 3\n3 2\n");
+  Write(tmp / "ridge3.eseg", "2\n1\n3\n1\n1\n");
+  ExpectInputError(
+      [&] { ReadLabelledMesh(tmp / "t.obj", tmp / "notedge.edges", tmp / "ridge3.eseg"); },
+      "is not an edge");
+}
+
+}  // namespace
+}  // namespace lapreg

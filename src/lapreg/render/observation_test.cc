@@ -1,0 +1,167 @@
+#include "lapreg/render/observation.h"
+
+#include <gtest/gtest.h>
+
+#include <random>
+
+#include "lapreg/cli/commands.h"
+#include "lapreg/model/labelled.h"
+#include "lapreg/render/raster_reference.h"
+#include "lapreg/util/testing.h"
+
+namespace lapreg {
+namespace {
+
+namespace fs = std::filesystem;
+
+// The phantom patient as `lapreg phantom` writes it (reference pose from the view search).
+const Patient& PhantomPatient() {
+  static const Patient patient = [] {
+    testing::TempDir tmp;
+    EXPECT_EQ(RunCli({"lapreg", "phantom", "--out", (tmp / "phantom").string()}), 0);
+    return LoadPatient(tmp / "phantom");
+  }();
+  return patient;
+}
+
+struct Channels {
+  std::vector<float> data;
+  int H, W;
+  float at(int c, int i) const { return data[size_t(c) * H * W + i]; }
+  int Count(int c) const {
+    int n = 0;
+    for (int i = 0; i < H * W; ++i) n += at(c, i) > 0.5f;
+    return n;
+  }
+};
+
+Channels Observe(const Renderer& r, const Mat4& pose, const uint8_t* vis = nullptr) {
+  Channels ch{std::vector<float>(size_t(kNumChannels) * r.height() * r.width()), r.height(),
+              r.width()};
+  r.Observe({pose}, ch.data.data(), vis);
+  return ch;
+}
+
+TEST(Observation, PhantomReferenceViewHasEveryChannelAndConsistentMasks) {
+  const Patient& p = PhantomPatient();
+  const Renderer r(p, ObservationSettings{});
+  const Channels ch = Observe(r, *p.reference_pose);
+  for (int c = 0; c < kNumChannels; ++c) EXPECT_GT(ch.Count(c) + (c == kChDepth), 0) << ChannelName(c);
+  int depth_nonzero = 0, depth_one = 0, mask = ch.Count(kChMask);
+  for (int i = 0; i < ch.H * ch.W; ++i) {
+    const bool in_mask = ch.at(kChMask, i) > 0.5f;
+    for (int c : {kChLigament, kChRidgeRight, kChRidgeLeft})
+      if (ch.at(c, i) > 0.5f) ASSERT_TRUE(in_mask) << "landmark outside the liver mask";
+    if (ch.at(kChSilhouette, i) > 0.5f) ASSERT_FALSE(in_mask) << "silhouette inside the mask";
+    const float d = ch.at(kChDepth, i);
+    ASSERT_GE(d, 0.0f);
+    ASSERT_LE(d, 1.0f);
+    if (!in_mask) ASSERT_EQ(d, 0.0f);
+    depth_nonzero += d > 0;
+    depth_one += d == 1.0f;
+  }
+  EXPECT_EQ(depth_nonzero, mask);
+  // Divided by the 95th percentile: about 5% of the liver saturates at 1.
+  EXPECT_NEAR(double(depth_one) / mask, 0.05, 0.01);
+}
+
+TEST(Observation, SilhouetteIsTheOuterBandAwayFromLandmarks) {
+  const Patient& p = PhantomPatient();
+  ObservationSettings s;
+  const Renderer r(p, s);
+  const Channels ch = Observe(r, *p.reference_pose);
+  const int re = s.ExclusionRadius();
+  EXPECT_EQ(s.BandRadius(), 1);
+  EXPECT_EQ(re, 7);
+  for (int y = 0; y < ch.H; ++y)
+    for (int x = 0; x < ch.W; ++x) {
+      if (ch.at(kChSilhouette, y * ch.W + x) < 0.5f) continue;
+      bool touches_liver = false, near_landmark = false;
+      for (int dy = -re; dy <= re; ++dy)
+        for (int dx = -re; dx <= re; ++dx) {
+          const int yy = y + dy, xx = x + dx;
+          if (yy < 0 || xx < 0 || yy >= ch.H || xx >= ch.W) continue;
+          const int j = yy * ch.W + xx;
+          if (std::abs(dx) <= 1 && std::abs(dy) <= 1) touches_liver |= ch.at(kChMask, j) > 0.5f;
+          for (int c : {kChLigament, kChRidgeRight, kChRidgeLeft}) near_landmark |= ch.at(c, j) > 0.5f;
+        }
+      ASSERT_TRUE(touches_liver);
+      ASSERT_FALSE(near_landmark);
+    }
+  ObservationSettings small;
+  small.raster.height = small.raster.width = 64;
+  EXPECT_EQ(small.ExclusionRadius(), 4);  // 7 * 64 / 128 = 3.5, rounded
+}
+
+TEST(Observation, MinMaxDepthSpansZeroToOneAndVisibilityMasksEverything) {
+  const Patient& p = PhantomPatient();
+  ObservationSettings s;
+  s.depth = DepthNormalization::kMinMax;
+  const Renderer r(p, s);
+  const Channels ch = Observe(r, *p.reference_pose);
+  float lo = 2, hi = -1;
+  for (int i = 0; i < ch.H * ch.W; ++i)
+    if (ch.at(kChMask, i) > 0.5f) lo = std::min(lo, ch.at(kChDepth, i)), hi = std::max(hi, ch.at(kChDepth, i));
+  EXPECT_FLOAT_EQ(lo, 0.0f);
+  EXPECT_FLOAT_EQ(hi, 1.0f);
+  // A circular field of view: nothing survives outside it.
+  std::vector<uint8_t> vis(ch.H * ch.W);
+  for (int y = 0; y < ch.H; ++y)
+    for (int x = 0; x < ch.W; ++x) vis[y * ch.W + x] = std::hypot(x - 63.5, y - 63.5) < 40;
+  const Channels masked = Observe(r, *p.reference_pose, vis.data());
+  for (int c = 0; c < kNumChannels; ++c)
+    for (int i = 0; i < ch.H * ch.W; ++i) {
+      if (!vis[i]) ASSERT_EQ(masked.at(c, i), 0.0f);
+      else if (c != kChDepth) ASSERT_EQ(masked.at(c, i), ch.at(c, i));
+    }
+}
+
+TEST(Observation, TumourIsKeptOutOfTheRenderedMesh) {
+  const Patient& p = PhantomPatient();
+  ASSERT_TRUE(p.tumour.has_value());
+  int faces = 0;
+  for (const auto& c : p.components) faces += c.num_faces;
+  EXPECT_EQ(faces, int(p.mesh.faces.size()));
+  for (const auto& c : p.components) EXPECT_NE(c.name, "tumour");
+}
+
+TEST(Rasterizer, AgreesWithBruteForceReferenceOnRealLivers) {
+  LAPREG_REQUIRE_SHARED_DATA(data);
+  const fs::path livers = data / "livers";
+  std::mt19937 rng(21);
+  std::uniform_real_distribution<double> u(-1, 1);
+  RasterSettings s;
+  s.height = s.width = 96;
+  Intrinsics k;
+  k.width = 1920, k.height = 1080, k.fx = k.fy = 1279.81, k.cx = 955.17, k.cy = 499.17;
+  const Intrinsics kr = k.Scaled(s.width, s.height);
+  size_t agree = 0, total = 0, covered = 0;
+  for (const char* name : {"3Dircadb-10", "LiTS-23", "Amos-0001"}) {
+    const fs::path obj = livers / "obj" / (std::string(name) + ".obj");
+    if (!fs::exists(obj)) continue;
+    const LabelledMesh lm = ReadLabelledMesh(obj, livers / "edges" / (std::string(name) + ".edges"),
+                                             livers / "seg" / (std::string(name) + ".eseg"));
+    const RasterMesh mesh = RasterMesh::From(lm.mesh);
+    const Vec3 c = lm.mesh.Centroid();
+    for (int i = 0; i < 3; ++i) {
+      const Vec3 dir = Vec3(u(rng), u(rng), u(rng)).normalized();
+      const Mat4 pose = LookAt(c + dir * (250 + 100 * u(rng)), c + 20 * Vec3(u(rng), u(rng), u(rng)),
+                               Vec3(u(rng), u(rng), u(rng)).normalized());
+      const Fragments f = Rasterize(mesh, kr, {pose}, s);
+      const Fragments ref = RasterizeReference(mesh, kr, pose, s);
+      for (size_t j = 0; j < f.pix_to_face.size(); ++j) {
+        agree += f.pix_to_face[j] == ref.pix_to_face[j];
+        covered += ref.pix_to_face[j] >= 0;
+        if (f.pix_to_face[j] >= 0 && f.pix_to_face[j] == ref.pix_to_face[j])
+          ASSERT_NEAR(f.zbuf[j], ref.zbuf[j], 1e-4f * ref.zbuf[j]);
+      }
+      total += f.pix_to_face.size();
+    }
+  }
+  ASSERT_GT(total, 0u);
+  EXPECT_GT(covered, total / 20);  // the livers are in view
+  EXPECT_GE(double(agree) / total, 0.995);
+}
+
+}  // namespace
+}  // namespace lapreg
