@@ -18,6 +18,7 @@ find_package(VTK REQUIRED COMPONENTS CommonCore CommonDataModel FiltersCore Filt
              FiltersGeometry IOLegacy IOXML IOPLY IOGeometry)
 find_package(nlohmann_json REQUIRED)
 find_package(CLI11 QUIET CONFIG)
+find_package(Torch REQUIRED)
 find_package(OpenMP REQUIRED)
 find_package(Threads REQUIRED)
 

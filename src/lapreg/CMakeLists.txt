@@ -33,8 +33,12 @@ if(LAPREG_HAVE_CUDA)
   set_source_files_properties(render/rasterizer_cuda.cu PROPERTIES COMPILE_OPTIONS "-fmad=false;--expt-relaxed-constexpr")
 endif()
 
+# LibTorch stays out of lapreg_core so that the renderer builds fast and alone.
+add_library(lapreg_torch STATIC render/observation_torch.cc)
+target_link_libraries(lapreg_torch PUBLIC lapreg_core ${TORCH_LIBRARIES})
+
 add_library(lapreg_cli STATIC cli/commands.cc cli/patient_commands.cc cli/render_commands.cc)
-target_link_libraries(lapreg_cli PUBLIC lapreg_core)
+target_link_libraries(lapreg_cli PUBLIC lapreg_core lapreg_torch)
 if(TARGET CLI11::CLI11)
   target_link_libraries(lapreg_cli PUBLIC CLI11::CLI11)
 endif()

@@ -46,7 +46,7 @@ Renderer::Renderer(const Patient& patient, const ObservationSettings& settings)
   std::vector<uint8_t> priority(patient.face_component.size());
   for (size_t f = 0; f < priority.size(); ++f)
     priority[f] = uint8_t(patient.components[patient.face_component[f]].priority);
-  mesh_ = RasterMesh::From(patient.mesh, std::move(priority));
+  mesh_ = RasterMesh::From(patient.mesh, std::move(priority), patient.face_component);
   for (const auto& c : patient.components) component_is_landmark_.push_back(c.is_landmark);
 }
 

@@ -165,3 +165,31 @@ TEST(Rasterizer, AgreesWithBruteForceReferenceOnRealLivers) {
 
 }  // namespace
 }  // namespace lapreg
+
+#include "lapreg/render/observation_torch.h"
+
+namespace lapreg {
+namespace {
+
+TEST(Observation, TensorMatchesBufferAndHasNetworkLayout) {
+  const Patient& p = PhantomPatient();
+  ObservationSettings s;
+  s.raster.height = s.raster.width = 64;
+  const Renderer r(p, s);
+  const Mat4 other = Se3Exp((Vec6() << 10, -5, 20, 0.05, 0.1, 0).finished()) * *p.reference_pose;
+  const torch::Tensor t = ObserveTensor(r, {*p.reference_pose, other});
+  ASSERT_EQ(t.sizes(), (std::vector<int64_t>{2, 6, 64, 64}));
+  EXPECT_EQ(t.dtype(), torch::kFloat32);
+  const Channels ch = Observe(r, other);
+  const torch::Tensor expect = torch::from_blob(const_cast<float*>(ch.data.data()), {6, 64, 64});
+  EXPECT_TRUE(torch::equal(t[1], expect));
+  torch::Tensor vis = torch::zeros({64, 64}, torch::kBool);
+  vis.slice(0, 0, 32).fill_(true);
+  const torch::Tensor masked = ObserveTensor(r, {other}, vis);
+  EXPECT_EQ(masked.slice(2, 32, 64).abs().sum().item<float>(), 0.0f);
+  EXPECT_TRUE(torch::equal(masked[0].slice(1, 0, 32).select(0, kChMask),
+                           t[1].slice(1, 0, 32).select(0, kChMask)));
+}
+
+}  // namespace
+}  // namespace lapreg

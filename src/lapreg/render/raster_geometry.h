@@ -1,9 +1,9 @@
 // Rasterisation geometry written once, used by the CPU rasteriser and the CUDA kernels alike.
 // Everything here is inline and header-only; under nvcc the functions are __host__ __device__.
 //
-// Exactness: an edge function is always evaluated with the edge's two endpoints in a canonical
-// order (and negated when the triangle traverses it the other way), so the two triangles sharing
-// an edge compute bit-identical, opposite values at every pixel centre. A pixel exactly on the
+// Exactness: an edge function is always evaluated from the edge's canonical first end with its
+// coefficients negated when a triangle traverses it the other way (EdgeFn), so the two triangles
+// sharing an edge compute bit-identical, opposite values at every pixel centre. A pixel exactly on the
 // edge belongs to the triangle whose oriented edge passes OwnsEdge(); exactly one of the two
 // does. Together: no gaps and no double coverage along shared edges.
 #pragma once
@@ -42,31 +42,44 @@ LAPREG_HD ScreenVert Project(const CamVert& c, const Pinhole& k) {
 
 /// (a < b) in a total order on screen points, used to canonicalise edges.
 LAPREG_HD bool Before(const ScreenVert& a, const ScreenVert& b) {
-  return a.x < b.x || (a.x == b.x && (a.y < b.y || (a.y == b.y && a.iz < b.iz)));
+  // Bitwise, not short-circuit: the outcome is data-dependent and a branch would mispredict.
+  return (a.x < b.x) | ((a.x == b.x) & ((a.y < b.y) | ((a.y == b.y) & (a.iz < b.iz))));
 }
 
-/// Edge function of p against the edge a -> b; positive on the left in a y-down image.
-/// Evaluated in canonical order so that Edge(a, b, p) == -Edge(b, a, p) exactly.
-LAPREG_HD float Edge(const ScreenVert& a, const ScreenVert& b, float px, float py) {
-  if (Before(b, a)) {
-    return -((a.x - b.x) * (py - b.y) - (a.y - b.y) * (px - b.x));
-  }
-  return (b.x - a.x) * (py - a.y) - (b.y - a.y) * (px - a.x);
+/// Edge function E(p) = A (px - ox) + B (py - oy) of the directed edge p -> q, positive on its
+/// left in a y-down image. (ox, oy) is the edge's canonical first end and (A, B) are negated for
+/// the reverse direction, so the two triangles sharing an edge evaluate bit-identical, opposite
+/// values at every pixel (rounding is symmetric under negation).
+struct EdgeFn {
+  float A, B, ox, oy;
+  LAPREG_HD float Row(float py) const { return B * (py - oy); }
+  LAPREG_HD float At(float px, float row) const { return A * (px - ox) + row; }
+};
+
+LAPREG_HD EdgeFn MakeEdge(const ScreenVert& p, const ScreenVert& q) {
+  const bool swap = Before(q, p);
+  const float ax = swap ? q.x : p.x, ay = swap ? q.y : p.y;
+  const float bx = swap ? p.x : q.x, by = swap ? p.y : q.y;
+  const float sign = swap ? -1.0f : 1.0f;
+  return {sign * (ay - by), sign * (bx - ax), ax, ay};
 }
 
 /// Tie rule for pixel centres exactly on the oriented edge a -> b (interior on its positive
 /// side): exactly one of an edge and its reverse owns them.
 LAPREG_HD bool OwnsEdge(const ScreenVert& a, const ScreenVert& b) {
   const float dx = b.x - a.x, dy = b.y - a.y;
-  return dy > 0.0f || (dy == 0.0f && dx < 0.0f);
+  return (dy > 0.0f) | ((dy == 0.0f) & (dx < 0.0f));
 }
 
-/// A triangle ready to be sampled: vertices ordered so that the interior is on the positive side
-/// of every edge, its pixel bounding box, and the edge ownership bits.
+/// A triangle ready to be sampled: edge functions oriented so that the interior is on the
+/// positive side of all three, the ownership bits, its inverse-depth plane, and its pixel
+/// bounding box.
 struct Triangle {
-  ScreenVert v[3];
+  ScreenVert v[3];     // oriented so that the interior is on the left of v0 -> v1 -> v2
+  EdgeFn e[3];         // e[i]: edge v[i] -> v[(i + 1) % 3]
+  bool own[3];
+  float P, Q;          // inverse depth 1/z = v0.iz + P (px - v0.x) + Q (py - v0.y)
   int x0, x1, y0, y1;  // inclusive pixel bounds, clamped to the image; empty if x0 > x1
-  bool own[3];         // own[i]: edge v[i] -> v[(i + 1) % 3]
 };
 
 LAPREG_HD float Floor(float v) { return float(int(v) - (float(int(v)) > v)); }
@@ -74,10 +87,11 @@ LAPREG_HD float Ceil(float v) { return float(int(v) + (float(int(v)) < v)); }
 LAPREG_HD float Min3(float a, float b, float c) { return a < b ? (a < c ? a : c) : (b < c ? b : c); }
 LAPREG_HD float Max3(float a, float b, float c) { return a > b ? (a > c ? a : c) : (b > c ? b : c); }
 
-/// Returns false for triangles that cover no pixel centre of a width x height image (outside,
-/// degenerate, or non-finite).
-LAPREG_HD bool Setup(const ScreenVert& a, const ScreenVert& b, const ScreenVert& c, int width,
-                     int height, Triangle* t) {
+/// Edges, ownership and bounds; returns false for triangles that cover no pixel centre of a
+/// width x height image (outside, degenerate, or non-finite). No division: most triangles of a
+/// small render cover no pixel, and those need no depth plane.
+LAPREG_HD bool SetupEdges(const ScreenVert& a, const ScreenVert& b, const ScreenVert& c,
+                          int width, int height, Triangle* t) {
   const float minx = Min3(a.x, b.x, c.x), maxx = Max3(a.x, b.x, c.x);
   const float miny = Min3(a.y, b.y, c.y), maxy = Max3(a.y, b.y, c.y);
   // Negated comparisons also reject NaN.
@@ -88,33 +102,64 @@ LAPREG_HD bool Setup(const ScreenVert& a, const ScreenVert& b, const ScreenVert&
   t->x1 = maxx >= float(width - 1) ? width - 1 : int(Floor(maxx));
   t->y1 = maxy >= float(height - 1) ? height - 1 : int(Floor(maxy));
   if (t->x0 > t->x1 || t->y0 > t->y1) return false;
-  const float area = Edge(a, b, c.x, c.y);
+  const EdgeFn ab = MakeEdge(a, b);
+  const float area = ab.At(c.x, ab.Row(c.y));
   if (!(area > 0.0f || area < 0.0f)) return false;  // degenerate or NaN
+  const bool ccw = area > 0.0f;
   t->v[0] = a;
-  if (area > 0.0f) {
-    t->v[1] = b;
-    t->v[2] = c;
-  } else {
-    t->v[1] = c;
-    t->v[2] = b;
+  t->v[1] = {ccw ? b.x : c.x, ccw ? b.y : c.y, ccw ? b.iz : c.iz};
+  t->v[2] = {ccw ? c.x : b.x, ccw ? c.y : b.y, ccw ? c.iz : b.iz};
+  for (int i = 0; i < 3; ++i) {
+    t->e[i] = MakeEdge(t->v[i], t->v[(i + 1) % 3]);
+    t->own[i] = OwnsEdge(t->v[i], t->v[(i + 1) % 3]);
   }
-  for (int i = 0; i < 3; ++i) t->own[i] = OwnsEdge(t->v[i], t->v[(i + 1) % 3]);
   return true;
+}
+
+/// The plane through (x, y, 1/z) of the vertices; 1/z is affine in screen space, so this is
+/// perspective-correct. Returns false for a degenerate plane.
+LAPREG_HD bool SetupDepth(Triangle* t) {
+  const ScreenVert* v = t->v;
+  const float dx1 = v[1].x - v[0].x, dy1 = v[1].y - v[0].y, dz1 = v[1].iz - v[0].iz;
+  const float dx2 = v[2].x - v[0].x, dy2 = v[2].y - v[0].y, dz2 = v[2].iz - v[0].iz;
+  const float det = dx1 * dy2 - dx2 * dy1;
+  if (!(det > 0.0f || det < 0.0f)) return false;
+  t->P = (dz1 * dy2 - dz2 * dy1) / det;
+  t->Q = (dx1 * dz2 - dx2 * dz1) / det;
+  return true;
+}
+
+LAPREG_HD bool Setup(const ScreenVert& a, const ScreenVert& b, const ScreenVert& c, int width,
+                     int height, Triangle* t) {
+  return SetupEdges(a, b, c, width, height, t) && SetupDepth(t);
+}
+
+/// Coverage from the three edge values at a pixel: inside, or on an edge the triangle owns.
+LAPREG_HD bool Covers(const Triangle& t, float w0, float w1, float w2) {
+  return (w0 > 0.0f || (w0 == 0.0f && t.own[0])) & (w1 > 0.0f || (w1 == 0.0f && t.own[1])) &
+         (w2 > 0.0f || (w2 == 0.0f && t.own[2]));
+}
+
+LAPREG_HD float InverseDepth(const Triangle& t, float px, float py) {
+  return t.v[0].iz + (t.P * (px - t.v[0].x) + t.Q * (py - t.v[0].y));
 }
 
 /// Coverage of pixel centre (px, py); on coverage *iz is the perspective-correct inverse depth.
 LAPREG_HD bool Sample(const Triangle& t, float px, float py, float* iz) {
-  const float w0 = Edge(t.v[1], t.v[2], px, py);  // weight of v[0]
-  const float w1 = Edge(t.v[2], t.v[0], px, py);
-  const float w2 = Edge(t.v[0], t.v[1], px, py);
-  if (w0 < 0.0f || w1 < 0.0f || w2 < 0.0f) return false;
-  if ((w0 == 0.0f && !t.own[1]) || (w1 == 0.0f && !t.own[2]) || (w2 == 0.0f && !t.own[0]))
+  if (!Covers(t, t.e[0].At(px, t.e[0].Row(py)), t.e[1].At(px, t.e[1].Row(py)),
+              t.e[2].At(px, t.e[2].Row(py))))
     return false;
-  const float sum = w0 + w1 + w2;
-  if (!(sum > 0.0f)) return false;
-  // Inverse depth is affine in screen space, so barycentric interpolation of 1/z is exact.
-  *iz = (w0 * t.v[0].iz + w1 * t.v[1].iz + w2 * t.v[2].iz) / sum;
-  return true;
+  *iz = InverseDepth(t, px, py);
+  return *iz > 0.0f;
+}
+
+/// Camera-frame normal test: true when the triangle (a, b, c), wound counter-clockwise seen
+/// from outside its surface, shows its back to a camera at the origin.
+LAPREG_HD bool FacesAway(const CamVert& a, const CamVert& b, const CamVert& c) {
+  const float ux = b.x - a.x, uy = b.y - a.y, uz = b.z - a.z;
+  const float vx = c.x - a.x, vy = c.y - a.y, vz = c.z - a.z;
+  const float nx = uy * vz - uz * vy, ny = uz * vx - ux * vz, nz = ux * vy - uy * vx;
+  return nx * a.x + ny * a.y + nz * a.z > 0.0f;
 }
 
 /// Point where the segment p-q crosses z = znear, computed in a canonical order of its ends so

@@ -3,6 +3,7 @@
 #include <omp.h>
 
 #include <cmath>
+#include <map>
 
 #include "lapreg/render/raster_geometry.h"
 #include "lapreg/util/errors.h"
@@ -22,7 +23,8 @@ void RasterSettings::Validate() const {
   if (num_threads < 0) FailInput("render settings", "num_threads must be >= 0");
 }
 
-RasterMesh RasterMesh::From(const TriMesh& mesh, std::vector<uint8_t> face_priority) {
+RasterMesh RasterMesh::From(const TriMesh& mesh, std::vector<uint8_t> face_priority,
+                            const std::vector<uint8_t>& face_group) {
   RasterMesh r;
   r.vertices.reserve(mesh.vertices.size() * 3);
   for (const auto& v : mesh.vertices) r.vertices.insert(r.vertices.end(), {v.x(), v.y(), v.z()});
@@ -30,6 +32,32 @@ RasterMesh RasterMesh::From(const TriMesh& mesh, std::vector<uint8_t> face_prior
   for (const auto& f : mesh.faces) r.faces.insert(r.faces.end(), {f[0], f[1], f[2]});
   r.face_priority = face_priority.empty() ? std::vector<uint8_t>(mesh.faces.size(), 0)
                                           : std::move(face_priority);
+  // Closed and consistently wound: every directed edge once, and its reverse once. The sign of
+  // the enclosed volume then tells outward from inward winding.
+  const int num_groups =
+      face_group.empty() ? 1 : 1 + *std::max_element(face_group.begin(), face_group.end());
+  std::vector<std::map<std::pair<int, int>, int>> directed(num_groups);
+  std::vector<double> volume(num_groups, 0.0);
+  auto group = [&](size_t f) { return face_group.empty() ? 0 : int(face_group[f]); };
+  for (size_t f = 0; f < mesh.faces.size(); ++f) {
+    const auto& t = mesh.faces[f];
+    for (int k = 0; k < 3; ++k) ++directed[group(f)][{t[k], t[(k + 1) % 3]}];
+    const Eigen::Vector3d a = mesh.vertices[t[0]].cast<double>(),
+                          b = mesh.vertices[t[1]].cast<double>(),
+                          c = mesh.vertices[t[2]].cast<double>();
+    volume[group(f)] += a.dot(b.cross(c)) / 6.0;
+  }
+  std::vector<int8_t> group_cull(num_groups, 0);
+  for (int g = 0; g < num_groups; ++g) {
+    bool closed = !directed[g].empty();
+    for (const auto& [e, n] : directed[g]) {
+      const auto rev = directed[g].find({e.second, e.first});
+      closed &= n == 1 && rev != directed[g].end() && rev->second == 1;
+    }
+    if (closed && volume[g] != 0.0) group_cull[g] = volume[g] > 0 ? 1 : -1;
+  }
+  r.face_cull.resize(mesh.faces.size());
+  for (size_t f = 0; f < mesh.faces.size(); ++f) r.face_cull[f] = group_cull[group(f)];
   return r;
 }
 
@@ -39,21 +67,36 @@ Intrinsics RenderIntrinsics(const Intrinsics& full, const RasterSettings& settin
 
 namespace {
 
-inline void DrawTriangle(const raster::Triangle& t, float z_lo, float zfar, float bias, int face,
+inline void DrawCovered(raster::Triangle& t, bool& depth_ready, int x, int y, float z_lo,
+                        float zfar, float bias, int face, uint64_t* key, float* zbuf) {
+  if (!depth_ready) {
+    if (!raster::SetupDepth(&t)) return;
+    depth_ready = true;
+  }
+  const float iz = raster::InverseDepth(t, float(x), float(y));
+  if (!(iz > 0.0f)) return;
+  const float z = 1.0f / iz;
+  if (!(z >= z_lo && z <= zfar)) return;
+  const uint64_t k = raster::FragmentKey(z, bias, face);
+  if (k < *key) {
+    *key = k;
+    *zbuf = z;
+  }
+}
+
+// Every pixel centre of the bounding box gets the exact test of raster_geometry.h.
+inline void DrawTriangle(raster::Triangle& t, float z_lo, float zfar, float bias, int face,
                          int width, uint64_t* keys, float* zbuf) {
+  bool depth_ready = false;
   for (int y = t.y0; y <= t.y1; ++y) {
     const float py = float(y);
+    const float r0 = t.e[0].Row(py), r1 = t.e[1].Row(py), r2 = t.e[2].Row(py);
+    const size_t base = size_t(y) * width;
     for (int x = t.x0; x <= t.x1; ++x) {
-      float iz;
-      if (!raster::Sample(t, float(x), py, &iz)) continue;
-      const float z = 1.0f / iz;
-      if (!(z >= z_lo && z <= zfar)) continue;
-      const uint64_t key = raster::FragmentKey(z, bias, face);
-      const size_t i = size_t(y) * width + x;
-      if (key < keys[i]) {
-        keys[i] = key;
-        zbuf[i] = z;
-      }
+      const float px = float(x);
+      if (raster::Covers(t, t.e[0].At(px, r0), t.e[1].At(px, r1), t.e[2].At(px, r2)))
+        DrawCovered(t, depth_ready, x, y, z_lo, zfar, bias, face, keys + base + x,
+                    zbuf + base + x);
     }
   }
 }
@@ -94,7 +137,11 @@ void RasterizeOne(const RasterMesh& mesh, const Intrinsics& cam, const Mat4& pos
     const float bias = s.coincident_tolerance_mm * float(mesh.face_priority[f]);
     raster::Triangle t;
     if (za >= s.znear && zb >= s.znear && zc >= s.znear) {
-      if (raster::Setup(scr_vert(a), scr_vert(b), scr_vert(c), W, H, &t))
+      const int8_t cull = mesh.face_cull[f];
+      if (s.backface_culling && cull != 0 &&
+          raster::FacesAway(cam_vert(a), cam_vert(b), cam_vert(c)) == (cull > 0))
+        continue;
+      if (raster::SetupEdges(scr_vert(a), scr_vert(b), scr_vert(c), W, H, &t))
         DrawTriangle(t, z_lo, s.zfar, bias, f, W, keys, zbuf);
       continue;
     }
@@ -105,7 +152,7 @@ void RasterizeOne(const RasterMesh& mesh, const Intrinsics& cam, const Mat4& pos
     ScreenVert sp[4];
     for (int i = 0; i < n; ++i) sp[i] = raster::Project(poly[i], k);
     for (int i = 1; i + 1 < n; ++i)
-      if (raster::Setup(sp[0], sp[i], sp[i + 1], W, H, &t))
+      if (raster::SetupEdges(sp[0], sp[i], sp[i + 1], W, H, &t))
         DrawTriangle(t, z_lo, s.zfar, bias, f, W, keys, zbuf);
   }
   for (int i = 0; i < npix; ++i) {

@@ -25,6 +25,8 @@ struct RasterParams {  // shared by both kernels; device pointers
   const float* vertices;        // [V, 3]
   const int32_t* faces;         // [F, 3]
   const uint8_t* priority;      // [F]
+  const int8_t* cull;           // [F], see RasterMesh::face_cull
+  bool backface_culling;
   const float* poses;           // [B, 12] row-major [R | t]
   int num_faces, batch, height, width;
   raster::Pinhole k;
@@ -44,6 +46,9 @@ __device__ int FaceTriangles(const RasterParams& p, int b, int f, raster::Triang
   }
   int n = 0;
   if (c[0].z >= p.znear && c[1].z >= p.znear && c[2].z >= p.znear) {
+    if (p.backface_culling && p.cull[f] != 0 &&
+        raster::FacesAway(c[0], c[1], c[2]) == (p.cull[f] > 0))
+      return 0;
     n += raster::Setup(raster::Project(c[0], p.k), raster::Project(c[1], p.k),
                        raster::Project(c[2], p.k), p.width, p.height, &tris[n]);
     return n;
@@ -120,6 +125,7 @@ struct CudaRasterizer::Impl {
   float* vertices = nullptr;
   int32_t* faces = nullptr;
   uint8_t* priority = nullptr;
+  int8_t* cull = nullptr;
   float* poses = nullptr;
   unsigned long long* keys = nullptr;
   int32_t* pix_to_face = nullptr;
@@ -140,7 +146,7 @@ struct CudaRasterizer::Impl {
     capacity = batch;
   }
   ~Impl() {
-    for (void* p : {(void*)vertices, (void*)faces, (void*)priority, (void*)poses, (void*)keys,
+    for (void* p : {(void*)vertices, (void*)faces, (void*)priority, (void*)cull, (void*)poses, (void*)keys,
                     (void*)pix_to_face, (void*)zbuf})
       cudaFree(p);
   }
@@ -156,6 +162,9 @@ CudaRasterizer::CudaRasterizer(const RasterMesh& mesh, const RasterSettings& set
   Check(cudaMalloc(&impl_->vertices, sizeof(float) * mesh.vertices.size()), "cudaMalloc");
   Check(cudaMalloc(&impl_->faces, sizeof(int32_t) * mesh.faces.size()), "cudaMalloc");
   Check(cudaMalloc(&impl_->priority, mesh.face_priority.size()), "cudaMalloc");
+  Check(cudaMalloc(&impl_->cull, mesh.face_cull.size()), "cudaMalloc");
+  Check(cudaMemcpy(impl_->cull, mesh.face_cull.data(), mesh.face_cull.size(),
+                   cudaMemcpyHostToDevice), "upload cull flags");
   Check(cudaMemcpy(impl_->vertices, mesh.vertices.data(), sizeof(float) * mesh.vertices.size(),
                    cudaMemcpyHostToDevice), "upload vertices");
   Check(cudaMemcpy(impl_->faces, mesh.faces.data(), sizeof(int32_t) * mesh.faces.size(),
@@ -190,6 +199,8 @@ Fragments CudaRasterizer::Rasterize(const Intrinsics& cam, const std::vector<Mat
   p.vertices = s.vertices;
   p.faces = s.faces;
   p.priority = s.priority;
+  p.cull = s.cull;
+  p.backface_culling = s.settings.backface_culling;
   p.poses = s.poses;
   p.num_faces = s.num_faces;
   p.batch = B;

@@ -242,3 +242,38 @@ TEST(Rasterizer, CudaMatchesCpu) {
 
 }  // namespace
 }  // namespace lapreg
+
+namespace lapreg {
+namespace {
+
+TEST(Rasterizer, CullsOnlyClosedSurfacesAndCullingChangesNothing) {
+  TriMesh scene = MakeIcosphere({0, 0, 0}, 40.f, 3);
+  const int sphere_faces = int(scene.faces.size());
+  TriMesh inward = MakeIcosphere({60, 0, 0}, 15.f, 2);
+  for (auto& f : inward.faces) std::swap(f[1], f[2]);
+  scene.Append(inward);
+  const int inward_end = int(scene.faces.size());
+  scene.Append(Square(30.f, -50.f, 3));  // an open sheet behind the spheres
+  std::vector<uint8_t> group(scene.faces.size(), 0);
+  for (int f = sphere_faces; f < inward_end; ++f) group[f] = 1;
+  for (int f = inward_end; f < int(scene.faces.size()); ++f) group[f] = 2;
+  const RasterMesh m = RasterMesh::From(scene, {}, group);
+  EXPECT_EQ(m.face_cull[0], 1);
+  EXPECT_EQ(m.face_cull[sphere_faces], -1);
+  EXPECT_EQ(m.face_cull.back(), 0);
+  std::mt19937 rng(9);
+  std::uniform_real_distribution<double> u(-1, 1);
+  std::vector<Mat4> poses;
+  for (int i = 0; i < 12; ++i)
+    poses.push_back(LookAt(Vec3(u(rng), u(rng), u(rng)).normalized() * (150 + 100 * u(rng)),
+                           Vec3(20 * u(rng), 20 * u(rng), 0), Vec3(u(rng), u(rng), 1).normalized()));
+  RasterSettings on = Settings128(), off = Settings128();
+  off.backface_culling = false;
+  const Fragments a = Rasterize(m, Camera128(), poses, on);
+  const Fragments b = Rasterize(m, Camera128(), poses, off);
+  EXPECT_EQ(a.pix_to_face, b.pix_to_face);
+  EXPECT_GT(Covered(a, 0) + Covered(a, 5), 1000);
+}
+
+}  // namespace
+}  // namespace lapreg

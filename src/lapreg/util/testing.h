@@ -3,6 +3,10 @@
 
 #include <unistd.h>
 
+#ifndef LAPREG_SOURCE_DIR
+#error "define LAPREG_SOURCE_DIR (the checkout) to find ../shared/data"
+#endif
+
 #include <cstdlib>
 #include <filesystem>
 #include <optional>

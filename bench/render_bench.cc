@@ -1,0 +1,120 @@
+// Rendering throughput: observations per second, Fragments only and full six-channel
+// observation, at 128 and 64 px, on 1 and 2 threads, for
+//   patient4  ../shared/data/patient4, all five parts (2520-vertex liver; 17k faces in all)
+//   liver4k   ../shared/data/livers/obj/3Dircadb-11 with its landmark strips (3914-face liver)
+//   phantom   the built-in phantom (5120-face liver), always available
+// Poses: 64 per batch, perturbed around each patient's reference pose as the pose bank will be
+// (rotations within +-20 degrees, translations within +-50 mm).
+//
+//   build/bench/render_bench --benchmark_counters_tabular=true
+#include <benchmark/benchmark.h>
+
+#include <map>
+#include <random>
+
+#include "lapreg/cli/commands.h"
+#include "lapreg/render/observation.h"
+#include "lapreg/util/testing.h"
+
+namespace lapreg {
+namespace {
+
+namespace fs = std::filesystem;
+
+const fs::path& Scratch() {
+  static const fs::path dir = fs::temp_directory_path() / ("lapreg-bench-" + std::to_string(::getpid()));
+  return dir;
+}
+
+// Patients made once through the CLI (the same path as a user's), or null when data is absent.
+const Patient* GetPatient(const std::string& name) {
+  static std::map<std::string, std::unique_ptr<Patient>> cache;
+  auto it = cache.find(name);
+  if (it != cache.end()) return it->second.get();
+  const fs::path out = Scratch() / name;
+  const auto data = testing::SharedData();
+  int rc = 2;
+  if (name == "phantom") {
+    rc = RunCli({"lapreg", "phantom", "--out", out.string()});
+  } else if (name == "patient4" && data) {
+    const fs::path P = *data / "patient4";
+    rc = RunCli({"lapreg", "init-patient", "--liver", (P / "model/liver.ply").string(),
+                 "--ligament", (P / "model/ligament.vtk").string(), "--ridge-right",
+                 (P / "model/right_ridge.vtk").string(), "--ridge-left",
+                 (P / "model/left_ridge.vtk").string(), "--part",
+                 "bottom=" + (P / "model/bottom.vtk").string(), "--intrinsics",
+                 (P / "intrinsics.txt").string(), "--image-size", "1920x1080", "--out",
+                 out.string()});
+  } else if (name == "liver4k" && data) {
+    const fs::path L = *data / "livers";
+    rc = RunCli({"lapreg", "import-labelled", "--obj", (L / "obj/3Dircadb-11.obj").string(),
+                 "--edges", (L / "edges/3Dircadb-11.edges").string(), "--seg",
+                 (L / "seg/3Dircadb-11.eseg").string(), "--out", out.string()});
+  }
+  cache[name] = rc == 0 ? std::make_unique<Patient>(LoadPatient(out)) : nullptr;
+  return cache[name].get();
+}
+
+std::vector<Mat4> Poses(const Mat4& reference, int count) {
+  std::mt19937_64 rng(1);
+  std::uniform_real_distribution<double> rot(-20 * M_PI / 180, 20 * M_PI / 180), tr(-50, 50);
+  std::vector<Mat4> poses;
+  for (int i = 0; i < count; ++i)
+    poses.push_back(Se3Exp((Vec6() << tr(rng), tr(rng), tr(rng), rot(rng), rot(rng), rot(rng))
+                               .finished()) *
+                    reference);
+  return poses;
+}
+
+void Run(benchmark::State& state, const std::string& name, bool full) {
+  const Patient* patient = GetPatient(name);
+  if (!patient) {
+    state.SkipWithError("../shared/data is absent");
+    return;
+  }
+  ObservationSettings s;
+  s.raster.height = s.raster.width = int(state.range(0));
+  s.raster.num_threads = int(state.range(1));
+  const Renderer renderer(*patient, s);
+  const std::vector<Mat4> poses = Poses(*patient->reference_pose, 64);
+  std::vector<float> obs(poses.size() * kNumChannels * s.raster.height * s.raster.width);
+  for (auto _ : state) {
+    if (full) {
+      renderer.Observe(poses, obs.data());
+      benchmark::DoNotOptimize(obs.data());
+    } else {
+      Fragments f = renderer.Rasterize(poses);
+      benchmark::DoNotOptimize(f.pix_to_face.data());
+    }
+  }
+  state.counters["obs_per_s"] =
+      benchmark::Counter(double(state.iterations()) * poses.size(), benchmark::Counter::kIsRate);
+  state.counters["faces"] = double(renderer.mesh().num_faces());
+}
+
+void Args(benchmark::internal::Benchmark* b) {
+  for (int size : {128, 64})
+    for (int threads : {1, 2}) b->Args({size, threads});
+  b->ArgNames({"px", "threads"})->UseRealTime()->Unit(benchmark::kMillisecond);
+}
+
+#define LAPREG_RENDER_BENCH(patient)                                                     \
+  void BM_Fragments_##patient(benchmark::State& s) { Run(s, #patient, false); }         \
+  void BM_Observation_##patient(benchmark::State& s) { Run(s, #patient, true); }        \
+  BENCHMARK(BM_Fragments_##patient)->Apply(Args);                                      \
+  BENCHMARK(BM_Observation_##patient)->Apply(Args);
+
+LAPREG_RENDER_BENCH(patient4)
+LAPREG_RENDER_BENCH(liver4k)
+LAPREG_RENDER_BENCH(phantom)
+
+}  // namespace
+}  // namespace lapreg
+
+int main(int argc, char** argv) {
+  benchmark::Initialize(&argc, argv);
+  benchmark::RunSpecifiedBenchmarks();
+  benchmark::Shutdown();
+  std::error_code ec;
+  std::filesystem::remove_all(lapreg::Scratch(), ec);
+}
