@@ -136,8 +136,10 @@ LAPREG_HD bool Setup(const ScreenVert& a, const ScreenVert& b, const ScreenVert&
 
 /// Coverage from the three edge values at a pixel: inside, or on an edge the triangle owns.
 LAPREG_HD bool Covers(const Triangle& t, float w0, float w1, float w2) {
-  return (w0 > 0.0f || (w0 == 0.0f && t.own[0])) & (w1 > 0.0f || (w1 == 0.0f && t.own[1])) &
-         (w2 > 0.0f || (w2 == 0.0f && t.own[2]));
+  // Bitwise throughout: coverage of a pixel-sized triangle is a coin toss for the branch
+  // predictor.
+  return ((w0 > 0.0f) | ((w0 == 0.0f) & t.own[0])) & ((w1 > 0.0f) | ((w1 == 0.0f) & t.own[1])) &
+         ((w2 > 0.0f) | ((w2 == 0.0f) & t.own[2]));
 }
 
 LAPREG_HD float InverseDepth(const Triangle& t, float px, float py) {

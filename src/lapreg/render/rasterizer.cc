@@ -84,7 +84,9 @@ inline void DrawCovered(raster::Triangle& t, bool& depth_ready, int x, int y, fl
   }
 }
 
-// Every pixel centre of the bounding box gets the exact test of raster_geometry.h.
+// Every pixel centre of the bounding box gets the exact test of raster_geometry.h. A row's
+// coverage is gathered branch-free into a bit mask first (rows of up to 64 pixels), and only
+// covered pixels are visited: for pixel-sized triangles the outcome is unpredictable.
 inline void DrawTriangle(raster::Triangle& t, float z_lo, float zfar, float bias, int face,
                          int width, uint64_t* keys, float* zbuf) {
   bool depth_ready = false;
@@ -92,11 +94,21 @@ inline void DrawTriangle(raster::Triangle& t, float z_lo, float zfar, float bias
     const float py = float(y);
     const float r0 = t.e[0].Row(py), r1 = t.e[1].Row(py), r2 = t.e[2].Row(py);
     const size_t base = size_t(y) * width;
-    for (int x = t.x0; x <= t.x1; ++x) {
-      const float px = float(x);
-      if (raster::Covers(t, t.e[0].At(px, r0), t.e[1].At(px, r1), t.e[2].At(px, r2)))
+    for (int x_start = t.x0; x_start <= t.x1; x_start += 64) {
+      const int n = std::min(64, t.x1 - x_start + 1);
+      uint64_t mask = 0;
+      for (int i = 0; i < n; ++i) {
+        const float px = float(x_start + i);
+        mask |= uint64_t(raster::Covers(t, t.e[0].At(px, r0), t.e[1].At(px, r1),
+                                        t.e[2].At(px, r2)))
+                << i;
+      }
+      while (mask) {
+        const int x = x_start + __builtin_ctzll(mask);
+        mask &= mask - 1;
         DrawCovered(t, depth_ready, x, y, z_lo, zfar, bias, face, keys + base + x,
                     zbuf + base + x);
+      }
     }
   }
 }
