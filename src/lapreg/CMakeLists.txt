@@ -14,8 +14,13 @@ add_library(lapreg_core STATIC
   render/raster_reference.cc
   render/rasterizer.cc
   render/view_search.cc
+  env/moves.cc
+  env/oracle.cc
+  env/pose_bank.cc
+  env/real_target.cc
   util/atomic_output.cc
   util/npy.cc
+  util/progress.cc
 )
 target_include_directories(lapreg_core PUBLIC ${PROJECT_SOURCE_DIR}/src)
 target_link_libraries(lapreg_core
@@ -34,10 +39,11 @@ if(LAPREG_HAVE_CUDA)
 endif()
 
 # LibTorch stays out of lapreg_core so that the renderer builds fast and alone.
-add_library(lapreg_torch STATIC render/observation_torch.cc)
+add_library(lapreg_torch STATIC render/observation_torch.cc env/augment.cc env/batch_env.cc)
 target_link_libraries(lapreg_torch PUBLIC lapreg_core ${TORCH_LIBRARIES})
 
-add_library(lapreg_cli STATIC cli/commands.cc cli/patient_commands.cc cli/render_commands.cc)
+add_library(lapreg_cli STATIC cli/commands.cc cli/env_commands.cc cli/patient_commands.cc
+            cli/render_commands.cc)
 target_link_libraries(lapreg_cli PUBLIC lapreg_core lapreg_torch)
 if(TARGET CLI11::CLI11)
   target_link_libraries(lapreg_cli PUBLIC CLI11::CLI11)
@@ -52,6 +58,7 @@ if(LAPREG_BUILD_TESTS)
   find_package(GTest REQUIRED)
   add_executable(lapreg_tests
     cli/cli_test.cc
+    env/env_test.cc
     geometry/se3_test.cc
     model/patient_test.cc
     render/observation_test.cc

@@ -12,6 +12,7 @@ int RunCli(int argc, const char* const* argv) {
   app.set_version_flag("--version", "lapreg 0.1.0");
   cli::AddPatientCommands(app);
   cli::AddRenderCommands(app);
+  cli::AddEnvCommands(app);
   try {
     if (argc > 1 && argv[1][0] != '-') {
       bool known = false;

@@ -8,6 +8,7 @@
 #include <string>
 #include <vector>
 
+#include "lapreg/env/batch_env.h"
 #include "lapreg/model/patient.h"
 
 namespace lapreg {
@@ -21,6 +22,21 @@ namespace cli {
 // Each Add* registers a subcommand whose callback does the work.
 void AddPatientCommands(CLI::App& app);  // info, phantom, import-labelled, init-patient
 void AddRenderCommands(CLI::App& app);   // render, overlay, demo
+void AddEnvCommands(CLI::App& app);      // poses, rollout, target
+
+/// PREFIX.png (six labelled panels) and PREFIX.npy (float32 [6, H, W]), both or neither.
+void WriteObservation(const std::string& prefix, const std::vector<float>& obs, int height,
+                      int width);
+
+/// Episodes of a fixed policy ("oracle": the greedy expert, terminating when no move improves;
+/// "random": uniform moves and modes) on evaluation pairs. Success: final m < 10 mm^2.
+struct RolloutSummary {
+  std::vector<double> final_m;
+  std::vector<int> steps;
+  double success_rate = 0, median_final_m = 0, median_steps = 0;
+};
+RolloutSummary Rollout(const Patient& patient, const PoseBank& bank, const std::string& policy,
+                       int episodes, uint64_t seed, EnvConfig config);
 
 /// Patient 4's laparoscope (../shared/data/patient4/intrinsics.txt, 1920x1080 frames): the
 /// default camera of imported and phantom patients.

@@ -23,7 +23,8 @@ cv::Mat ReadImage(const fs::path& path) {
   return image;
 }
 
-/// PREFIX.png and PREFIX.npy for one observation, both or neither.
+}  // namespace
+
 void WriteObservation(const std::string& prefix, const std::vector<float>& obs, int H, int W) {
   StagedPath npy(prefix + ".npy", StagedPath::Kind::kFile);
   WriteFileAtomic(npy.path(), EncodeNpy({kNumChannels, H, W}, obs.data()));
@@ -32,8 +33,6 @@ void WriteObservation(const std::string& prefix, const std::vector<float>& obs, 
   npy.Commit();
   png.Commit();
 }
-
-}  // namespace
 
 void AddRenderCommands(CLI::App& app) {
   {

@@ -38,6 +38,28 @@ int ObservationSettings::ExclusionRadius() const {
   return exclusion_radius > 0 ? exclusion_radius : ScaledRadius(raster, 7.0);
 }
 
+void NormaliseDepth(float* depth, int npix, const uint8_t* visible,
+                    const ObservationSettings& settings) {
+  std::vector<float> values;
+  values.reserve(npix);
+  for (int i = 0; i < npix; ++i)
+    if (depth[i] > 0.0f && (!visible || visible[i])) values.push_back(depth[i]);
+  if (values.empty()) return;
+  if (settings.depth == DepthNormalization::kPercentile) {
+    const size_t k = std::min(values.size() - 1,
+                              size_t(std::floor(settings.depth_percentile * (values.size() - 1))));
+    std::nth_element(values.begin(), values.begin() + k, values.end());
+    const float scale = 1.0f / values[k];
+    for (int i = 0; i < npix; ++i) depth[i] = std::min(depth[i] * scale, 1.0f);
+  } else {
+    const auto [lo, hi] = std::minmax_element(values.begin(), values.end());
+    const float low = *lo, range = *hi - *lo;
+    for (int i = 0; i < npix; ++i)
+      if (depth[i] > 0.0f)
+        depth[i] = range > 0 ? std::clamp((depth[i] - low) / range, 0.0f, 1.0f) : 1.0f;
+  }
+}
+
 Renderer::Renderer(const Patient& patient, const ObservationSettings& settings)
     : settings_(settings), face_component_(patient.face_component) {
   settings_.Validate();
@@ -122,26 +144,7 @@ void Renderer::FromBuffers(const int32_t* pix_to_face, const float* zbuf, float*
   float* sil = out + kChSilhouette * npix;
   for (int i = 0; i < npix; ++i) sil[i] = (bd[i] && !lv[i] && !xd[i]) ? 1.0f : 0.0f;
 
-  // Channel 4: relative inverse depth over the (visible) liver.
-  std::vector<float> values;
-  values.reserve(npix);
-  for (int i = 0; i < npix; ++i)
-    if (lv[i] && (!visibility || visibility[i])) values.push_back(depth[i]);
-  if (!values.empty()) {
-    if (settings_.depth == DepthNormalization::kPercentile) {
-      const size_t k = std::min(values.size() - 1,
-                                size_t(std::floor(settings_.depth_percentile * (values.size() - 1))));
-      std::nth_element(values.begin(), values.begin() + k, values.end());
-      const float scale = 1.0f / values[k];
-      for (int i = 0; i < npix; ++i) depth[i] = std::min(depth[i] * scale, 1.0f);
-    } else {
-      const auto [lo, hi] = std::minmax_element(values.begin(), values.end());
-      const float range = *hi - *lo;
-      for (int i = 0; i < npix; ++i)
-        depth[i] = lv[i] ? (range > 0 ? std::clamp((depth[i] - *lo) / range, 0.0f, 1.0f) : 1.0f)
-                         : 0.0f;
-    }
-  }
+  NormaliseDepth(depth, npix, visibility, settings_);
   if (visibility)
     for (int c = 0; c < kNumChannels; ++c)
       for (int i = 0; i < npix; ++i)

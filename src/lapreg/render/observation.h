@@ -50,6 +50,11 @@ struct ObservationSettings {
   int ExclusionRadius() const;
 };
 
+/// Channel 5's normalisation, in place: statistics over the pixels with depth > 0 (the liver)
+/// that are visible (`visible` null or non-zero); zero pixels stay zero.
+void NormaliseDepth(float* depth, int num_pixels, const uint8_t* visible,
+                    const ObservationSettings& settings);
+
 /// Renders observations of one patient. Holds the merged mesh in rasteriser layout; const
 /// methods are thread-safe.
 class Renderer {

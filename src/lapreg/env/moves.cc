@@ -1,0 +1,38 @@
+#include "lapreg/env/moves.h"
+
+#include <cmath>
+
+namespace lapreg {
+
+const char* MoveName(int move) {
+  static const char* const kNames[kNumMoves] = {"+x",  "-x",  "+y",  "-y",  "+z",  "-z",
+                                                "+rx", "-rx", "+ry", "-ry", "+rz", "-rz"};
+  return move >= 0 && move < kNumMoves ? kNames[move] : "?";
+}
+
+Vec6 MoveTwist(int move, StepMode mode, const StepSizes& steps, const Vec3& pivot_cam) {
+  const bool fine = mode == StepMode::kFine;
+  const double sign = move % 2 == 0 ? 1.0 : -1.0;
+  Vec3 axis = Vec3::Zero();
+  axis[(move % 6) / 2] = sign;
+  Vec6 xi = Vec6::Zero();
+  if (move < 6) {
+    xi.head<3>() = axis * (fine ? steps.fine_mm : steps.coarse_mm);
+  } else {
+    const Vec3 omega = axis * ((fine ? steps.fine_deg : steps.coarse_deg) * M_PI / 180.0);
+    xi.head<3>() = -omega.cross(pivot_cam);
+    xi.tail<3>() = omega;
+  }
+  return xi;
+}
+
+Mat4 ApplyMove(const Mat4& cam_from_model, int move, StepMode mode, const StepSizes& steps,
+               const Vec3& pivot_model, Pivot pivot) {
+  const Vec3 pivot_cam = pivot == Pivot::kCamera
+                             ? Vec3::Zero()
+                             : Vec3(cam_from_model.topLeftCorner<3, 3>() * pivot_model +
+                                    cam_from_model.topRightCorner<3, 1>());
+  return Orthonormalize(Mat4(Se3Exp(MoveTwist(move, mode, steps, pivot_cam)) * cam_from_model));
+}
+
+}  // namespace lapreg

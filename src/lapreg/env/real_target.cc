@@ -1,0 +1,230 @@
+#include "lapreg/env/real_target.h"
+
+#include <cstdlib>
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+
+#include "lapreg/util/atomic_output.h"
+#include "lapreg/util/errors.h"
+#include "lapreg/util/npy.h"
+
+namespace fs = std::filesystem;
+
+namespace lapreg {
+
+ColourMap ColourMap::Preset(const std::string& name) {
+  ColourMap c;
+  if (name == "patient4") {
+    c.entries = {{255, 0, 0, kChLigament}, {0, 0, 255, kChRidgeRight}, {255, 255, 255, kChSilhouette}};
+  } else if (name == "p2ilf") {
+    c.entries = {{255, 0, 0, kChRidgeRight}, {0, 0, 255, kChLigament}, {255, 255, 0, kChSilhouette},
+                 {0, 255, 0, kChSilhouette}};
+  } else {
+    FailInput("--colour-map", "unknown preset '" + name + "' (expected patient4 or p2ilf)");
+  }
+  return c;
+}
+
+FrameFiles FrameFiles::Find(const fs::path& dir, const std::string& frame) {
+  if (!fs::is_directory(dir)) FailInput(dir, "no such frame folder");
+  auto file = [&](const std::string& suffix) -> std::optional<fs::path> {
+    const fs::path p = dir / (frame + "_" + suffix);
+    return fs::exists(p) ? std::optional<fs::path>(p) : std::nullopt;
+  };
+  FrameFiles f;
+  const auto mask = file("liver_mask.png");
+  if (!mask) FailInput(dir / (frame + "_liver_mask.png"), "no such file (the frame's liver mask)");
+  f.liver_mask = *mask;
+  f.contours = file("contours.png");
+  f.ligament = file("ligament.png");
+  f.ridge = file("ridge.png");
+  f.ridge_right = file("ridge_right.png");
+  f.ridge_left = file("ridge_left.png");
+  f.silhouette = file("silhouette.png");
+  if (!f.contours && !f.ligament && !f.ridge && !f.ridge_right && !f.silhouette)
+    FailInput(dir / (frame + "_contours.png"),
+              "no such file, and no per-structure PNGs (_ligament, _ridge, _silhouette) either");
+  for (const char* ext : {"depth.png", "depth.npy", "depth.exr"})
+    if (!f.depth) f.depth = file(ext);
+  f.visibility = file("liver_mask_without_tool.png");
+  return f;
+}
+
+namespace {
+
+cv::Mat ReadImage(const fs::path& path, int flags, const Intrinsics& camera) {
+  ReadFileOrFail(path);
+  cv::Mat m;
+  try {
+    m = cv::imread(path.string(), flags);
+  } catch (const cv::Exception&) {
+  }
+  if (m.empty()) FailInput(path, "not a readable image");
+  if (m.cols != camera.width || m.rows != camera.height)
+    FailInput(path, "is " + std::to_string(m.cols) + "x" + std::to_string(m.rows) +
+                        " but the camera's frames are " + std::to_string(camera.width) + "x" +
+                        std::to_string(camera.height));
+  return m;
+}
+
+// Full-resolution 0/1 byte mask -> size x size, set where at least `fraction` is covered (any
+// coverage for fraction 0).
+cv::Mat Shrink(const cv::Mat& mask01, int size, double fraction) {
+  cv::Mat f, small;
+  mask01.convertTo(f, CV_32F);
+  cv::resize(f, small, {size, size}, 0, 0, cv::INTER_AREA);
+  cv::Mat out = fraction > 0 ? (small >= fraction) : (small > 1e-6);
+  return out / 255;
+}
+
+cv::Mat BinaryFile(const fs::path& path, const Intrinsics& camera) {
+  const cv::Mat grey = ReadImage(path, cv::IMREAD_GRAYSCALE, camera);
+  return (grey > 127) / 255;
+}
+
+cv::Mat ReadDepth(const fs::path& path, const Intrinsics& camera) {
+  const std::string ext = path.extension().string();
+  cv::Mat d;
+  if (ext == ".npy") {
+    const NpyArray a = ReadNpy(path);
+    if (a.shape.size() != 2 || a.shape[0] != camera.height || a.shape[1] != camera.width)
+      FailInput(path, "depth array must be [" + std::to_string(camera.height) + ", " +
+                          std::to_string(camera.width) + "]");
+    d = cv::Mat(int(a.shape[0]), int(a.shape[1]), CV_32F, const_cast<float*>(a.data.data())).clone();
+  } else {
+    if (ext == ".exr") setenv("OPENCV_IO_ENABLE_OPENEXR", "1", 0);
+    cv::Mat raw = ReadImage(path, cv::IMREAD_ANYDEPTH | cv::IMREAD_ANYCOLOR, camera);
+    if (raw.channels() > 1) cv::extractChannel(raw, raw, 0);
+    raw.convertTo(d, CV_32F);
+  }
+  cv::patchNaNs(d, 0.0);
+  return d;
+}
+
+}  // namespace
+
+RealTarget BuildRealTarget(const FrameFiles& files, const Intrinsics& camera,
+                           const TargetOptions& opt) {
+  const int S = opt.size;
+  if (S < 8 || S > 1024) FailInput("--size", "must lie in 8..1024");
+  const cv::Mat liver_full = BinaryFile(files.liver_mask, camera);
+  const cv::Mat liver = Shrink(liver_full, S, 0.5);
+
+  // Structure masks at full resolution.
+  std::vector<cv::Mat> full(kNumChannels);
+  for (int c : {kChLigament, kChRidgeRight, kChRidgeLeft, kChSilhouette})
+    full[c] = cv::Mat::zeros(camera.height, camera.width, CV_8U);
+  bool single_ridge = false;
+  if (files.contours) {
+    const cv::Mat bgr = ReadImage(*files.contours, cv::IMREAD_COLOR, camera);
+    const int tol2 = opt.colours.tolerance * opt.colours.tolerance;
+    for (int y = 0; y < bgr.rows; ++y)
+      for (int x = 0; x < bgr.cols; ++x) {
+        const cv::Vec3b p = bgr.at<cv::Vec3b>(y, x);
+        if (p[0] < 40 && p[1] < 40 && p[2] < 40) continue;  // background, fast
+        int best = -1, best_d = tol2 + 1;
+        for (const auto& e : opt.colours.entries) {
+          const int d = (p[2] - e.r) * (p[2] - e.r) + (p[1] - e.g) * (p[1] - e.g) +
+                        (p[0] - e.b) * (p[0] - e.b);
+          if (d < best_d) best_d = d, best = e.channel;
+        }
+        if (best >= 0) full[best].at<uint8_t>(y, x) = 1;
+      }
+    single_ridge = true;
+  } else {
+    if (files.ligament) full[kChLigament] = BinaryFile(*files.ligament, camera);
+    if (files.silhouette) full[kChSilhouette] = BinaryFile(*files.silhouette, camera);
+    if (files.ridge_right) full[kChRidgeRight] = BinaryFile(*files.ridge_right, camera);
+    if (files.ridge_left) full[kChRidgeLeft] = BinaryFile(*files.ridge_left, camera);
+    if (files.ridge) {
+      full[kChRidgeRight] = BinaryFile(*files.ridge, camera);
+      single_ridge = true;
+    }
+  }
+  std::vector<cv::Mat> small(kNumChannels);
+  for (int c : {kChLigament, kChRidgeRight, kChRidgeLeft, kChSilhouette})
+    small[c] = Shrink(full[c], S, 0.0);
+  // The silhouette as the renderer draws it: outside the liver mask, next to the line.
+  cv::dilate(small[kChSilhouette], small[kChSilhouette], cv::Mat::ones(3, 3, CV_8U));
+  small[kChSilhouette] &= (liver == 0) / 255;
+
+  if (single_ridge) {
+    const cv::Mat ridge = small[kChRidgeRight].clone();
+    small[kChRidgeRight] = ridge.clone();
+    small[kChRidgeLeft] = cv::Mat::zeros(S, S, CV_8U);
+    std::vector<cv::Point> lig;
+    cv::findNonZero(small[kChLigament], lig);
+    if (lig.size() >= 2) {
+      cv::Mat pts(int(lig.size()), 2, CV_32F);
+      for (size_t i = 0; i < lig.size(); ++i) pts.at<float>(int(i), 0) = float(lig[i].x), pts.at<float>(int(i), 1) = float(lig[i].y);
+      cv::PCA pca(pts, cv::Mat(), cv::PCA::DATA_AS_ROW, 1);
+      const float mx = pca.mean.at<float>(0), my = pca.mean.at<float>(1);
+      const float dx = pca.eigenvectors.at<float>(0, 0), dy = pca.eigenvectors.at<float>(0, 1);
+      auto side = [&](int x, int y) { return dx * (y - my) - dy * (x - mx) > 0; };
+      // Which side is the image's left? Compare with a point far to the left on the line's row.
+      const bool left_side = side(int(mx) - 4 * S, int(my));
+      bool right_side;
+      if (opt.right_lobe == RightLobe::kImageLeft) {
+        right_side = left_side;
+      } else if (opt.right_lobe == RightLobe::kImageRight) {
+        right_side = !left_side;
+      } else {
+        long balance = 0;
+        for (int y = 0; y < S; ++y)
+          for (int x = 0; x < S; ++x)
+            if (liver.at<uint8_t>(y, x)) balance += side(x, y) ? 1 : -1;
+        right_side = balance >= 0;
+      }
+      for (int y = 0; y < S; ++y)
+        for (int x = 0; x < S; ++x)
+          if (ridge.at<uint8_t>(y, x) && side(x, y) != right_side) {
+            small[kChRidgeRight].at<uint8_t>(y, x) = 0;
+            small[kChRidgeLeft].at<uint8_t>(y, x) = 1;
+          }
+    }
+  }
+
+  RealTarget t;
+  t.size = S;
+  t.visibility.assign(size_t(S) * S, 1);
+  if (files.visibility) {
+    const cv::Mat without_tool = BinaryFile(*files.visibility, camera);
+    const cv::Mat tool = Shrink(liver_full & (without_tool == 0) / 255, S, 0.5);
+    for (int i = 0; i < S * S; ++i) t.visibility[i] = tool.data[i] ? 0 : 1;
+  }
+  const size_t npix = size_t(S) * S;
+  t.obs.assign(kNumChannels * npix, 0.0f);
+  for (int c : {kChLigament, kChRidgeRight, kChRidgeLeft, kChSilhouette})
+    for (size_t i = 0; i < npix; ++i) t.obs[c * npix + i] = small[c].data[i] ? 1.0f : 0.0f;
+  for (size_t i = 0; i < npix; ++i) t.obs[kChMask * npix + i] = liver.data[i] ? 1.0f : 0.0f;
+
+  if (files.depth) {
+    cv::Mat d = ReadDepth(*files.depth, camera);
+    if (opt.depth_is_distance) {
+      cv::Mat inv;
+      cv::divide(1.0, d, inv);
+      d = inv;
+      cv::patchNaNs(d, 0.0);
+    }
+    cv::Mat valid = (d > 0) & (liver_full * 255);
+    cv::Mat dm;
+    d.copyTo(dm, valid);
+    cv::Mat sum, count;
+    cv::resize(dm, sum, {S, S}, 0, 0, cv::INTER_AREA);
+    valid.convertTo(count, CV_32F, 1.0 / 255);
+    cv::resize(count, count, {S, S}, 0, 0, cv::INTER_AREA);
+    for (size_t i = 0; i < npix; ++i) {
+      const float c = count.at<float>(int(i));
+      const float v = c > 1e-6f ? sum.at<float>(int(i)) / c : 0.0f;  // mean over valid pixels
+      t.obs[kChDepth * npix + i] = liver.data[i] ? v : 0.0f;
+    }
+    NormaliseDepth(t.obs.data() + kChDepth * npix, int(npix), t.visibility.data(),
+                   opt.observation);
+  }
+  for (int c = 0; c < kNumChannels; ++c)
+    for (size_t i = 0; i < npix; ++i)
+      if (!t.visibility[i]) t.obs[c * npix + i] = 0.0f;
+  return t;
+}
+
+}  // namespace lapreg

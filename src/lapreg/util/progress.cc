@@ -1,0 +1,53 @@
+#include "lapreg/util/progress.h"
+
+#include <unistd.h>
+
+#include <cmath>
+#include <cstdio>
+
+namespace lapreg {
+
+std::string FormatDuration(double s) {
+  if (!std::isfinite(s) || s < 0) return "?";
+  char buf[32];
+  const long t = std::lround(s);
+  if (t >= 3600)
+    std::snprintf(buf, sizeof buf, "%ldh%02ldm", t / 3600, (t % 3600) / 60);
+  else if (t >= 60)
+    std::snprintf(buf, sizeof buf, "%ldm%02lds", t / 60, t % 60);
+  else
+    std::snprintf(buf, sizeof buf, "%lds", t);
+  return buf;
+}
+
+Progress::Progress(std::string label, int64_t total, std::string unit)
+    : label_(std::move(label)), unit_(std::move(unit)), total_(total),
+      start_(std::chrono::steady_clock::now()), last_(start_), tty_(::isatty(2)) {}
+
+double Progress::Seconds() const {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now() - start_).count();
+}
+
+void Progress::Update(int64_t done, const std::string& note) {
+  done_ = done;
+  const auto now = std::chrono::steady_clock::now();
+  const double since = std::chrono::duration<double>(now - last_).count();
+  if (since < (tty_ ? 0.2 : 10.0)) return;
+  last_ = now;
+  Print(done, note, false);
+}
+
+void Progress::Finish(const std::string& note) { Print(done_ = total_, note, true); }
+
+void Progress::Print(int64_t done, const std::string& note, bool final) {
+  const double s = Seconds();
+  const double rate = s > 0 ? done / s : 0;
+  const double eta = rate > 0 ? (total_ - done) / rate : NAN;
+  std::fprintf(stderr, "%s%s %lld/%lld %s  %.0f/s  %s %s  %s%s", tty_ ? "\r\033[K" : "",
+               label_.c_str(), (long long)done, (long long)total_, unit_.c_str(), rate,
+               final ? "took" : "ETA", FormatDuration(final ? s : eta).c_str(), note.c_str(),
+               (final || !tty_) ? "\n" : "");
+  std::fflush(stderr);
+}
+
+}  // namespace lapreg
