@@ -12,48 +12,11 @@
 #include <map>
 #include <random>
 
-#include "lapreg/cli/commands.h"
+#include "bench/bench_patients.h"
 #include "lapreg/render/observation.h"
-#include "lapreg/util/testing.h"
 
 namespace lapreg {
 namespace {
-
-namespace fs = std::filesystem;
-
-const fs::path& Scratch() {
-  static const fs::path dir = fs::temp_directory_path() / ("lapreg-bench-" + std::to_string(::getpid()));
-  return dir;
-}
-
-// Patients made once through the CLI (the same path as a user's), or null when data is absent.
-const Patient* GetPatient(const std::string& name) {
-  static std::map<std::string, std::unique_ptr<Patient>> cache;
-  auto it = cache.find(name);
-  if (it != cache.end()) return it->second.get();
-  const fs::path out = Scratch() / name;
-  const auto data = testing::SharedData();
-  int rc = 2;
-  if (name == "phantom") {
-    rc = RunCli({"lapreg", "phantom", "--out", out.string()});
-  } else if (name == "patient4" && data) {
-    const fs::path P = *data / "patient4";
-    rc = RunCli({"lapreg", "init-patient", "--liver", (P / "model/liver.ply").string(),
-                 "--ligament", (P / "model/ligament.vtk").string(), "--ridge-right",
-                 (P / "model/right_ridge.vtk").string(), "--ridge-left",
-                 (P / "model/left_ridge.vtk").string(), "--part",
-                 "bottom=" + (P / "model/bottom.vtk").string(), "--intrinsics",
-                 (P / "intrinsics.txt").string(), "--image-size", "1920x1080", "--out",
-                 out.string()});
-  } else if (name == "liver4k" && data) {
-    const fs::path L = *data / "livers";
-    rc = RunCli({"lapreg", "import-labelled", "--obj", (L / "obj/3Dircadb-11.obj").string(),
-                 "--edges", (L / "edges/3Dircadb-11.edges").string(), "--seg",
-                 (L / "seg/3Dircadb-11.eseg").string(), "--out", out.string()});
-  }
-  cache[name] = rc == 0 ? std::make_unique<Patient>(LoadPatient(out)) : nullptr;
-  return cache[name].get();
-}
 
 std::vector<Mat4> Poses(const Mat4& reference, int count) {
   std::mt19937_64 rng(1);
@@ -111,10 +74,4 @@ LAPREG_RENDER_BENCH(phantom)
 }  // namespace
 }  // namespace lapreg
 
-int main(int argc, char** argv) {
-  benchmark::Initialize(&argc, argv);
-  benchmark::RunSpecifiedBenchmarks();
-  benchmark::Shutdown();
-  std::error_code ec;
-  std::filesystem::remove_all(lapreg::Scratch(), ec);
-}
+LAPREG_BENCH_MAIN()

@@ -200,6 +200,18 @@ TEST_F(Cli, BadInputExitsTwoWithOneLineAndLeavesNoOutput) {
                       "--out", (t / "r").string()}),
                  "--size");
   ExpectBadInput(RunLapreg({"phantom", "--out", out, "--seed", "many"}), "--seed");
+  ExpectBadInput(RunLapreg({"poses", "--patient", Phantom().string(), "--count", "0", "--out",
+                            out}),
+                 "--count");
+  ExpectBadInput(RunLapreg({"rollout", "--patient", Phantom().string(), "--poses",
+                            (t / "pose.json").string()}),
+                 "pose.json: not a lapreg pose bank");
+  ExpectBadInput(RunLapreg({"target", "--patient", Phantom().string(), "--frame-dir",
+                            t.path().string(), "--frame", "07", "--out", out}),
+                 "07_liver_mask.png: no such file");
+  ExpectBadInput(RunLapreg({"target", "--patient", Phantom().string(), "--frame-dir",
+                            (t / "nowhere").string(), "--frame", "07", "--out", out}),
+                 "nowhere: no such frame folder");
   ExpectBadInput(RunLapreg({"info"}), "--patient");
   ExpectBadInput(RunLapreg({"no-such-command"}), "no-such-command");
   EXPECT_TRUE(NothingBesides(t.path(), {"empty.obj", "nan.obj", "t.obj", "t.edges", "short.eseg",
