@@ -18,7 +18,8 @@ namespace lapreg {
 namespace fs = std::filesystem;
 
 inline const fs::path& Scratch() {
-  static const fs::path dir = fs::temp_directory_path() / ("lapreg-bench-" + std::to_string(::getpid()));
+  static const fs::path dir =
+      fs::temp_directory_path() / ("lapreg-bench-" + std::to_string(::getpid()));
   return dir;
 }
 
@@ -54,11 +55,11 @@ inline const Patient* GetPatient(const std::string& name) {
 }  // namespace lapreg
 
 // main() that removes the scratch patients afterwards.
-#define LAPREG_BENCH_MAIN()                                 \
-  int main(int argc, char** argv) {                         \
-    benchmark::Initialize(&argc, argv);                     \
-    benchmark::RunSpecifiedBenchmarks();                    \
-    benchmark::Shutdown();                                  \
-    std::error_code ec;                                     \
-    std::filesystem::remove_all(lapreg::Scratch(), ec);     \
+#define LAPREG_BENCH_MAIN()                             \
+  int main(int argc, char** argv) {                     \
+    benchmark::Initialize(&argc, argv);                 \
+    benchmark::RunSpecifiedBenchmarks();                \
+    benchmark::Shutdown();                              \
+    std::error_code ec;                                 \
+    std::filesystem::remove_all(lapreg::Scratch(), ec); \
   }

@@ -33,8 +33,8 @@ void BM_EnvStep(benchmark::State& state, const std::string& name) {
     for (auto& a : actions) a.move = int(rng() % kNumMoves);
     env.Step(actions);
   }
-  state.counters["env_steps_per_s"] = benchmark::Counter(
-      double(state.iterations()) * c.num_envs, benchmark::Counter::kIsRate);
+  state.counters["env_steps_per_s"] =
+      benchmark::Counter(double(state.iterations()) * c.num_envs, benchmark::Counter::kIsRate);
 }
 
 void Args(benchmark::internal::Benchmark* b) {

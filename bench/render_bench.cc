@@ -23,9 +23,9 @@ std::vector<Mat4> Poses(const Mat4& reference, int count) {
   std::uniform_real_distribution<double> rot(-20 * M_PI / 180, 20 * M_PI / 180), tr(-50, 50);
   std::vector<Mat4> poses;
   for (int i = 0; i < count; ++i)
-    poses.push_back(Se3Exp((Vec6() << tr(rng), tr(rng), tr(rng), rot(rng), rot(rng), rot(rng))
-                               .finished()) *
-                    reference);
+    poses.push_back(
+        Se3Exp((Vec6() << tr(rng), tr(rng), tr(rng), rot(rng), rot(rng), rot(rng)).finished()) *
+        reference);
   return poses;
 }
 
@@ -61,10 +61,10 @@ void Args(benchmark::internal::Benchmark* b) {
   b->ArgNames({"px", "threads"})->UseRealTime()->Unit(benchmark::kMillisecond);
 }
 
-#define LAPREG_RENDER_BENCH(patient)                                                     \
-  void BM_Fragments_##patient(benchmark::State& s) { Run(s, #patient, false); }         \
-  void BM_Observation_##patient(benchmark::State& s) { Run(s, #patient, true); }        \
-  BENCHMARK(BM_Fragments_##patient)->Apply(Args);                                      \
+#define LAPREG_RENDER_BENCH(patient)                                             \
+  void BM_Fragments_##patient(benchmark::State& s) { Run(s, #patient, false); }  \
+  void BM_Observation_##patient(benchmark::State& s) { Run(s, #patient, true); } \
+  BENCHMARK(BM_Fragments_##patient)->Apply(Args);                                \
   BENCHMARK(BM_Observation_##patient)->Apply(Args);
 
 LAPREG_RENDER_BENCH(patient4)

@@ -1,9 +1,9 @@
 #include <gtest/gtest.h>
 
 #include <fstream>
+#include <nlohmann/json.hpp>
 #include <opencv2/imgcodecs.hpp>
 #include <set>
-#include <nlohmann/json.hpp>
 
 #include "lapreg/cli/commands.h"
 #include "lapreg/geometry/pose_io.h"
@@ -72,8 +72,8 @@ TEST_F(Cli, InfoJsonListsComponentsIntrinsicsAndPose) {
 
 TEST_F(Cli, RenderWritesPictureAndNpyOfSixChannels) {
   TempDir out;
-  const Result r = RunLapreg({"render", "--patient", Phantom().string(), "--reference", "--size", "64",
-                        "--out", (out / "ref").string()});
+  const Result r = RunLapreg({"render", "--patient", Phantom().string(), "--reference", "--size",
+                              "64", "--out", (out / "ref").string()});
   ASSERT_EQ(r.code, 0) << r.err;
   const NpyArray a = ReadNpy(out / "ref.npy");
   EXPECT_EQ(a.shape, (std::vector<int64_t>{6, 64, 64}));
@@ -102,19 +102,19 @@ TEST_F(Cli, OverlayDrawsOverAFrameOfTheCamerasSize) {
   WritePoseFile(out / "pose.json", LoadPatient(Phantom()).reference_pose.value());
   cv::Mat frame(1080, 1920, CV_8UC3, cv::Scalar(30, 30, 30));
   cv::imwrite((out / "frame.png").string(), frame);
-  const Result r = RunLapreg({"overlay", "--patient", Phantom().string(), "--pose",
-                        (out / "pose.json").string(), "--image", (out / "frame.png").string(),
-                        "--out", (out / "o.png").string()});
+  const Result r =
+      RunLapreg({"overlay", "--patient", Phantom().string(), "--pose", (out / "pose.json").string(),
+                 "--image", (out / "frame.png").string(), "--out", (out / "o.png").string()});
   ASSERT_EQ(r.code, 0) << r.err;
   const cv::Mat o = cv::imread((out / "o.png").string());
   ASSERT_EQ(o.size(), frame.size());
   EXPECT_GT(cv::countNonZero(cv::Mat(o != frame).reshape(1)), 10000);  // something was drawn
   cv::Mat small(100, 100, CV_8UC3, cv::Scalar(0));
   cv::imwrite((out / "small.png").string(), small);
-  ExpectBadInput(RunLapreg({"overlay", "--patient", Phantom().string(), "--pose",
-                      (out / "pose.json").string(), "--image", (out / "small.png").string(),
-                      "--out", (out / "o2.png").string()}),
-                 "small.png: frame is 100x100");
+  ExpectBadInput(
+      RunLapreg({"overlay", "--patient", Phantom().string(), "--pose", (out / "pose.json").string(),
+                 "--image", (out / "small.png").string(), "--out", (out / "o2.png").string()}),
+      "small.png: frame is 100x100");
   EXPECT_FALSE(fs::exists(out / "o2.png"));
 }
 
@@ -123,20 +123,20 @@ TEST_F(Cli, ImportLabelledAndInitPatientOnSharedData) {
   TempDir out;
   const fs::path L = data / "livers";
   Result r = RunLapreg({"import-labelled", "--obj", (L / "obj" / "LiTS-23.obj").string(), "--edges",
-                  (L / "edges" / "LiTS-23.edges").string(), "--seg",
-                  (L / "seg" / "LiTS-23.eseg").string(), "--out", (out / "lits23").string()});
+                        (L / "edges" / "LiTS-23.edges").string(), "--seg",
+                        (L / "seg" / "LiTS-23.eseg").string(), "--out", (out / "lits23").string()});
   ASSERT_EQ(r.code, 0) << r.err;
   Patient p = LoadPatient(out / "lits23");
   EXPECT_EQ(p.NumParts(), 4);
   EXPECT_TRUE(p.reference_pose.has_value());
   const fs::path P = data / "patient4";
   r = RunLapreg({"init-patient", "--liver", (P / "model/liver.ply").string(), "--ligament",
-           (P / "model/ligament.vtk").string(), "--ridge-right",
-           (P / "model/right_ridge.vtk").string(), "--ridge-left",
-           (P / "model/left_ridge.vtk").string(), "--part",
-           "bottom=" + (P / "model/bottom.vtk").string(), "--intrinsics",
-           (P / "intrinsics.txt").string(), "--image-size", "1920x1080", "--out",
-           (out / "p4").string()});
+                 (P / "model/ligament.vtk").string(), "--ridge-right",
+                 (P / "model/right_ridge.vtk").string(), "--ridge-left",
+                 (P / "model/left_ridge.vtk").string(), "--part",
+                 "bottom=" + (P / "model/bottom.vtk").string(), "--intrinsics",
+                 (P / "intrinsics.txt").string(), "--image-size", "1920x1080", "--out",
+                 (out / "p4").string()});
   ASSERT_EQ(r.code, 0) << r.err;
   p = LoadPatient(out / "p4");
   EXPECT_EQ(p.NumParts(), 5);
@@ -158,51 +158,56 @@ TEST_F(Cli, BadInputExitsTwoWithOneLineAndLeavesNoOutput) {
   Write(t / "pose.json", "{\"cam_from_model\": [[1, 0, 0]]}");
   const std::string liver = (Phantom() / "liver.vtk").string();
 
-  ExpectBadInput(RunLapreg({"import-labelled", "--obj", (t / "missing.obj").string(), "--edges",
-                      (t / "t.edges").string(), "--seg", (t / "short.eseg").string(), "--out", out}),
-                 "missing.obj: no such file");
-  ExpectBadInput(RunLapreg({"import-labelled", "--obj", (t / "empty.obj").string(), "--edges",
-                      (t / "t.edges").string(), "--seg", (t / "short.eseg").string(), "--out", out}),
-                 "empty.obj: empty file");
-  ExpectBadInput(RunLapreg({"import-labelled", "--obj", (t / "nan.obj").string(), "--edges",
-                      (t / "t.edges").string(), "--seg", (t / "short.eseg").string(), "--out", out}),
-                 "NaN");
-  ExpectBadInput(RunLapreg({"import-labelled", "--obj", (t / "t.obj").string(), "--edges",
-                      (t / "t.edges").string(), "--seg", (t / "short.eseg").string(), "--out", out}),
-                 "short.eseg: 2 labels for 5 edges");
-  ExpectBadInput(RunLapreg({"import-labelled", "--obj", (t / "t.obj").string(), "--edges",
-                      (t / "t.edges").string(), "--seg", (t / "nolig.eseg").string(), "--out", out}),
-                 "nolig.eseg: no edge labelled 2");
+  ExpectBadInput(
+      RunLapreg({"import-labelled", "--obj", (t / "missing.obj").string(), "--edges",
+                 (t / "t.edges").string(), "--seg", (t / "short.eseg").string(), "--out", out}),
+      "missing.obj: no such file");
+  ExpectBadInput(
+      RunLapreg({"import-labelled", "--obj", (t / "empty.obj").string(), "--edges",
+                 (t / "t.edges").string(), "--seg", (t / "short.eseg").string(), "--out", out}),
+      "empty.obj: empty file");
+  ExpectBadInput(
+      RunLapreg({"import-labelled", "--obj", (t / "nan.obj").string(), "--edges",
+                 (t / "t.edges").string(), "--seg", (t / "short.eseg").string(), "--out", out}),
+      "NaN");
+  ExpectBadInput(
+      RunLapreg({"import-labelled", "--obj", (t / "t.obj").string(), "--edges",
+                 (t / "t.edges").string(), "--seg", (t / "short.eseg").string(), "--out", out}),
+      "short.eseg: 2 labels for 5 edges");
+  ExpectBadInput(
+      RunLapreg({"import-labelled", "--obj", (t / "t.obj").string(), "--edges",
+                 (t / "t.edges").string(), "--seg", (t / "nolig.eseg").string(), "--out", out}),
+      "nolig.eseg: no edge labelled 2");
   ExpectBadInput(RunLapreg({"init-patient", "--liver", (t / "x.unknown").string(), "--intrinsics",
-                      (t / "k.txt").string(), "--image-size", "1280x720", "--out", out}),
+                            (t / "k.txt").string(), "--image-size", "1280x720", "--out", out}),
                  "x.unknown");
   Write(t / "x.unknown", "data");
   ExpectBadInput(RunLapreg({"init-patient", "--liver", (t / "x.unknown").string(), "--intrinsics",
-                      (t / "k.txt").string(), "--image-size", "1280x720", "--out", out}),
+                            (t / "k.txt").string(), "--image-size", "1280x720", "--out", out}),
                  "unknown mesh format");
   ExpectBadInput(RunLapreg({"init-patient", "--liver", liver, "--intrinsics",
-                      (t / "bad_k.txt").string(), "--image-size", "1280x720", "--out", out}),
+                            (t / "bad_k.txt").string(), "--image-size", "1280x720", "--out", out}),
                  "bad_k.txt: focal lengths");
-  ExpectBadInput(RunLapreg({"init-patient", "--liver", liver, "--intrinsics", (t / "k.txt").string(),
-                      "--image-size", "1280by720", "--out", out}),
+  ExpectBadInput(RunLapreg({"init-patient", "--liver", liver, "--intrinsics",
+                            (t / "k.txt").string(), "--image-size", "1280by720", "--out", out}),
                  "--image-size");
-  ExpectBadInput(RunLapreg({"init-patient", "--liver", liver, "--intrinsics", (t / "k.txt").string(),
-                      "--image-size", "1280x720", "--reference-pose",
-                      (t / "pose.json").string(), "--out", out}),
+  ExpectBadInput(RunLapreg({"init-patient", "--liver", liver, "--intrinsics",
+                            (t / "k.txt").string(), "--image-size", "1280x720", "--reference-pose",
+                            (t / "pose.json").string(), "--out", out}),
                  "pose.json: pose must be 4 rows of 4");
   ExpectBadInput(RunLapreg({"render", "--patient", Phantom().string(), "--pose",
-                      (t / "pose.json").string(), "--out", (t / "r").string()}),
+                            (t / "pose.json").string(), "--out", (t / "r").string()}),
                  "pose.json");
   ExpectBadInput(RunLapreg({"render", "--patient", (t / "nowhere").string(), "--reference", "--out",
-                      (t / "r").string()}),
+                            (t / "r").string()}),
                  "nowhere: no such patient folder");
   ExpectBadInput(RunLapreg({"render", "--patient", Phantom().string(), "--reference", "--size", "0",
-                      "--out", (t / "r").string()}),
+                            "--out", (t / "r").string()}),
                  "--size");
   ExpectBadInput(RunLapreg({"phantom", "--out", out, "--seed", "many"}), "--seed");
-  ExpectBadInput(RunLapreg({"poses", "--patient", Phantom().string(), "--count", "0", "--out",
-                            out}),
-                 "--count");
+  ExpectBadInput(
+      RunLapreg({"poses", "--patient", Phantom().string(), "--count", "0", "--out", out}),
+      "--count");
   ExpectBadInput(RunLapreg({"rollout", "--patient", Phantom().string(), "--poses",
                             (t / "pose.json").string()}),
                  "pose.json: not a lapreg pose bank");
@@ -214,9 +219,9 @@ TEST_F(Cli, BadInputExitsTwoWithOneLineAndLeavesNoOutput) {
                  "nowhere: no such frame folder");
   ExpectBadInput(RunLapreg({"info"}), "--patient");
   ExpectBadInput(RunLapreg({"no-such-command"}), "no-such-command");
-  EXPECT_TRUE(NothingBesides(t.path(), {"empty.obj", "nan.obj", "t.obj", "t.edges", "short.eseg",
-                                        "nolig.eseg", "k.txt", "bad_k.txt", "pose.json",
-                                        "x.unknown"}));
+  EXPECT_TRUE(
+      NothingBesides(t.path(), {"empty.obj", "nan.obj", "t.obj", "t.edges", "short.eseg",
+                                "nolig.eseg", "k.txt", "bad_k.txt", "pose.json", "x.unknown"}));
 }
 
 }  // namespace

@@ -84,7 +84,8 @@ void AddEnvCommands(CLI::App& app) {
     auto a = std::make_shared<Args>();
     cmd->add_option("--patient", a->patient, "Patient folder")->required();
     cmd->add_option("--count", a->p.candidates, "Candidate poses to draw")->capture_default_str();
-    cmd->add_option("--rot-deg", a->p.rot_deg, "Rotation range per axis, +-")->capture_default_str();
+    cmd->add_option("--rot-deg", a->p.rot_deg, "Rotation range per axis, +-")
+        ->capture_default_str();
     cmd->add_option("--trans-mm", a->p.trans_mm, "Translation range per axis, +-")
         ->capture_default_str();
     cmd->add_option("--min-structures", a->p.min_structures,
@@ -171,8 +172,9 @@ void AddEnvCommands(CLI::App& app) {
     cmd->add_option("--frame", a->frame, "Frame name, e.g. 02")->required();
     cmd->add_option("--size", a->size, "Observation size")->capture_default_str();
     cmd->add_option("--colour-map", a->colours, "patient4 or p2ilf")->capture_default_str();
-    cmd->add_option("--right-lobe", a->right_lobe, "auto, left or right: image side of the "
-                                                   "right lobe, for splitting the ridge")
+    cmd->add_option("--right-lobe", a->right_lobe,
+                    "auto, left or right: image side of the "
+                    "right lobe, for splitting the ridge")
         ->capture_default_str();
     cmd->add_flag("--depth-is-distance", a->distance, "The depth file holds distances");
     cmd->add_option("--out", a->out, "Output prefix: PREFIX.png, PREFIX.npy")->required();

@@ -91,13 +91,14 @@ json InfoJson(const Patient& p) {
   j["components"] = json::array();
   for (const auto& c : p.components) {
     if (c.num_faces == 0 && c.file.empty()) continue;
-    j["components"].push_back({{"name", c.name},
-                               {"file", c.file.string()},
-                               {"vertices", c.num_vertices},
-                               {"faces", c.num_faces},
-                               {"dropped_degenerate_faces", c.dropped_degenerate},
-                               {"bounds_min", {c.bounds_min.x(), c.bounds_min.y(), c.bounds_min.z()}},
-                               {"bounds_max", {c.bounds_max.x(), c.bounds_max.y(), c.bounds_max.z()}}});
+    j["components"].push_back(
+        {{"name", c.name},
+         {"file", c.file.string()},
+         {"vertices", c.num_vertices},
+         {"faces", c.num_faces},
+         {"dropped_degenerate_faces", c.dropped_degenerate},
+         {"bounds_min", {c.bounds_min.x(), c.bounds_min.y(), c.bounds_min.z()}},
+         {"bounds_max", {c.bounds_max.x(), c.bounds_max.y(), c.bounds_max.z()}}});
   }
   if (p.tumour)
     j["tumour"] = {{"vertices", p.tumour->vertices.size()}, {"faces", p.tumour->faces.size()}};
@@ -231,9 +232,9 @@ void AddPatientCommands(CLI::App& app) {
       if (!a->size.empty()) std::tie(w, h) = ParseImageSize(a->size, "--image-size");
       const Intrinsics k = ReadIntrinsicsFile(a->intrinsics, w, h);
       std::vector<PartToWrite> parts = {{"liver", std::nullopt, a->liver}};
-      for (const auto& [n, f] : {std::pair{"ligament", a->ligament},
-                                 std::pair{"ridge_right", a->ridge_right},
-                                 std::pair{"ridge_left", a->ridge_left}})
+      for (const auto& [n, f] :
+           {std::pair{"ligament", a->ligament}, std::pair{"ridge_right", a->ridge_right},
+            std::pair{"ridge_left", a->ridge_left}})
         if (!f.empty()) parts.push_back({n, std::nullopt, f});
       for (const auto& e : a->extra) {
         const size_t eq = e.find('=');

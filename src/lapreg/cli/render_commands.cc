@@ -98,8 +98,9 @@ void AddRenderCommands(CLI::App& app) {
   }
   {
     auto* cmd = app.add_subcommand(
-        "demo", "Run lapreg on the built-in phantom (for now: make it and render its reference "
-                "view; registration is not built yet)");
+        "demo",
+        "Run lapreg on the built-in phantom (for now: make it and render its reference "
+        "view; registration is not built yet)");
     auto out = std::make_shared<std::string>("out/demo");
     cmd->add_option("--out", *out, "Output folder")->capture_default_str();
     cmd->callback([=] {
@@ -112,8 +113,7 @@ void AddRenderCommands(CLI::App& app) {
       if (RunCli({"lapreg", "render", "--patient", (dir / "phantom").string(), "--reference",
                   "--out", (dir / "reference").string()}) != 0)
         throw std::runtime_error("render failed");
-      const double s =
-          std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+      const double s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
       std::cout << "demo done in " << s << " s. Look at " << (dir / "reference.png").string()
                 << ". Training and registration are not built yet.\n";
     });

@@ -4,8 +4,9 @@
 // all draws come from the environment's own generator, so a seed reproduces them.
 #pragma once
 
-#include <random>
 #include <torch/types.h>
+
+#include <random>
 #include <vector>
 
 namespace lapreg {

@@ -6,10 +6,14 @@ namespace lapreg {
 
 const char* EndReasonName(EndReason r) {
   switch (r) {
-    case EndReason::kNone: return "none";
-    case EndReason::kSuccess: return "success";
-    case EndReason::kStepLimit: return "step_limit";
-    case EndReason::kTerminated: return "terminated";
+    case EndReason::kNone:
+      return "none";
+    case EndReason::kSuccess:
+      return "success";
+    case EndReason::kStepLimit:
+      return "step_limit";
+    case EndReason::kTerminated:
+      return "terminated";
   }
   return "?";
 }
@@ -37,9 +41,10 @@ BatchEnv::BatchEnv(const Patient& patient, const PoseBank& bank, const EnvConfig
     : config_(config), renderer_(patient, RenderSettings(config)), moments_(patient.liver_moments) {
   for (int k : bank.Indices(config_.split)) bank_poses_.push_back(bank.poses[k]);
   if (bank_poses_.size() < 2)
-    FailInput("pose bank", "needs at least two poses in the " +
-                               std::string(config_.split == Split::kTrain ? "training" : "evaluation") +
-                               " split");
+    FailInput("pose bank",
+              "needs at least two poses in the " +
+                  std::string(config_.split == Split::kTrain ? "training" : "evaluation") +
+                  " split");
   const int N = config_.num_envs, H = config_.size;
   for (int i = 0; i < N; ++i) rngs_.emplace_back(config_.seed + uint64_t(i));
   cur_.resize(N);
@@ -62,8 +67,8 @@ double BatchEnv::CurrentM(int i) const {
 }
 
 int BatchEnv::LiverPixels(int i) const {
-  const float* mask = obs.data_ptr<float>() + (size_t(i) * kNumChannels + kChMask) * config_.size *
-                                                  config_.size;
+  const float* mask =
+      obs.data_ptr<float>() + (size_t(i) * kNumChannels + kChMask) * config_.size * config_.size;
   int n = 0;
   for (int p = 0; p < config_.size * config_.size; ++p) n += mask[p] > 0.5f;
   return n;
@@ -134,8 +139,8 @@ void BatchEnv::Step(const std::vector<Action>& actions) {
   for (int i = 0; i < N; ++i) {
     m_prev[i] = CurrentM(i);
     if (!actions[i].terminate)
-      cur_[i] = ApplyMove(cur_[i], actions[i].move, actions[i].mode, config_.steps,
-                          moments_.mean, config_.pivot);
+      cur_[i] = ApplyMove(cur_[i], actions[i].move, actions[i].mode, config_.steps, moments_.mean,
+                          config_.pivot);
   }
   renderer_.Observe(cur_, obs.data_ptr<float>());
 
@@ -178,7 +183,8 @@ void BatchEnv::Step(const std::vector<Action>& actions) {
   if (!rerender.empty()) {
     std::vector<Mat4> poses;
     for (int i : rerender) poses.push_back(cur_[i]);
-    torch::Tensor o = torch::empty({int64_t(poses.size()), kNumChannels, config_.size, config_.size});
+    torch::Tensor o =
+        torch::empty({int64_t(poses.size()), kNumChannels, config_.size, config_.size});
     renderer_.Observe(poses, o.data_ptr<float>());
     obs.index_copy_(0, torch::tensor(std::vector<int64_t>(rerender.begin(), rerender.end())), o);
   }

@@ -20,8 +20,9 @@
 // for bit.
 #pragma once
 
-#include <random>
 #include <torch/types.h>
+
+#include <random>
 
 #include "lapreg/env/augment.h"
 #include "lapreg/env/moves.h"
@@ -35,25 +36,25 @@ enum class EndReason : int8_t { kNone = 0, kSuccess = 1, kStepLimit = 2, kTermin
 const char* EndReasonName(EndReason reason);
 
 struct EnvConfig {
-  int num_envs = 16;          // environments in the batch
-  uint64_t seed = 0;          // environment i uses seed + i
-  int size = 64;              // observation size, px (square)
-  StepSizes steps;            // coarse and fine step sizes
+  int num_envs = 16;                    // environments in the batch
+  uint64_t seed = 0;                    // environment i uses seed + i
+  int size = 64;                        // observation size, px (square)
+  StepSizes steps;                      // coarse and fine step sizes
   Pivot pivot = Pivot::kLiverCentroid;  // rotation centre (moves.h)
-  int max_steps = 256;        // step limit of an episode
-  double success_m = 10.0;    // mm^2; an episode succeeds below it (the curriculum lowers it)
-  int empty_pixels = 0;       // a view with at most this many liver pixels is empty
+  int max_steps = 256;                  // step limit of an episode
+  double success_m = 10.0;  // mm^2; an episode succeeds below it (the curriculum lowers it)
+  int empty_pixels = 0;     // a view with at most this many liver pixels is empty
   RewardConfig reward;
-  AugmentConfig augment;      // applied to targets (enable for training)
+  AugmentConfig augment;        // applied to targets (enable for training)
   Split split = Split::kTrain;  // which half of the pose bank episodes draw from
 
   void Validate() const;
 };
 
 struct Action {
-  int move = 0;                       // 0..11, see MoveName
+  int move = 0;  // 0..11, see MoveName
   StepMode mode = StepMode::kCoarse;
-  bool terminate = false;             // ends the episode instead of moving
+  bool terminate = false;  // ends the episode instead of moving
 };
 
 class BatchEnv {

@@ -54,8 +54,7 @@ TEST(Moves, AMoveIsTheExponentialOfItsTwist) {
         // A translation by the step size: m = |t|^2 (Eq. 2 for a pure translation).
         const double step = mode ? steps.fine_mm : steps.coarse_mm;
         EXPECT_NEAR((rel.topRightCorner<3, 1>().norm()), step, 1e-9);
-        EXPECT_NEAR(PoseError(RelativePose(T, moved), f.patient.liver_moments), step * step,
-                    1e-6);
+        EXPECT_NEAR(PoseError(RelativePose(T, moved), f.patient.liver_moments), step * step, 1e-6);
       } else {
         // A rotation by the step angle that keeps the liver's centroid in place.
         const double deg = mode ? steps.fine_deg : steps.coarse_deg;
@@ -269,7 +268,9 @@ TEST(Augment, IsSeededAndKeepsTheFieldOfViewDark) {
   EXPECT_TRUE(torch::equal(a, b));
   EXPECT_FALSE(torch::equal(a, c));
   // Corners lie outside any field of view of radius <= 75% of the width near the centre.
-  EXPECT_EQ(a.index({torch::indexing::Slice(), torch::indexing::Slice(), 0, 0}).abs().sum().item<float>(), 0.0f);
+  EXPECT_EQ(
+      a.index({torch::indexing::Slice(), torch::indexing::Slice(), 0, 0}).abs().sum().item<float>(),
+      0.0f);
   EXPECT_LE(a.max().item<float>(), 1.0f);
   EXPECT_GE(a.min().item<float>(), 0.0f);
   AugmentConfig off;
@@ -316,8 +317,8 @@ TEST(RealTarget, SplitsARidgeThatCrossesTheLigament) {
   cv::rectangle(mask, cv::Rect(40, 40, 560, 360), cv::Scalar(255), cv::FILLED);
   cv::imwrite((tmp / "01_liver_mask.png").string(), mask);
   cv::Mat contours(480, 640, CV_8UC3, cv::Scalar(0, 0, 0));
-  cv::line(contours, {400, 80}, {400, 380}, cv::Scalar(0, 0, 255), 8);   // red ligament (BGR)
-  cv::line(contours, {60, 390}, {580, 390}, cv::Scalar(255, 0, 0), 8);   // blue ridge
+  cv::line(contours, {400, 80}, {400, 380}, cv::Scalar(0, 0, 255), 8);  // red ligament (BGR)
+  cv::line(contours, {60, 390}, {580, 390}, cv::Scalar(255, 0, 0), 8);  // blue ridge
   cv::imwrite((tmp / "01_contours.png").string(), contours);
   TargetOptions opt;
   opt.size = 64;
@@ -335,8 +336,7 @@ TEST(RealTarget, SplitsARidgeThatCrossesTheLigament) {
   EXPECT_GT(left_x / left, 40);
   opt.right_lobe = RightLobe::kImageRight;  // the override swaps them
   const RealTarget s = BuildRealTarget(FrameFiles::Find(tmp.path(), "01"), k, opt);
-  for (int i = 0; i < n; ++i)
-    ASSERT_EQ(s.obs[kChRidgeRight * n + i], t.obs[kChRidgeLeft * n + i]);
+  for (int i = 0; i < n; ++i) ASSERT_EQ(s.obs[kChRidgeRight * n + i], t.obs[kChRidgeLeft * n + i]);
   EXPECT_THROW(BuildRealTarget(FrameFiles::Find(tmp.path(), "09"), k, opt), InputError);
 }
 

@@ -9,8 +9,8 @@ namespace lapreg {
 struct OracleChoice {
   int move = 0;
   StepMode mode = StepMode::kCoarse;
-  double m = 0;             // m after the move
-  bool improves = false;    // whether any move reduces m
+  double m = 0;           // m after the move
+  bool improves = false;  // whether any move reduces m
 };
 
 /// Tries all 24 (move, mode) pairs; m costs O(1) each through the liver's point moments.

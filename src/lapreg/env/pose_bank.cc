@@ -64,8 +64,8 @@ Mat4 CandidatePose(const Patient& patient, const PoseBankParams& params, int64_t
   const Vec3 t(params.trans_mm * u(rng), params.trans_mm * u(rng), params.trans_mm * u(rng));
   const Vec3 omega(r * u(rng), r * u(rng), r * u(rng));
   const Mat4& ref = *patient.reference_pose;
-  const Vec3 centre = ref.topLeftCorner<3, 3>() * patient.liver_moments.mean +
-                      ref.topRightCorner<3, 1>();
+  const Vec3 centre =
+      ref.topLeftCorner<3, 3>() * patient.liver_moments.mean + ref.topRightCorner<3, 1>();
   Mat4 about = Mat4::Identity();
   about.topLeftCorner<3, 3>() = So3Exp(omega);
   about.topRightCorner<3, 1>() = centre - about.topLeftCorner<3, 3>() * centre;
@@ -109,10 +109,14 @@ PoseBank GeneratePoseBank(const Patient& patient, const PoseBankParams& params,
 
 void WritePoseBank(const std::filesystem::path& path, const PoseBank& bank) {
   const PoseBankParams& p = bank.params;
-  nlohmann::json header = {{"candidates", p.candidates},   {"rot_deg", p.rot_deg},
-                           {"trans_mm", p.trans_mm},       {"min_structures", p.min_structures},
-                           {"min_pixels", p.min_pixels},   {"size", p.size},
-                           {"seed", p.seed},               {"kept", bank.poses.size()},
+  nlohmann::json header = {{"candidates", p.candidates},
+                           {"rot_deg", p.rot_deg},
+                           {"trans_mm", p.trans_mm},
+                           {"min_structures", p.min_structures},
+                           {"min_pixels", p.min_pixels},
+                           {"size", p.size},
+                           {"seed", p.seed},
+                           {"kept", bank.poses.size()},
                            {"patient_hash", bank.patient_hash}};
   const std::string h = header.dump();
   std::string out(kMagic, 8);
@@ -160,7 +164,8 @@ PoseBank ReadPoseBank(const std::filesystem::path& path, const Patient& patient)
     bank.poses.resize(kept);
     for (size_t k = 0; k < kept; ++k) {
       Mat4 T = Mat4::Identity();
-      for (int i = 0; i < 12; ++i) std::memcpy(&T(i / 4, i % 4), bytes.data() + data + (k * 12 + i) * 8, 8);
+      for (int i = 0; i < 12; ++i)
+        std::memcpy(&T(i / 4, i % 4), bytes.data() + data + (k * 12 + i) * 8, 8);
       bank.poses[k] = T;
     }
   } catch (const nlohmann::json::exception&) {

@@ -15,9 +15,12 @@ namespace lapreg {
 ColourMap ColourMap::Preset(const std::string& name) {
   ColourMap c;
   if (name == "patient4") {
-    c.entries = {{255, 0, 0, kChLigament}, {0, 0, 255, kChRidgeRight}, {255, 255, 255, kChSilhouette}};
+    c.entries = {
+        {255, 0, 0, kChLigament}, {0, 0, 255, kChRidgeRight}, {255, 255, 255, kChSilhouette}};
   } else if (name == "p2ilf") {
-    c.entries = {{255, 0, 0, kChRidgeRight}, {0, 0, 255, kChLigament}, {255, 255, 0, kChSilhouette},
+    c.entries = {{255, 0, 0, kChRidgeRight},
+                 {0, 0, 255, kChLigament},
+                 {255, 255, 0, kChSilhouette},
                  {0, 255, 0, kChSilhouette}};
   } else {
     FailInput("--colour-map", "unknown preset '" + name + "' (expected patient4 or p2ilf)");
@@ -90,7 +93,8 @@ cv::Mat ReadDepth(const fs::path& path, const Intrinsics& camera) {
     if (a.shape.size() != 2 || a.shape[0] != camera.height || a.shape[1] != camera.width)
       FailInput(path, "depth array must be [" + std::to_string(camera.height) + ", " +
                           std::to_string(camera.width) + "]");
-    d = cv::Mat(int(a.shape[0]), int(a.shape[1]), CV_32F, const_cast<float*>(a.data.data())).clone();
+    d = cv::Mat(int(a.shape[0]), int(a.shape[1]), CV_32F, const_cast<float*>(a.data.data()))
+            .clone();
   } else {
     if (ext == ".exr") setenv("OPENCV_IO_ENABLE_OPENEXR", "1", 0);
     cv::Mat raw = ReadImage(path, cv::IMREAD_ANYDEPTH | cv::IMREAD_ANYCOLOR, camera);
@@ -156,7 +160,8 @@ RealTarget BuildRealTarget(const FrameFiles& files, const Intrinsics& camera,
     cv::findNonZero(small[kChLigament], lig);
     if (lig.size() >= 2) {
       cv::Mat pts(int(lig.size()), 2, CV_32F);
-      for (size_t i = 0; i < lig.size(); ++i) pts.at<float>(int(i), 0) = float(lig[i].x), pts.at<float>(int(i), 1) = float(lig[i].y);
+      for (size_t i = 0; i < lig.size(); ++i)
+        pts.at<float>(int(i), 0) = float(lig[i].x), pts.at<float>(int(i), 1) = float(lig[i].y);
       cv::PCA pca(pts, cv::Mat(), cv::PCA::DATA_AS_ROW, 1);
       const float mx = pca.mean.at<float>(0), my = pca.mean.at<float>(1);
       const float dx = pca.eigenvectors.at<float>(0, 0), dy = pca.eigenvectors.at<float>(0, 1);
@@ -218,8 +223,7 @@ RealTarget BuildRealTarget(const FrameFiles& files, const Intrinsics& camera,
       const float v = c > 1e-6f ? sum.at<float>(int(i)) / c : 0.0f;  // mean over valid pixels
       t.obs[kChDepth * npix + i] = liver.data[i] ? v : 0.0f;
     }
-    NormaliseDepth(t.obs.data() + kChDepth * npix, int(npix), t.visibility.data(),
-                   opt.observation);
+    NormaliseDepth(t.obs.data() + kChDepth * npix, int(npix), t.visibility.data(), opt.observation);
   }
   for (int c = 0; c < kNumChannels; ++c)
     for (size_t i = 0; i < npix; ++i)

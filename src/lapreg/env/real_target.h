@@ -63,17 +63,17 @@ struct FrameFiles {
 };
 
 struct TargetOptions {
-  int size = 128;                       // px, square like the renders
+  int size = 128;  // px, square like the renders
   ColourMap colours = ColourMap::Preset("patient4");
   RightLobe right_lobe = RightLobe::kAuto;
-  bool depth_is_distance = false;       // the depth file holds distances (larger = farther)
-  ObservationSettings observation;      // depth normalisation (raster size is ignored)
+  bool depth_is_distance = false;   // the depth file holds distances (larger = farther)
+  ObservationSettings observation;  // depth normalisation (raster size is ignored)
 };
 
 struct RealTarget {
   int size = 0;
-  std::vector<float> obs;          // [6, size, size]
-  std::vector<uint8_t> visibility; // [size, size], 1 = visible
+  std::vector<float> obs;           // [6, size, size]
+  std::vector<uint8_t> visibility;  // [size, size], 1 = visible
 };
 
 /// InputError naming the file when one is unreadable or its size differs from `camera`'s.

@@ -52,8 +52,8 @@ Mat4 RelativePose(const Mat4& cam_from_model_tgt, const Mat4& cam_from_model_cur
 
 /// First and second moments of a point set, so that the pose error costs O(1) per pose.
 struct PointMoments {
-  Vec3 mean = Vec3::Zero();            // (1/N) sum p
-  Mat3 second = Mat3::Zero();          // (1/N) sum p p^T
+  Vec3 mean = Vec3::Zero();    // (1/N) sum p
+  Mat3 second = Mat3::Zero();  // (1/N) sum p p^T
   static PointMoments Of(const std::vector<Eigen::Vector3f>& points);
 };
 

@@ -29,8 +29,8 @@ std::vector<std::vector<long long>> ReadIntegerLines(const fs::path& path, int p
     ls.clear();
     std::string rest;
     if ((ls >> rest) || int(row.size()) != per_line)
-      FailInput(path, "line " + std::to_string(line_no) + ": expected " +
-                          std::to_string(per_line) + " integer(s)");
+      FailInput(path, "line " + std::to_string(line_no) + ": expected " + std::to_string(per_line) +
+                          " integer(s)");
     rows.push_back(std::move(row));
   }
   return rows;
@@ -68,8 +68,8 @@ LabelledMesh ReadLabelledMesh(const fs::path& obj, const fs::path& edges, const 
     out.edges.push_back({int(a), int(b)});
     out.labels.push_back(int(label));
   }
-  for (const auto& [label, name] : {std::pair{kLigamentEdge, "2 (ligament)"},
-                                    std::pair{kRidgeEdge, "3 (ridge)"}})
+  for (const auto& [label, name] :
+       {std::pair{kLigamentEdge, "2 (ligament)"}, std::pair{kRidgeEdge, "3 (ridge)"}})
     if (std::find(out.labels.begin(), out.labels.end(), label) == out.labels.end())
       FailInput(seg, std::string("no edge labelled ") + name);
   return out;
@@ -85,8 +85,8 @@ LandmarkParts SplitLandmarks(const LabelledMesh& lm, const std::string& what) {
   std::vector<int> ligament_vertices, ridge_vertices;
   std::vector<size_t> ridge_edges;
   for (size_t i = 0; i < lm.edges.size(); ++i) {
-    if (lm.labels[i] == kLigamentEdge) ligament_vertices.insert(ligament_vertices.end(),
-                                                                {lm.edges[i][0], lm.edges[i][1]});
+    if (lm.labels[i] == kLigamentEdge)
+      ligament_vertices.insert(ligament_vertices.end(), {lm.edges[i][0], lm.edges[i][1]});
     if (lm.labels[i] == kRidgeEdge) {
       ridge_edges.push_back(i);
       ridge_vertices.insert(ridge_vertices.end(), {lm.edges[i][0], lm.edges[i][1]});
@@ -126,14 +126,16 @@ LandmarkParts SplitLandmarks(const LabelledMesh& lm, const std::string& what) {
     if (lm.labels[i] == kLigamentEdge) {
       lig_faces.insert(faces.begin(), faces.end());
     } else {
-      const Eigen::Vector3f mid = 0.5f * (mesh.vertices[lm.edges[i][0]] + mesh.vertices[lm.edges[i][1]]);
+      const Eigen::Vector3f mid =
+          0.5f * (mesh.vertices[lm.edges[i][0]] + mesh.vertices[lm.edges[i][1]]);
       auto& target = side(mid) * right_sign > 0 ? right_faces : left_faces;
       target.insert(faces.begin(), faces.end());
     }
   }
   if (right_faces.empty() || left_faces.empty())
-    FailInput(what, "the ridge lies wholly on one side of the ligament; cannot split it into "
-                    "right and left");
+    FailInput(what,
+              "the ridge lies wholly on one side of the ligament; cannot split it into "
+              "right and left");
   parts.ligament = Submesh(mesh, {lig_faces.begin(), lig_faces.end()});
   parts.ridge_right = Submesh(mesh, {right_faces.begin(), right_faces.end()});
   parts.ridge_left = Submesh(mesh, {left_faces.begin(), left_faces.end()});

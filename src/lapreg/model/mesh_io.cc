@@ -145,7 +145,8 @@ TriMesh ReadObj(const fs::path& path) {
         ids.push_back(int(resolved));
       }
       if (ids.size() < 3) bad("a face needs at least three vertices");
-      for (size_t k = 1; k + 1 < ids.size(); ++k) mesh.faces.emplace_back(ids[0], ids[k], ids[k + 1]);
+      for (size_t k = 1; k + 1 < ids.size(); ++k)
+        mesh.faces.emplace_back(ids[0], ids[k], ids[k + 1]);
     }
   }
   for (const auto& f : mesh.faces)

@@ -1,5 +1,6 @@
 // Reading and writing surface files through VTK: legacy .vtk (DataFile 4.x and 5.1, POLYDATA or
-// any other data set, whose surface is taken), VTK XML .vtp/.vtu, PLY, STL and OBJ (read by lapreg itself, to keep its vertex numbering).
+// any other data set, whose surface is taken), VTK XML .vtp/.vtu, PLY, STL and OBJ (read by lapreg
+// itself, to keep its vertex numbering).
 #pragma once
 
 #include <filesystem>

@@ -165,8 +165,8 @@ Patient BuildPatient(const PatientSpec& spec, const fs::path& dir) {
       FailInput(dir / "patient.json", "part \"" + name + "\" is given twice");
     if (id < 0) {
       if (int(p.components.size()) >= kMaxComponents)
-        FailInput(dir / "patient.json", "too many parts (at most " +
-                                            std::to_string(kMaxComponents) + ")");
+        FailInput(dir / "patient.json",
+                  "too many parts (at most " + std::to_string(kMaxComponents) + ")");
       id = int(p.components.size());
       Component c;
       c.name = name;

@@ -41,7 +41,7 @@ enum ComponentId : int {
 inline constexpr int kMaxComponents = 16;
 
 struct Component {
-  std::string name;          // "liver", "ligament", "ridge_right", "ridge_left", or a part name
+  std::string name;            // "liver", "ligament", "ridge_right", "ridge_left", or a part name
   std::filesystem::path file;  // empty when the patient lacks this landmark
   bool is_landmark = false;
   int first_face = 0, num_faces = 0;

@@ -92,10 +92,11 @@ TEST(Intrinsics, ReadsMatrixTextAndOpenCvCalibration) {
   EXPECT_DOUBLE_EQ(k.cy, 360);
   ExpectInputError([&] { ReadIntrinsicsFile(tmp / "k.txt", std::nullopt, std::nullopt); },
                    "no image size");
-  Write(tmp / "c.yaml",
-        "%YAML:1.0\n---\nimage_width: 1920\nimage_height: 1080\ncamera_matrix: !!opencv-matrix\n"
-        "   rows: 3\n   cols: 3\n   dt: d\n   data: [ 1279.8, 0., 955.2, 0., 1279.8, 499.2, 0., 0., "
-        "1. ]\n");
+  Write(
+      tmp / "c.yaml",
+      "%YAML:1.0\n---\nimage_width: 1920\nimage_height: 1080\ncamera_matrix: !!opencv-matrix\n"
+      "   rows: 3\n   cols: 3\n   dt: d\n   data: [ 1279.8, 0., 955.2, 0., 1279.8, 499.2, 0., 0., "
+      "1. ]\n");
   k = ReadIntrinsicsFile(tmp / "c.yaml", std::nullopt, std::nullopt);
   EXPECT_EQ(k.width, 1920);
   EXPECT_EQ(k.height, 1080);
@@ -113,8 +114,7 @@ TEST(PoseIo, RoundTripsAndRejectsMalformedFiles) {
   EXPECT_LT((ReadPoseFile(tmp / "p.json") - T).norm(), 1e-12);
   Write(tmp / "bad.json", "{\"cam_from_model\": [[1,0,0],[0,1,0],[0,0,1]]}");
   ExpectInputError([&] { ReadPoseFile(tmp / "bad.json"); }, "4 rows of 4");
-  Write(tmp / "scaled.json",
-        "{\"cam_from_model\": [[2,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,1]]}");
+  Write(tmp / "scaled.json", "{\"cam_from_model\": [[2,0,0,0],[0,1,0,0],[0,0,1,0],[0,0,0,1]]}");
   ExpectInputError([&] { ReadPoseFile(tmp / "scaled.json"); }, "not a rotation");
   Write(tmp / "text.json", "not json");
   ExpectInputError([&] { ReadPoseFile(tmp / "text.json"); }, "not valid JSON");

@@ -11,10 +11,11 @@ namespace lapreg {
 namespace {
 
 struct Shape {
-  double sx = 200, sy = 150, sz = 128;  // extent of the base ellipsoid, mm (~200x150x100 after shaping)
-  double ligament_u = -0.25;            // ligament plane in sphere coordinates (u = p.x)
-  double left_taper = 0.45;             // thickness lost towards the left lobe's tip
-  double groove_mm = 4.0;               // depth of the ligament's notch
+  double sx = 200, sy = 150,
+         sz = 128;            // extent of the base ellipsoid, mm (~200x150x100 after shaping)
+  double ligament_u = -0.25;  // ligament plane in sphere coordinates (u = p.x)
+  double left_taper = 0.45;   // thickness lost towards the left lobe's tip
+  double groove_mm = 4.0;     // depth of the ligament's notch
   Eigen::Vector3d tumour_param{0.25, 0.15, 0.0};
   double tumour_radius = 12.0;
 };
@@ -125,7 +126,8 @@ Phantom MakePhantom(uint64_t seed) {
     return m.z() < -0.02 ? 1e3 : 200.0 * std::abs(m.x() - lu);
   });
   std::set<std::pair<int, int>> ridge_edges, lig_edges;
-  for (size_t i = 0; i + 1 < ridge.size(); ++i) ridge_edges.insert(std::minmax(ridge[i], ridge[i + 1]));
+  for (size_t i = 0; i + 1 < ridge.size(); ++i)
+    ridge_edges.insert(std::minmax(ridge[i], ridge[i + 1]));
   for (size_t i = 0; i + 1 < ligament.size(); ++i)
     lig_edges.insert(std::minmax(ligament[i], ligament[i + 1]));
   for (const auto& e : edge_set) {
@@ -138,8 +140,8 @@ Phantom MakePhantom(uint64_t seed) {
   // Bottom: the posterior-inferior surface.
   std::vector<int> bottom_faces;
   for (int f = 0; f < int(sphere.faces.size()); ++f) {
-    const Eigen::Vector3d c = (unit[sphere.faces[f][0]] + unit[sphere.faces[f][1]] +
-                               unit[sphere.faces[f][2]]) / 3.0;
+    const Eigen::Vector3d c =
+        (unit[sphere.faces[f][0]] + unit[sphere.faces[f][1]] + unit[sphere.faces[f][2]]) / 3.0;
     if (c.z() < -0.25 && c.y() < 0.3) bottom_faces.push_back(f);
   }
   ph.bottom = Submesh(liver, bottom_faces);

@@ -37,10 +37,10 @@ const char* ChannelName(int channel);
 enum class DepthNormalization { kPercentile, kMinMax };
 
 struct ObservationSettings {
-  RasterSettings raster;                                  // size, clipping, coincidence
+  RasterSettings raster;  // size, clipping, coincidence
   DepthNormalization depth = DepthNormalization::kPercentile;
   float depth_percentile = 0.95f;  // kPercentile: channel 4 = (1/z) / percentile(1/z), clipped
-  int band_radius = 0;       // silhouette band half-width, px; 0 = scaled from 1 px at 128 px
+  int band_radius = 0;             // silhouette band half-width, px; 0 = scaled from 1 px at 128 px
   int exclusion_radius = 0;  // landmark exclusion half-width, px; 0 = scaled from 7 px at 128 px
 
   void Validate() const;

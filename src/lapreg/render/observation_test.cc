@@ -46,7 +46,8 @@ TEST(Observation, PhantomReferenceViewHasEveryChannelAndConsistentMasks) {
   const Patient& p = PhantomPatient();
   const Renderer r(p, ObservationSettings{});
   const Channels ch = Observe(r, *p.reference_pose);
-  for (int c = 0; c < kNumChannels; ++c) EXPECT_GT(ch.Count(c) + (c == kChDepth), 0) << ChannelName(c);
+  for (int c = 0; c < kNumChannels; ++c)
+    EXPECT_GT(ch.Count(c) + (c == kChDepth), 0) << ChannelName(c);
   int depth_nonzero = 0, depth_one = 0, mask = ch.Count(kChMask);
   for (int i = 0; i < ch.H * ch.W; ++i) {
     const bool in_mask = ch.at(kChMask, i) > 0.5f;
@@ -83,7 +84,8 @@ TEST(Observation, SilhouetteIsTheOuterBandAwayFromLandmarks) {
           if (yy < 0 || xx < 0 || yy >= ch.H || xx >= ch.W) continue;
           const int j = yy * ch.W + xx;
           if (std::abs(dx) <= 1 && std::abs(dy) <= 1) touches_liver |= ch.at(kChMask, j) > 0.5f;
-          for (int c : {kChLigament, kChRidgeRight, kChRidgeLeft}) near_landmark |= ch.at(c, j) > 0.5f;
+          for (int c : {kChLigament, kChRidgeRight, kChRidgeLeft})
+            near_landmark |= ch.at(c, j) > 0.5f;
         }
       ASSERT_TRUE(touches_liver);
       ASSERT_FALSE(near_landmark);
@@ -101,7 +103,8 @@ TEST(Observation, MinMaxDepthSpansZeroToOneAndVisibilityMasksEverything) {
   const Channels ch = Observe(r, *p.reference_pose);
   float lo = 2, hi = -1;
   for (int i = 0; i < ch.H * ch.W; ++i)
-    if (ch.at(kChMask, i) > 0.5f) lo = std::min(lo, ch.at(kChDepth, i)), hi = std::max(hi, ch.at(kChDepth, i));
+    if (ch.at(kChMask, i) > 0.5f)
+      lo = std::min(lo, ch.at(kChDepth, i)), hi = std::max(hi, ch.at(kChDepth, i));
   EXPECT_FLOAT_EQ(lo, 0.0f);
   EXPECT_FLOAT_EQ(hi, 1.0f);
   // A circular field of view: nothing survives outside it.
@@ -111,8 +114,10 @@ TEST(Observation, MinMaxDepthSpansZeroToOneAndVisibilityMasksEverything) {
   const Channels masked = Observe(r, *p.reference_pose, vis.data());
   for (int c = 0; c < kNumChannels; ++c)
     for (int i = 0; i < ch.H * ch.W; ++i) {
-      if (!vis[i]) ASSERT_EQ(masked.at(c, i), 0.0f);
-      else if (c != kChDepth) ASSERT_EQ(masked.at(c, i), ch.at(c, i));
+      if (!vis[i])
+        ASSERT_EQ(masked.at(c, i), 0.0f);
+      else if (c != kChDepth)
+        ASSERT_EQ(masked.at(c, i), ch.at(c, i));
     }
 }
 
@@ -145,8 +150,9 @@ TEST(Rasterizer, AgreesWithBruteForceReferenceOnRealLivers) {
     const Vec3 c = lm.mesh.Centroid();
     for (int i = 0; i < 3; ++i) {
       const Vec3 dir = Vec3(u(rng), u(rng), u(rng)).normalized();
-      const Mat4 pose = LookAt(c + dir * (250 + 100 * u(rng)), c + 20 * Vec3(u(rng), u(rng), u(rng)),
-                               Vec3(u(rng), u(rng), u(rng)).normalized());
+      const Mat4 pose =
+          LookAt(c + dir * (250 + 100 * u(rng)), c + 20 * Vec3(u(rng), u(rng), u(rng)),
+                 Vec3(u(rng), u(rng), u(rng)).normalized());
       const Fragments f = Rasterize(mesh, kr, {pose}, s);
       const Fragments ref = RasterizeReference(mesh, kr, pose, s);
       for (size_t j = 0; j < f.pix_to_face.size(); ++j) {

@@ -48,7 +48,8 @@ cv::Mat OverlayPicture(const cv::Mat& frame, const float* obs) {
       const size_t i = size_t(y) * W + x;
       cv::Vec3b& px = out.at<cv::Vec3b>(y, x);
       if (obs[kChMask * npix + i] > 0.5f)
-        px = cv::Vec3b(uint8_t(0.7 * px[0]), uint8_t(0.7 * px[1] + 0.3 * 200), uint8_t(0.7 * px[2]));
+        px =
+            cv::Vec3b(uint8_t(0.7 * px[0]), uint8_t(0.7 * px[1] + 0.3 * 200), uint8_t(0.7 * px[2]));
       for (int c = 0; c < 4; ++c)
         if (obs[c * npix + i] > 0.5f) px = colours[c];
     }

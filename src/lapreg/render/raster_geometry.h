@@ -3,8 +3,8 @@
 //
 // Exactness: an edge function is always evaluated from the edge's canonical first end with its
 // coefficients negated when a triangle traverses it the other way (EdgeFn), so the two triangles
-// sharing an edge compute bit-identical, opposite values at every pixel centre. A pixel exactly on the
-// edge belongs to the triangle whose oriented edge passes OwnsEdge(); exactly one of the two
+// sharing an edge compute bit-identical, opposite values at every pixel centre. A pixel exactly on
+// the edge belongs to the triangle whose oriented edge passes OwnsEdge(); exactly one of the two
 // does. Together: no gaps and no double coverage along shared edges.
 #pragma once
 
@@ -75,8 +75,8 @@ LAPREG_HD bool OwnsEdge(const ScreenVert& a, const ScreenVert& b) {
 /// positive side of all three, the ownership bits, its inverse-depth plane, and its pixel
 /// bounding box.
 struct Triangle {
-  ScreenVert v[3];     // oriented so that the interior is on the left of v0 -> v1 -> v2
-  EdgeFn e[3];         // e[i]: edge v[i] -> v[(i + 1) % 3]
+  ScreenVert v[3];  // oriented so that the interior is on the left of v0 -> v1 -> v2
+  EdgeFn e[3];      // e[i]: edge v[i] -> v[(i + 1) % 3]
   bool own[3];
   float P, Q;          // inverse depth 1/z = v0.iz + P (px - v0.x) + Q (py - v0.y)
   int x0, x1, y0, y1;  // inclusive pixel bounds, clamped to the image; empty if x0 > x1
@@ -84,14 +84,18 @@ struct Triangle {
 
 LAPREG_HD float Floor(float v) { return float(int(v) - (float(int(v)) > v)); }
 LAPREG_HD float Ceil(float v) { return float(int(v) + (float(int(v)) < v)); }
-LAPREG_HD float Min3(float a, float b, float c) { return a < b ? (a < c ? a : c) : (b < c ? b : c); }
-LAPREG_HD float Max3(float a, float b, float c) { return a > b ? (a > c ? a : c) : (b > c ? b : c); }
+LAPREG_HD float Min3(float a, float b, float c) {
+  return a < b ? (a < c ? a : c) : (b < c ? b : c);
+}
+LAPREG_HD float Max3(float a, float b, float c) {
+  return a > b ? (a > c ? a : c) : (b > c ? b : c);
+}
 
 /// Edges, ownership and bounds; returns false for triangles that cover no pixel centre of a
 /// width x height image (outside, degenerate, or non-finite). No division: most triangles of a
 /// small render cover no pixel, and those need no depth plane.
-LAPREG_HD bool SetupEdges(const ScreenVert& a, const ScreenVert& b, const ScreenVert& c,
-                          int width, int height, Triangle* t) {
+LAPREG_HD bool SetupEdges(const ScreenVert& a, const ScreenVert& b, const ScreenVert& c, int width,
+                          int height, Triangle* t) {
   const float minx = Min3(a.x, b.x, c.x), maxx = Max3(a.x, b.x, c.x);
   const float miny = Min3(a.y, b.y, c.y), maxy = Max3(a.y, b.y, c.y);
   // Negated comparisons also reject NaN.

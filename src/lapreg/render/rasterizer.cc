@@ -16,8 +16,7 @@ using raster::ScreenVert;
 void RasterSettings::Validate() const {
   if (height <= 0 || width <= 0 || height > 8192 || width > 8192)
     FailInput("render size", "height and width must lie in 1..8192");
-  if (!(znear > 0.0f) || !(zfar > znear))
-    FailInput("render settings", "need 0 < znear < zfar");
+  if (!(znear > 0.0f) || !(zfar > znear)) FailInput("render settings", "need 0 < znear < zfar");
   if (!(coincident_tolerance_mm >= 0.0f))
     FailInput("render settings", "coincident_tolerance_mm must be >= 0");
   if (num_threads < 0) FailInput("render settings", "num_threads must be >= 0");
@@ -30,8 +29,8 @@ RasterMesh RasterMesh::From(const TriMesh& mesh, std::vector<uint8_t> face_prior
   for (const auto& v : mesh.vertices) r.vertices.insert(r.vertices.end(), {v.x(), v.y(), v.z()});
   r.faces.reserve(mesh.faces.size() * 3);
   for (const auto& f : mesh.faces) r.faces.insert(r.faces.end(), {f[0], f[1], f[2]});
-  r.face_priority = face_priority.empty() ? std::vector<uint8_t>(mesh.faces.size(), 0)
-                                          : std::move(face_priority);
+  r.face_priority =
+      face_priority.empty() ? std::vector<uint8_t>(mesh.faces.size(), 0) : std::move(face_priority);
   // Closed and consistently wound: every directed edge once, and its reverse once. The sign of
   // the enclosed volume then tells outward from inward winding.
   const int num_groups =
@@ -99,15 +98,13 @@ inline void DrawTriangle(raster::Triangle& t, float z_lo, float zfar, float bias
       uint64_t mask = 0;
       for (int i = 0; i < n; ++i) {
         const float px = float(x_start + i);
-        mask |= uint64_t(raster::Covers(t, t.e[0].At(px, r0), t.e[1].At(px, r1),
-                                        t.e[2].At(px, r2)))
+        mask |= uint64_t(raster::Covers(t, t.e[0].At(px, r0), t.e[1].At(px, r1), t.e[2].At(px, r2)))
                 << i;
       }
       while (mask) {
         const int x = x_start + __builtin_ctzll(mask);
         mask &= mask - 1;
-        DrawCovered(t, depth_ready, x, y, z_lo, zfar, bias, face, keys + base + x,
-                    zbuf + base + x);
+        DrawCovered(t, depth_ready, x, y, z_lo, zfar, bias, face, keys + base + x, zbuf + base + x);
       }
     }
   }

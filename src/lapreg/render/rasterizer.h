@@ -14,13 +14,13 @@
 namespace lapreg {
 
 struct RasterSettings {
-  int height = 128;                     // render rows
-  int width = 128;                      // render columns
-  float znear = 1.0f;                   // mm; triangles are clipped to z >= znear
-  float zfar = 10000.0f;                // mm; fragments beyond are discarded
-  float coincident_tolerance_mm = 0.1f; // depth bias per priority level (see FragmentKey)
-  bool backface_culling = true;         // skip back faces of closed surfaces (exact, see below)
-  int num_threads = 0;                  // CPU threads; 0 = all available
+  int height = 128;                      // render rows
+  int width = 128;                       // render columns
+  float znear = 1.0f;                    // mm; triangles are clipped to z >= znear
+  float zfar = 10000.0f;                 // mm; fragments beyond are discarded
+  float coincident_tolerance_mm = 0.1f;  // depth bias per priority level (see FragmentKey)
+  bool backface_culling = true;          // skip back faces of closed surfaces (exact, see below)
+  int num_threads = 0;                   // CPU threads; 0 = all available
 
   /// InputError naming the offending field unless the settings make sense.
   void Validate() const;
@@ -33,11 +33,11 @@ struct RasterSettings {
 /// is a closed, consistently wound surface, and for a camera outside a closed surface the
 /// nearest hit of every ray on it is a front face. Open parts (strips, patches) are never culled.
 struct RasterMesh {
-  std::vector<float> vertices;        // [V, 3] model frame, mm
-  std::vector<int32_t> faces;         // [F, 3]
-  std::vector<uint8_t> face_priority; // [F]
-  std::vector<int8_t> face_cull;      // [F]: 0 never; +1 / -1 cull when FacesAway() is true /
-                                      // false (outward / inward winding)
+  std::vector<float> vertices;         // [V, 3] model frame, mm
+  std::vector<int32_t> faces;          // [F, 3]
+  std::vector<uint8_t> face_priority;  // [F]
+  std::vector<int8_t> face_cull;       // [F]: 0 never; +1 / -1 cull when FacesAway() is true /
+                                       // false (outward / inward winding)
 
   /// `face_group` (empty: one group) names the surface of each face for the closedness test.
   static RasterMesh From(const TriMesh& mesh, std::vector<uint8_t> face_priority = {},

@@ -21,19 +21,19 @@ void Check(cudaError_t e, const char* what) {
   if (e != cudaSuccess) throw std::runtime_error(std::string(what) + ": " + cudaGetErrorString(e));
 }
 
-struct RasterParams {  // shared by both kernels; device pointers
-  const float* vertices;        // [V, 3]
-  const int32_t* faces;         // [F, 3]
-  const uint8_t* priority;      // [F]
-  const int8_t* cull;           // [F], see RasterMesh::face_cull
+struct RasterParams {       // shared by both kernels; device pointers
+  const float* vertices;    // [V, 3]
+  const int32_t* faces;     // [F, 3]
+  const uint8_t* priority;  // [F]
+  const int8_t* cull;       // [F], see RasterMesh::face_cull
   bool backface_culling;
-  const float* poses;           // [B, 12] row-major [R | t]
+  const float* poses;  // [B, 12] row-major [R | t]
   int num_faces, batch, height, width;
   raster::Pinhole k;
   float znear, zfar, z_lo, tolerance;
-  unsigned long long* keys;     // [B, H, W]
-  int32_t* pix_to_face;         // [B, H, W]
-  float* zbuf;                  // [B, H, W]
+  unsigned long long* keys;  // [B, H, W]
+  int32_t* pix_to_face;      // [B, H, W]
+  float* zbuf;               // [B, H, W]
 };
 
 // Sets up face f of image b: up to two screen triangles (two when near-clipped into a quad).
@@ -146,8 +146,8 @@ struct CudaRasterizer::Impl {
     capacity = batch;
   }
   ~Impl() {
-    for (void* p : {(void*)vertices, (void*)faces, (void*)priority, (void*)cull, (void*)poses, (void*)keys,
-                    (void*)pix_to_face, (void*)zbuf})
+    for (void* p : {(void*)vertices, (void*)faces, (void*)priority, (void*)cull, (void*)poses,
+                    (void*)keys, (void*)pix_to_face, (void*)zbuf})
       cudaFree(p);
   }
 };
@@ -163,14 +163,18 @@ CudaRasterizer::CudaRasterizer(const RasterMesh& mesh, const RasterSettings& set
   Check(cudaMalloc(&impl_->faces, sizeof(int32_t) * mesh.faces.size()), "cudaMalloc");
   Check(cudaMalloc(&impl_->priority, mesh.face_priority.size()), "cudaMalloc");
   Check(cudaMalloc(&impl_->cull, mesh.face_cull.size()), "cudaMalloc");
-  Check(cudaMemcpy(impl_->cull, mesh.face_cull.data(), mesh.face_cull.size(),
-                   cudaMemcpyHostToDevice), "upload cull flags");
+  Check(
+      cudaMemcpy(impl_->cull, mesh.face_cull.data(), mesh.face_cull.size(), cudaMemcpyHostToDevice),
+      "upload cull flags");
   Check(cudaMemcpy(impl_->vertices, mesh.vertices.data(), sizeof(float) * mesh.vertices.size(),
-                   cudaMemcpyHostToDevice), "upload vertices");
+                   cudaMemcpyHostToDevice),
+        "upload vertices");
   Check(cudaMemcpy(impl_->faces, mesh.faces.data(), sizeof(int32_t) * mesh.faces.size(),
-                   cudaMemcpyHostToDevice), "upload faces");
+                   cudaMemcpyHostToDevice),
+        "upload faces");
   Check(cudaMemcpy(impl_->priority, mesh.face_priority.data(), mesh.face_priority.size(),
-                   cudaMemcpyHostToDevice), "upload priorities");
+                   cudaMemcpyHostToDevice),
+        "upload priorities");
 }
 
 CudaRasterizer::~CudaRasterizer() = default;
@@ -192,7 +196,8 @@ Fragments CudaRasterizer::Rasterize(const Intrinsics& cam, const std::vector<Mat
     for (int r = 0; r < 3; ++r)
       for (int c = 0; c < 4; ++c) host_poses[12 * b + 4 * r + c] = float(poses[b](r, c));
   Check(cudaMemcpy(s.poses, host_poses.data(), sizeof(float) * host_poses.size(),
-                   cudaMemcpyHostToDevice), "upload poses");
+                   cudaMemcpyHostToDevice),
+        "upload poses");
   Check(cudaMemset(s.keys, 0xff, sizeof(unsigned long long) * npix), "clear keys");
 
   RasterParams p;
@@ -221,7 +226,8 @@ Fragments CudaRasterizer::Rasterize(const Intrinsics& cam, const std::vector<Mat
   ResolveKernel<<<unsigned((npix + threads - 1) / threads), threads>>>(p);
   Check(cudaGetLastError(), "ResolveKernel");
   Check(cudaMemcpy(out.pix_to_face.data(), s.pix_to_face, sizeof(int32_t) * npix,
-                   cudaMemcpyDeviceToHost), "download pix_to_face");
+                   cudaMemcpyDeviceToHost),
+        "download pix_to_face");
   Check(cudaMemcpy(out.zbuf.data(), s.zbuf, sizeof(float) * npix, cudaMemcpyDeviceToHost),
         "download zbuf");
   return out;

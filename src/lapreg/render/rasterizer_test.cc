@@ -135,8 +135,8 @@ TEST(Rasterizer, NearerOfTwoOverlappingSquaresWins) {
 TEST(Rasterizer, PoseBehindCameraRendersBackground) {
   Mat4 behind = Mat4::Identity();
   behind(2, 3) = -300;  // the square at z = 100 ends up at z = -200
-  const Fragments f = Rasterize(RasterMesh::From(Square(20.f, 100.f)), Camera128(), {behind},
-                                Settings128());
+  const Fragments f =
+      Rasterize(RasterMesh::From(Square(20.f, 100.f)), Camera128(), {behind}, Settings128());
   EXPECT_EQ(Covered(f), 0);
 }
 
@@ -187,8 +187,8 @@ TEST(Rasterizer, BatchMatchesSingleImagesAndIsDeterministicAcrossThreads) {
   std::mt19937 rng(5);
   std::uniform_real_distribution<double> u(-0.3, 0.3);
   for (int i = 0; i < 9; ++i)
-    poses.push_back(Se3Exp((Vec6() << 100 * u(rng), 100 * u(rng), 250, u(rng), u(rng), u(rng))
-                               .finished()));
+    poses.push_back(
+        Se3Exp((Vec6() << 100 * u(rng), 100 * u(rng), 250, u(rng), u(rng), u(rng)).finished()));
   RasterSettings one = Settings128(), two = Settings128();
   one.num_threads = 1;
   two.num_threads = 2;
@@ -228,15 +228,16 @@ TEST(Rasterizer, CudaMatchesCpu) {
   std::mt19937 rng(11);
   std::uniform_real_distribution<double> u(-0.4, 0.4);
   for (int i = 0; i < 32; ++i)
-    poses.push_back(Se3Exp((Vec6() << 100 * u(rng), 100 * u(rng), 40 + 300 * (u(rng) + 0.4),
-                            u(rng), u(rng), u(rng))
-                               .finished()));
+    poses.push_back(Se3Exp(
+        (Vec6() << 100 * u(rng), 100 * u(rng), 40 + 300 * (u(rng) + 0.4), u(rng), u(rng), u(rng))
+            .finished()));
   const RasterSettings s = Settings128();
   const Fragments cpu = Rasterize(m, Camera128(), poses, s);
   CudaRasterizer gpu(m, s);
   const Fragments g = gpu.Rasterize(Camera128(), poses);
   size_t agree = 0;
-  for (size_t i = 0; i < cpu.pix_to_face.size(); ++i) agree += cpu.pix_to_face[i] == g.pix_to_face[i];
+  for (size_t i = 0; i < cpu.pix_to_face.size(); ++i)
+    agree += cpu.pix_to_face[i] == g.pix_to_face[i];
   EXPECT_GE(double(agree) / cpu.pix_to_face.size(), 0.999);
 }
 
@@ -266,7 +267,8 @@ TEST(Rasterizer, CullsOnlyClosedSurfacesAndCullingChangesNothing) {
   std::vector<Mat4> poses;
   for (int i = 0; i < 12; ++i)
     poses.push_back(LookAt(Vec3(u(rng), u(rng), u(rng)).normalized() * (150 + 100 * u(rng)),
-                           Vec3(20 * u(rng), 20 * u(rng), 0), Vec3(u(rng), u(rng), 1).normalized()));
+                           Vec3(20 * u(rng), 20 * u(rng), 0),
+                           Vec3(u(rng), u(rng), 1).normalized()));
   RasterSettings on = Settings128(), off = Settings128();
   off.backface_culling = false;
   const Fragments a = Rasterize(m, Camera128(), poses, on);

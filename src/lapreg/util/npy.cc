@@ -65,8 +65,8 @@ NpyArray ReadNpy(const std::filesystem::path& path) {
   const std::regex number("\\d+");
   for (std::sregex_iterator it(dims.begin(), dims.end(), number), end; it != end; ++it)
     arr.shape.push_back(std::stoll(it->str()));
-  const int64_t count = std::accumulate(arr.shape.begin(), arr.shape.end(), int64_t{1},
-                                        std::multiplies<int64_t>());
+  const int64_t count =
+      std::accumulate(arr.shape.begin(), arr.shape.end(), int64_t{1}, std::multiplies<int64_t>());
   const size_t data_offset = offset + header_len;
   if (bytes.size() - data_offset < size_t(count) * size) FailInput(path, "truncated .npy data");
   const char* p = bytes.data() + data_offset;
@@ -79,12 +79,18 @@ NpyArray ReadNpy(const std::filesystem::path& path) {
       arr.data[i] = float(v);
     }
   };
-  if (kind == "f" && size == 4) convert(float{});
-  else if (kind == "f" && size == 8) convert(double{});
-  else if (kind == "u" && size == 1) convert(uint8_t{});
-  else if (kind == "u" && size == 2) convert(uint16_t{});
-  else if (kind == "i" && size == 4) convert(int32_t{});
-  else FailInput(path, "unsupported .npy dtype " + kind + std::to_string(size));
+  if (kind == "f" && size == 4)
+    convert(float{});
+  else if (kind == "f" && size == 8)
+    convert(double{});
+  else if (kind == "u" && size == 1)
+    convert(uint8_t{});
+  else if (kind == "u" && size == 2)
+    convert(uint16_t{});
+  else if (kind == "i" && size == 4)
+    convert(int32_t{});
+  else
+    FailInput(path, "unsupported .npy dtype " + kind + std::to_string(size));
   return arr;
 }
 

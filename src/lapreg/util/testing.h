@@ -19,13 +19,14 @@ namespace lapreg::testing {
 inline std::optional<std::filesystem::path> SharedData() {
   if (const char* env = std::getenv("LAPREG_DATA"))
     if (std::filesystem::is_directory(env)) return std::filesystem::path(env);
-  const std::filesystem::path p = std::filesystem::path(LAPREG_SOURCE_DIR) / ".." / "shared" / "data";
+  const std::filesystem::path p =
+      std::filesystem::path(LAPREG_SOURCE_DIR) / ".." / "shared" / "data";
   if (std::filesystem::is_directory(p)) return p.lexically_normal();
   return std::nullopt;
 }
 
-#define LAPREG_REQUIRE_SHARED_DATA(var)                                                  \
-  const auto var##_opt = ::lapreg::testing::SharedData();                                \
+#define LAPREG_REQUIRE_SHARED_DATA(var)                                                     \
+  const auto var##_opt = ::lapreg::testing::SharedData();                                   \
   if (!var##_opt) GTEST_SKIP() << "../shared/data is absent (set LAPREG_DATA to run this)"; \
   const std::filesystem::path var = *var##_opt
 
