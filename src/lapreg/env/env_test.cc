@@ -283,8 +283,7 @@ TEST(Augment, IsSeededAndKeepsTheFieldOfViewDark) {
 TEST(RealTarget, Patient4Frame02) {
   LAPREG_REQUIRE_SHARED_DATA(data);
   const fs::path frames = data / "patient4" / "frames";
-  Intrinsics k;
-  k.width = 1920, k.height = 1080, k.fx = k.fy = 1279.81, k.cx = 955.17, k.cy = 499.17;
+  const Intrinsics k = cli::DefaultIntrinsics();  // patient 4's laparoscope
   const RealTarget t = BuildRealTarget(FrameFiles::Find(frames, "02"), k, TargetOptions{});
   const int n = t.size * t.size;
   auto count = [&](int c) {

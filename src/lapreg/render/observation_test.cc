@@ -137,8 +137,7 @@ TEST(Rasterizer, AgreesWithBruteForceReferenceOnRealLivers) {
   std::uniform_real_distribution<double> u(-1, 1);
   RasterSettings s;
   s.height = s.width = 96;
-  Intrinsics k;
-  k.width = 1920, k.height = 1080, k.fx = k.fy = 1279.81, k.cx = 955.17, k.cy = 499.17;
+  const Intrinsics k = cli::DefaultIntrinsics();  // patient 4's laparoscope
   const Intrinsics kr = k.Scaled(s.width, s.height);
   size_t agree = 0, total = 0, covered = 0;
   for (const char* name : {"3Dircadb-10", "LiTS-23", "Amos-0001"}) {

@@ -27,6 +27,18 @@ Intrinsics Camera128() {
   return k;
 }
 
+// `count` poses of an object at the origin: rotations up to `angle` rad per axis, lateral offsets
+// up to 100 * angle mm, depths in [z_lo, z_hi] mm.
+std::vector<Mat4> RandomPoses(int count, unsigned seed, double angle, double z_lo, double z_hi) {
+  std::mt19937 rng(seed);
+  std::uniform_real_distribution<double> u(-angle, angle), z(z_lo, z_hi);
+  std::vector<Mat4> poses;
+  for (int i = 0; i < count; ++i)
+    poses.push_back(
+        Se3Exp((Vec6() << 100 * u(rng), 100 * u(rng), z(rng), u(rng), u(rng), u(rng)).finished()));
+  return poses;
+}
+
 int Covered(const Fragments& f, int b = 0) {
   int n = 0;
   for (int i = 0; i < f.height * f.width; ++i) n += f.pix_to_face[b * f.height * f.width + i] >= 0;
@@ -183,12 +195,7 @@ TEST(Rasterizer, CoincidentPartsResolveByPriorityNotOrder) {
 TEST(Rasterizer, BatchMatchesSingleImagesAndIsDeterministicAcrossThreads) {
   const TriMesh sphere = MakeIcosphere({0, 0, 0}, 40.f, 3);
   const RasterMesh m = RasterMesh::From(sphere);
-  std::vector<Mat4> poses;
-  std::mt19937 rng(5);
-  std::uniform_real_distribution<double> u(-0.3, 0.3);
-  for (int i = 0; i < 9; ++i)
-    poses.push_back(
-        Se3Exp((Vec6() << 100 * u(rng), 100 * u(rng), 250, u(rng), u(rng), u(rng)).finished()));
+  const std::vector<Mat4> poses = RandomPoses(9, 5, 0.3, 250, 250);
   RasterSettings one = Settings128(), two = Settings128();
   one.num_threads = 1;
   two.num_threads = 2;
@@ -224,13 +231,7 @@ TEST(Rasterizer, CudaMatchesCpu) {
   if (CudaDeviceCount() == 0) GTEST_SKIP() << "no CUDA device (or a build without CUDA)";
   const TriMesh sphere = MakeIcosphere({0, 0, 0}, 40.f, 4);
   const RasterMesh m = RasterMesh::From(sphere);
-  std::vector<Mat4> poses;
-  std::mt19937 rng(11);
-  std::uniform_real_distribution<double> u(-0.4, 0.4);
-  for (int i = 0; i < 32; ++i)
-    poses.push_back(Se3Exp(
-        (Vec6() << 100 * u(rng), 100 * u(rng), 40 + 300 * (u(rng) + 0.4), u(rng), u(rng), u(rng))
-            .finished()));
+  const std::vector<Mat4> poses = RandomPoses(32, 11, 0.4, 40, 280);  // some clip the near plane
   const RasterSettings s = Settings128();
   const Fragments cpu = Rasterize(m, Camera128(), poses, s);
   CudaRasterizer gpu(m, s);
