@@ -1,4 +1,4 @@
-foreach(name render_bench env_bench)
+foreach(name render_bench env_bench net_bench)
   add_executable(${name} ${name}.cc)
   target_link_libraries(${name} PRIVATE lapreg_cli benchmark::benchmark)
   target_include_directories(${name} PRIVATE ${PROJECT_SOURCE_DIR})

@@ -39,11 +39,18 @@ if(LAPREG_HAVE_CUDA)
 endif()
 
 # LibTorch stays out of lapreg_core so that the renderer builds fast and alone.
-add_library(lapreg_torch STATIC render/observation_torch.cc env/augment.cc env/batch_env.cc)
+add_library(lapreg_torch STATIC
+  env/augment.cc
+  env/batch_env.cc
+  net/checkpoint.cc
+  net/networks.cc
+  net/pretrain.cc
+  render/observation_torch.cc
+)
 target_link_libraries(lapreg_torch PUBLIC lapreg_core ${TORCH_LIBRARIES})
 
-add_library(lapreg_cli STATIC cli/commands.cc cli/env_commands.cc cli/patient_commands.cc
-            cli/render_commands.cc)
+add_library(lapreg_cli STATIC cli/commands.cc cli/env_commands.cc cli/net_commands.cc
+            cli/patient_commands.cc cli/render_commands.cc)
 target_link_libraries(lapreg_cli PUBLIC lapreg_core lapreg_torch)
 if(TARGET CLI11::CLI11)
   target_link_libraries(lapreg_cli PUBLIC CLI11::CLI11)
@@ -61,6 +68,7 @@ if(LAPREG_BUILD_TESTS)
     env/env_test.cc
     geometry/se3_test.cc
     model/patient_test.cc
+    net/net_test.cc
     render/observation_test.cc
     render/rasterizer_test.cc
   )

@@ -40,7 +40,10 @@ void Write(const fs::path& p, const std::string& text) { std::ofstream(p) << tex
 
 bool NothingBesides(const fs::path& dir, const std::set<std::string>& allowed) {
   for (const auto& e : fs::directory_iterator(dir))
-    if (!allowed.count(e.path().filename().string())) return false;
+    if (!allowed.count(e.path().filename().string())) {
+      ADD_FAILURE() << "unexpected output " << e.path();
+      return false;
+    }
   return true;
 }
 
@@ -217,11 +220,24 @@ TEST_F(Cli, BadInputExitsTwoWithOneLineAndLeavesNoOutput) {
   ExpectBadInput(RunLapreg({"target", "--patient", Phantom().string(), "--frame-dir",
                             (t / "nowhere").string(), "--frame", "07", "--out", out}),
                  "nowhere: no such frame folder");
+  ASSERT_EQ(RunLapreg({"poses", "--patient", Phantom().string(), "--count", "300", "--out",
+                       (t / "bank").string()})
+                .code,
+            0);
+  ExpectBadInput(RunLapreg({"pretrain", "--patient", Phantom().string(), "--poses",
+                            (t / "bank").string(), "--preset", "huge", "--out", out}),
+                 "--preset");
+  ExpectBadInput(RunLapreg({"pretrain", "--patient", Phantom().string(), "--poses",
+                            (t / "bank").string(), "--resume", "--out", out}),
+                 "--resume");
+  ExpectBadInput(RunLapreg({"pretrain", "--patient", Phantom().string(), "--poses",
+                            (t / "bank").string(), "--device", "tpu", "--out", out}),
+                 "--device");
   ExpectBadInput(RunLapreg({"info"}), "--patient");
   ExpectBadInput(RunLapreg({"no-such-command"}), "no-such-command");
-  EXPECT_TRUE(
-      NothingBesides(t.path(), {"empty.obj", "nan.obj", "t.obj", "t.edges", "short.eseg",
-                                "nolig.eseg", "k.txt", "bad_k.txt", "pose.json", "x.unknown"}));
+  EXPECT_TRUE(NothingBesides(
+      t.path(), {"empty.obj", "nan.obj", "t.obj", "t.edges", "short.eseg", "nolig.eseg", "k.txt",
+                 "bad_k.txt", "pose.json", "x.unknown", "bank"}));
 }
 
 }  // namespace

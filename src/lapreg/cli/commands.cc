@@ -13,6 +13,7 @@ int RunCli(int argc, const char* const* argv) {
   cli::AddPatientCommands(app);
   cli::AddRenderCommands(app);
   cli::AddEnvCommands(app);
+  cli::AddNetCommands(app);
   try {
     if (argc > 1 && argv[1][0] != '-') {
       bool known = false;

@@ -23,6 +23,7 @@ namespace cli {
 void AddPatientCommands(CLI::App& app);  // info, phantom, import-labelled, init-patient
 void AddRenderCommands(CLI::App& app);   // render, overlay, demo
 void AddEnvCommands(CLI::App& app);      // poses, rollout, target
+void AddNetCommands(CLI::App& app);      // pretrain
 
 /// PREFIX.png (six labelled panels) and PREFIX.npy (float32 [6, H, W]), both or neither.
 void WriteObservation(const std::string& prefix, const std::vector<float>& obs, int height,

@@ -1,0 +1,93 @@
+#include "lapreg/net/checkpoint.h"
+
+#include "lapreg/util/atomic_output.h"
+#include "lapreg/util/errors.h"
+
+namespace fs = std::filesystem;
+
+namespace lapreg {
+namespace {
+constexpr int kFormatVersion = 1;
+
+torch::serialize::InputArchive OpenArchive(const fs::path& path) {
+  ReadFileOrFail(path);  // existence and readability, with our message
+  torch::serialize::InputArchive archive;
+  try {
+    archive.load_from(path.string());
+  } catch (const c10::Error&) {
+    FailInput(path, "not a lapreg checkpoint (unreadable or corrupt)");
+  }
+  return archive;
+}
+}  // namespace
+
+void SaveCheckpoint(const fs::path& path, const CheckpointMeta& meta, torch::nn::Module& model,
+                    torch::optim::Optimizer* optimizer) {
+  torch::serialize::OutputArchive archive;
+  const nlohmann::json header = {
+      {"format", "lapreg-checkpoint"},  {"version", kFormatVersion}, {"kind", meta.kind},
+      {"config", meta.config.ToJson()}, {"step", meta.step},         {"extra", meta.extra}};
+  archive.write("lapreg_meta", c10::IValue(header.dump()));
+  torch::serialize::OutputArchive weights;
+  model.save(weights);
+  archive.write("model", weights);
+  if (optimizer) {
+    torch::serialize::OutputArchive state;
+    optimizer->save(state);
+    archive.write("optimizer", state);
+  }
+  StagedPath staged(path, StagedPath::Kind::kFile);
+  archive.save_to(staged.path().string());
+  staged.Commit();
+}
+
+CheckpointMeta ReadCheckpointMeta(const fs::path& path, const std::string& kind) {
+  torch::serialize::InputArchive archive = OpenArchive(path);
+  c10::IValue value;
+  if (!archive.try_read("lapreg_meta", value) || !value.isString())
+    FailInput(path, "not a lapreg checkpoint (no header)");
+  const auto j = nlohmann::json::parse(value.toStringRef(), nullptr, false);
+  if (j.is_discarded() || j.value("format", "") != "lapreg-checkpoint")
+    FailInput(path, "not a lapreg checkpoint (bad header)");
+  if (j.value("version", 0) != kFormatVersion)
+    FailInput(path, "checkpoint format version " + std::to_string(j.value("version", 0)) +
+                        ", this lapreg reads " + std::to_string(kFormatVersion));
+  CheckpointMeta meta;
+  meta.kind = j.value("kind", "");
+  if (!kind.empty() && meta.kind != kind)
+    FailInput(path, "is a '" + meta.kind + "' checkpoint, expected '" + kind + "'");
+  meta.config = NetConfig::FromJson(j.at("config"), path.string());
+  meta.step = j.value("step", int64_t{0});
+  meta.extra = j.value("extra", nlohmann::json::object());
+  return meta;
+}
+
+void LoadCheckpoint(const fs::path& path, torch::nn::Module& model,
+                    torch::optim::Optimizer* optimizer) {
+  torch::serialize::InputArchive archive = OpenArchive(path);
+  // Module::load adopts whatever shapes the file holds; compare them with the network's.
+  std::vector<std::pair<std::string, std::vector<int64_t>>> expected;
+  for (const auto& p : model.named_parameters())
+    expected.emplace_back(p.key(), p.value().sizes().vec());
+  try {
+    torch::serialize::InputArchive weights;
+    archive.read("model", weights);
+    model.load(weights);
+    const auto loaded = model.named_parameters();
+    for (const auto& [name, sizes] : expected)
+      if (loaded[name].sizes().vec() != sizes)
+        FailInput(path, "weights do not fit the network: '" + name + "' has shape " +
+                            c10::str(loaded[name].sizes()) + ", expected " + c10::str(sizes));
+    if (optimizer) {
+      torch::serialize::InputArchive state;
+      archive.read("optimizer", state);
+      optimizer->load(state);
+    }
+  } catch (const c10::Error& e) {
+    std::string what = e.what_without_backtrace();
+    what = what.substr(0, what.find('\n'));
+    FailInput(path, "weights do not fit the network: " + what);
+  }
+}
+
+}  // namespace lapreg

@@ -1,0 +1,156 @@
+#include <gtest/gtest.h>
+
+#include <random>
+
+#include "lapreg/cli/commands.h"
+#include "lapreg/net/checkpoint.h"
+#include "lapreg/net/networks.h"
+#include "lapreg/net/pretrain.h"
+#include "lapreg/util/errors.h"
+#include "lapreg/util/testing.h"
+
+namespace lapreg {
+namespace {
+
+namespace fs = std::filesystem;
+
+TEST(Networks, ShapesOfBothPresets) {
+  torch::manual_seed(0);
+  for (const char* name : {"lite", "paper"}) {
+    const NetConfig c = NetConfig::Preset(name);
+    const int S = c.input_size;
+    Encoder enc(c);
+    const torch::Tensor obs = torch::rand({2, 6, S, S});
+    const torch::Tensor e = enc(obs);
+    EXPECT_EQ(e.sizes(), (std::vector<int64_t>{2, c.c2, S / 4, S / 4})) << name;
+    Fusion fusion(c);
+    EXPECT_EQ(fusion(e, e).sizes(), (std::vector<int64_t>{2, c.c3})) << name;
+    Policy policy(c);
+    const PolicyOutput out = policy(policy->Encode(obs), policy->Encode(obs));
+    EXPECT_EQ(out.logits.sizes(), (std::vector<int64_t>{2, 12}));
+    EXPECT_EQ(out.value.sizes(), (std::vector<int64_t>{2}));
+    EXPECT_EQ(out.fine_logit.sizes(), (std::vector<int64_t>{2}));
+    EXPECT_EQ(out.terminate_logit.sizes(), (std::vector<int64_t>{2}));
+    // The actor starts nearly uniform (gain 0.01), the encoder is frozen.
+    EXPECT_LT(out.logits.abs().max().item<float>(), 0.1f);
+    for (const auto& p : policy->encoder->parameters()) EXPECT_FALSE(p.requires_grad());
+    for (const auto& p : policy->fusion->parameters()) EXPECT_TRUE(p.requires_grad());
+  }
+  const NetConfig paper = NetConfig::Preset("paper");
+  EXPECT_EQ(paper.c1, 64);
+  EXPECT_EQ(paper.c2, 128);
+  EXPECT_EQ(paper.c3, 512);
+  EXPECT_THROW(NetConfig::Preset("huge"), InputError);
+}
+
+TEST(Networks, SixDRotationsAreRotationsAndTheRegressorStartsAtIdentity) {
+  torch::manual_seed(1);
+  const torch::Tensor R = RotationFrom6d(torch::randn({16, 6}));
+  const torch::Tensor I = torch::eye(3).expand({16, 3, 3});
+  EXPECT_TRUE(torch::allclose(R.bmm(R.transpose(1, 2)), I, 1e-5, 1e-5));
+  EXPECT_TRUE(torch::allclose(torch::det(R), torch::ones({16}), 1e-5, 1e-5));
+  PoseRegressor model(NetConfig::Preset("lite"));
+  const torch::Tensor d = model->forward(torch::rand({4, 6, 64, 64}), torch::rand({4, 6, 64, 64}));
+  EXPECT_LT((d.slice(2, 0, 3) - torch::eye(3)).abs().max().item<float>(), 0.05f);
+  EXPECT_LT(d.select(2, 3).abs().max().item<float>(), 0.05f * 50);
+}
+
+TEST(Pretrain, PointErrorIsEquationTwo) {
+  std::mt19937 rng(3);
+  std::normal_distribution<double> n(0, 1);
+  std::vector<Eigen::Vector3f> pts;
+  for (int i = 0; i < 300; ++i) pts.emplace_back(60 * n(rng), 40 * n(rng), 30 * n(rng) + 10);
+  const PointMoments mom = PointMoments::Of(pts);
+  const Mat4 cur = Se3Exp((Vec6() << 5, -3, 200, 0.2, -0.1, 0.3).finished());
+  const Mat4 truth = Se3Exp((Vec6() << 10, 4, -6, 0.05, 0.1, -0.02).finished());
+  const Mat4 pred = Se3Exp((Vec6() << 8, 1, -2, 0.02, 0.12, 0.0).finished());
+  auto rows = [](const Mat4& T) {
+    torch::Tensor t = torch::empty({1, 3, 4});
+    for (int r = 0; r < 3; ++r)
+      for (int c = 0; c < 4; ++c) t[0][r][c] = T(r, c);
+    return t;
+  };
+  const Mat3 Rc = cur.topLeftCorner<3, 3>();
+  const Vec3 tc = cur.topRightCorner<3, 1>();
+  const Vec3 mu = Rc * mom.mean + tc;
+  const Mat3 S2 = Rc * mom.second * Rc.transpose() + Rc * mom.mean * tc.transpose() +
+                  tc * mom.mean.transpose() * Rc.transpose() + tc * tc.transpose();
+  torch::Tensor mean = torch::empty({1, 3}), second = torch::empty({1, 3, 3});
+  for (int r = 0; r < 3; ++r) {
+    mean[0][r] = mu[r];
+    for (int c = 0; c < 3; ++c) second[0][r][c] = S2(r, c);
+  }
+  const double e = CorrectionPointError(rows(pred), rows(truth), mean, second).item<double>();
+  // The same as m between the corrected pose and the target pose (Eq. 2).
+  const double m = PoseError(RelativePose(truth * cur, pred * cur), mom);
+  EXPECT_NEAR(e, m, 1e-3 * m);
+}
+
+struct PhantomData {
+  testing::TempDir tmp;
+  Patient patient;
+  PoseBank bank;
+};
+
+const PhantomData& Data() {
+  static const PhantomData* d = [] {
+    auto* p = new PhantomData;
+    EXPECT_EQ(RunCli({"lapreg", "phantom", "--out", (p->tmp / "ph").string()}), 0);
+    p->patient = LoadPatient(p->tmp / "ph");
+    PoseBankParams params;
+    params.candidates = 600;
+    p->bank = GeneratePoseBank(p->patient, params);
+    return p;
+  }();
+  return *d;
+}
+
+TEST(Pretrain, ResumingContinuesExactlyAndCheckpointsAreChecked) {
+  const PhantomData& d = Data();
+  testing::TempDir tmp;
+  PretrainConfig cfg;
+  cfg.batch = 4;
+  cfg.val_pairs = 8;
+  cfg.val_every = 2;
+  cfg.checkpoint_every = 2;
+  cfg.steps = 4;
+  const PretrainResult straight = Pretrain(d.patient, d.bank, cfg, tmp / "a.pt", false, nullptr);
+  EXPECT_EQ(straight.steps, 4);
+  cfg.steps = 2;
+  Pretrain(d.patient, d.bank, cfg, tmp / "b.pt", false, nullptr);
+  cfg.steps = 4;
+  const PretrainResult resumed = Pretrain(d.patient, d.bank, cfg, tmp / "b.pt", true, nullptr);
+  EXPECT_EQ(resumed.steps, 4);
+  const CheckpointMeta meta = ReadCheckpointMeta(tmp / "b.pt", "pose_regressor");
+  EXPECT_EQ(meta.step, 4);
+  PoseRegressor a(meta.config), b(meta.config);
+  LoadCheckpoint(tmp / "a.pt", *a, nullptr);
+  LoadCheckpoint(tmp / "b.pt", *b, nullptr);
+  const auto pa = a->parameters(), pb = b->parameters();
+  ASSERT_EQ(pa.size(), pb.size());
+  for (size_t i = 0; i < pa.size(); ++i) EXPECT_TRUE(torch::equal(pa[i], pb[i])) << i;
+  EXPECT_EQ(straight.eval.after, resumed.eval.after);
+
+  // Corrupt, foreign and mismatched files are refused with a clear error.
+  std::ofstream(tmp / "junk.pt") << "not a checkpoint";
+  EXPECT_THROW(ReadCheckpointMeta(tmp / "junk.pt", ""), InputError);
+  EXPECT_THROW(ReadCheckpointMeta(tmp / "a.pt", "policy"), InputError);
+  NetConfig other = meta.config;
+  other.c2 = 48;
+  PoseRegressor wrong(other);
+  EXPECT_THROW(LoadCheckpoint(tmp / "a.pt", *wrong, nullptr), InputError);
+  EXPECT_THROW(ReadCheckpointMeta(tmp / "missing.pt", ""), InputError);
+}
+
+TEST(Pretrain, AnUntrainedRegressorLeavesPosesAsTheyAre) {
+  const PhantomData& d = Data();
+  torch::manual_seed(0);
+  PoseRegressor model(NetConfig::Preset("lite"));
+  const RegressionEval e = EvaluateRegressor(model, d.patient, d.bank, 16, 0);
+  ASSERT_EQ(e.before.size(), 16u);
+  EXPECT_GT(e.MedianBefore(), 10.0);
+  EXPECT_NEAR(e.MedianAfter(), e.MedianBefore(), 0.1 * e.MedianBefore());
+}
+
+}  // namespace
+}  // namespace lapreg

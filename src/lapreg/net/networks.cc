@@ -1,0 +1,169 @@
+#include "lapreg/net/networks.h"
+
+#include <nlohmann/json.hpp>
+
+#include "lapreg/util/errors.h"
+
+namespace lapreg {
+
+namespace nn = torch::nn;
+
+NetConfig NetConfig::Preset(const std::string& name) {
+  NetConfig c;
+  if (name == "paper") {
+    c.preset = "paper";
+    c.input_size = 128;
+    c.c1 = 64, c.c2 = 128, c.c3 = 512, c.aux_hidden = 256;
+  } else if (name != "lite") {
+    FailInput("--preset", "expected lite or paper, got '" + name + "'");
+  }
+  return c;
+}
+
+nlohmann::json NetConfig::ToJson() const {
+  return {{"preset", preset}, {"input_size", input_size}, {"c1", c1}, {"c2", c2},
+          {"c3", c3},         {"aux_hidden", aux_hidden}};
+}
+
+NetConfig NetConfig::FromJson(const nlohmann::json& j, const std::string& what) {
+  NetConfig c;
+  try {
+    c.preset = j.at("preset");
+    c.input_size = j.at("input_size");
+    c.c1 = j.at("c1");
+    c.c2 = j.at("c2");
+    c.c3 = j.at("c3");
+    c.aux_hidden = j.at("aux_hidden");
+  } catch (const nlohmann::json::exception& e) {
+    FailInput(what, std::string("bad network config: ") + e.what());
+  }
+  if (c.input_size < 16 || c.input_size % 8 || c.c1 < 1 || c.c2 < 1 || c.c3 < 1 || c.aux_hidden < 1)
+    FailInput(what, "network config needs positive widths and an input size divisible by 8");
+  return c;
+}
+
+namespace {
+nn::Conv2d Conv(int in, int out, int k, int stride) {
+  return nn::Conv2d(nn::Conv2dOptions(in, out, k).stride(stride).padding(k / 2));
+}
+
+nn::Sequential Mlp(std::vector<int> widths) {
+  nn::Sequential s;
+  for (size_t i = 0; i + 1 < widths.size(); ++i) {
+    s->push_back(nn::Linear(widths[i], widths[i + 1]));
+    if (i + 2 < widths.size()) s->push_back(nn::ReLU());
+  }
+  return s;
+}
+
+// Orthogonal weights (gain sqrt 2 for ReLU layers), zero biases, as CleanRL's PPO does.
+void OrthogonalInit(nn::Module& m, double gain) {
+  for (auto& child : m.modules(/*include_self=*/true))
+    if (auto* lin = child->as<nn::Linear>()) {
+      nn::init::orthogonal_(lin->weight, gain);
+      nn::init::zeros_(lin->bias);
+    }
+}
+
+void LastLayerGain(nn::Sequential& s, double gain) {
+  auto* lin = s->ptr(s->size() - 1)->as<nn::Linear>();
+  nn::init::orthogonal_(lin->weight, gain);
+  nn::init::zeros_(lin->bias);
+}
+}  // namespace
+
+BasicBlockImpl::BasicBlockImpl(int ch) {
+  conv1 = register_module("conv1", Conv(ch, ch, 3, 1));
+  conv2 = register_module("conv2", Conv(ch, ch, 3, 1));
+}
+
+torch::Tensor BasicBlockImpl::forward(const torch::Tensor& x) {
+  return torch::relu(x + conv2(torch::relu(conv1(x))));
+}
+
+EncoderImpl::EncoderImpl(const NetConfig& c) {
+  stem = register_module("stem", Conv(6, c.c1, 7, 2));
+  down = register_module("down", Conv(c.c1, c.c2, 3, 2));
+  block1 = register_module("block1", BasicBlock(c.c2));
+  block2 = register_module("block2", BasicBlock(c.c2));
+}
+
+torch::Tensor EncoderImpl::forward(const torch::Tensor& obs) {
+  return block2(block1(torch::relu(down(torch::relu(stem(obs))))));
+}
+
+FusionImpl::FusionImpl(const NetConfig& c) {
+  block1 = register_module("block1", BasicBlock(2 * c.c2));
+  block2 = register_module("block2", BasicBlock(2 * c.c2));
+  down = register_module("down", Conv(2 * c.c2, c.c3, 3, 2));
+  block3 = register_module("block3", BasicBlock(c.c3));
+  block4 = register_module("block4", BasicBlock(c.c3));
+}
+
+torch::Tensor FusionImpl::forward(const torch::Tensor& current, const torch::Tensor& target) {
+  torch::Tensor x = block2(block1(torch::cat({current, target}, 1)));
+  x = block4(block3(torch::relu(down(x))));
+  return x.mean({2, 3});
+}
+
+torch::Tensor RotationFrom6d(const torch::Tensor& r6) {
+  const torch::Tensor a = r6.slice(1, 0, 3), b = r6.slice(1, 3, 6);
+  const torch::Tensor x = torch::nn::functional::normalize(
+      a, torch::nn::functional::NormalizeFuncOptions().dim(1).eps(1e-8));
+  const torch::Tensor y = torch::nn::functional::normalize(
+      b - (x * b).sum(1, true) * x, torch::nn::functional::NormalizeFuncOptions().dim(1).eps(1e-8));
+  const torch::Tensor z = torch::cross(x, y, 1);
+  return torch::stack({x, y, z}, 2);  // columns
+}
+
+PoseRegressorImpl::PoseRegressorImpl(const NetConfig& c) : config(c) {
+  encoder = register_module("encoder", Encoder(c));
+  fusion = register_module("fusion", Fusion(c));
+  hidden = register_module("hidden", nn::Linear(c.c3, c.c3));
+  out = register_module("out", nn::Linear(c.c3, 9));
+  torch::NoGradGuard no_grad;
+  out->weight.mul_(0.01);
+  out->bias.copy_(torch::tensor({0.f, 0.f, 0.f, 1.f, 0.f, 0.f, 0.f, 1.f, 0.f}));  // Delta = I
+}
+
+torch::Tensor PoseRegressorImpl::Predict(const torch::Tensor& cur, const torch::Tensor& tgt) {
+  const torch::Tensor y = out(torch::relu(hidden(fusion(cur, tgt))));
+  const torch::Tensor t = y.slice(1, 0, 3) * kTranslationScale;
+  const torch::Tensor R = RotationFrom6d(y.slice(1, 3, 9));
+  return torch::cat({R, t.unsqueeze(2)}, 2);
+}
+
+torch::Tensor PoseRegressorImpl::forward(const torch::Tensor& current,
+                                         const torch::Tensor& target) {
+  return Predict(encoder(current), encoder(target));
+}
+
+PolicyImpl::PolicyImpl(const NetConfig& c) : config(c) {
+  encoder = register_module("encoder", Encoder(c));
+  fusion = register_module("fusion", Fusion(c));
+  projector = register_module("projector", nn::Linear(c.c3, c.c3));
+  actor = register_module("actor", Mlp({c.c3, c.c3, c.c3, 12}));
+  critic = register_module("critic", Mlp({c.c3, c.c3, c.c3, 1}));
+  step_head = register_module("step_head", Mlp({c.c3, c.aux_hidden, 1}));
+  terminate_head = register_module("terminate_head", Mlp({c.c3, c.aux_hidden, 1}));
+  torch::NoGradGuard no_grad;
+  for (nn::Module* m : std::initializer_list<nn::Module*>{
+           projector.get(), actor.get(), critic.get(), step_head.get(), terminate_head.get()})
+    OrthogonalInit(*m, std::sqrt(2.0));
+  LastLayerGain(actor, 0.01);
+  LastLayerGain(critic, 1.0);
+  for (auto& p : encoder->parameters()) p.set_requires_grad(false);  // frozen warm start
+}
+
+torch::Tensor PolicyImpl::Encode(const torch::Tensor& obs) {
+  torch::NoGradGuard no_grad;
+  return encoder(obs);
+}
+
+PolicyOutput PolicyImpl::forward(const torch::Tensor& cur, const torch::Tensor& tgt) {
+  const torch::Tensor h = torch::relu(projector(fusion(cur, tgt)));
+  return {actor->forward(h), critic->forward(h).squeeze(1), step_head->forward(h).squeeze(1),
+          terminate_head->forward(h).squeeze(1)};
+}
+
+}  // namespace lapreg

@@ -1,0 +1,253 @@
+#include "lapreg/net/pretrain.h"
+
+#include <cstdio>
+#include <nlohmann/json.hpp>
+#include <random>
+
+#include "lapreg/net/checkpoint.h"
+#include "lapreg/render/observation.h"
+#include "lapreg/util/errors.h"
+#include "lapreg/util/progress.h"
+
+namespace lapreg {
+namespace {
+
+uint64_t Mix(uint64_t x) {  // SplitMix64
+  x += 0x9e3779b97f4a7c15ull;
+  x = (x ^ (x >> 30)) * 0xbf58476d1ce4e5b9ull;
+  x = (x ^ (x >> 27)) * 0x94d049bb133111ebull;
+  return x ^ (x >> 31);
+}
+
+double Median(std::vector<double> v) {
+  if (v.empty()) return NAN;
+  std::nth_element(v.begin(), v.begin() + v.size() / 2, v.end());
+  return v[v.size() / 2];
+}
+
+struct Batch {
+  torch::Tensor current, target;  // [B, 6, S, S]
+  torch::Tensor delta;            // [B, 3, 4] true correction
+  torch::Tensor mean, second;     // [B, 3], [B, 3, 3]: liver moments in the current camera frame
+  std::vector<Mat4> cur, tgt;
+};
+
+Batch MakeBatch(const Renderer& renderer, const PointMoments& liver, const std::vector<Mat4>& poses,
+                const std::vector<int>& split, int B, std::mt19937_64& rng,
+                const AugmentConfig* augment) {
+  Batch b;
+  std::uniform_int_distribution<size_t> pick(0, split.size() - 1);
+  for (int i = 0; i < B; ++i) {
+    const size_t x = pick(rng);
+    size_t y = pick(rng);
+    while (y == x) y = pick(rng);
+    b.tgt.push_back(poses[split[x]]);
+    b.cur.push_back(poses[split[y]]);
+  }
+  const int64_t S = renderer.height();
+  b.current = torch::empty({B, kNumChannels, S, S});
+  b.target = torch::empty({B, kNumChannels, S, S});
+  renderer.Observe(b.cur, b.current.data_ptr<float>());
+  renderer.Observe(b.tgt, b.target.data_ptr<float>());
+  if (augment) {
+    std::vector<std::mt19937_64> gens;
+    for (int i = 0; i < B; ++i) gens.emplace_back(rng());
+    std::vector<std::mt19937_64*> ptrs;
+    for (auto& g : gens) ptrs.push_back(&g);
+    AugmentTargets(b.target, *augment, ptrs);
+  }
+  b.delta = torch::empty({B, 3, 4}, torch::kFloat64);
+  b.mean = torch::empty({B, 3}, torch::kFloat64);
+  b.second = torch::empty({B, 3, 3}, torch::kFloat64);
+  auto D = b.delta.accessor<double, 3>();
+  auto M = b.mean.accessor<double, 2>();
+  auto Q = b.second.accessor<double, 3>();
+  for (int i = 0; i < B; ++i) {
+    const Mat4 delta = b.tgt[i] * Se3Inverse(b.cur[i]);
+    const Mat3 R = b.cur[i].topLeftCorner<3, 3>();
+    const Vec3 t = b.cur[i].topRightCorner<3, 1>();
+    const Vec3 mu = R * liver.mean + t;
+    const Mat3 S2 = R * liver.second * R.transpose() + R * liver.mean * t.transpose() +
+                    t * liver.mean.transpose() * R.transpose() + t * t.transpose();
+    for (int r = 0; r < 3; ++r) {
+      M[i][r] = mu[r];
+      for (int c = 0; c < 4; ++c) D[i][r][c] = delta(r, c);
+      for (int c = 0; c < 3; ++c) Q[i][r][c] = S2(r, c);
+    }
+  }
+  b.delta = b.delta.to(torch::kFloat32);
+  b.mean = b.mean.to(torch::kFloat32);
+  b.second = b.second.to(torch::kFloat32);
+  return b;
+}
+
+Mat4 ToMat4(const torch::Tensor& row) {  // [3, 4]
+  Mat4 T = Mat4::Identity();
+  auto a = row.accessor<float, 2>();
+  for (int r = 0; r < 3; ++r)
+    for (int c = 0; c < 4; ++c) T(r, c) = a[r][c];
+  return T;
+}
+
+}  // namespace
+
+torch::Tensor CorrectionPointError(const torch::Tensor& pred, const torch::Tensor& truth,
+                                   const torch::Tensor& mean, const torch::Tensor& second) {
+  const torch::Tensor A = pred.slice(2, 0, 3) - truth.slice(2, 0, 3);
+  const torch::Tensor d = pred.select(2, 3) - truth.select(2, 3);
+  const torch::Tensor quad = (A.bmm(second) * A).sum({1, 2});
+  const torch::Tensor cross = 2 * (d * A.bmm(mean.unsqueeze(2)).squeeze(2)).sum(1);
+  return (quad + cross + d.square().sum(1)).clamp_min(0);
+}
+
+nlohmann::json PretrainConfig::ToJson() const {
+  return {{"preset", preset},
+          {"steps", steps},
+          {"minutes", minutes},
+          {"batch", batch},
+          {"lr", lr},
+          {"val_pairs", val_pairs},
+          {"val_every", val_every},
+          {"checkpoint_every", checkpoint_every},
+          {"seed", seed},
+          {"augment", augment.enabled}};
+}
+
+torch::Device ResolveDevice(const std::string& name, const std::string& flag) {
+  if (name == "cpu") return torch::kCPU;
+  if (name == "cuda" || name == "auto") {
+    if (torch::cuda::is_available()) return torch::kCUDA;
+    if (name == "auto") return torch::kCPU;
+    FailInput(flag, "CUDA is not available in this build of LibTorch or on this machine");
+  }
+  FailInput(flag, "expected cpu, cuda or auto, got '" + name + "'");
+}
+
+double RegressionEval::MedianBefore() const { return Median(before); }
+double RegressionEval::MedianAfter() const { return Median(after); }
+
+RegressionEval EvaluateRegressor(PoseRegressor& model, const Patient& patient, const PoseBank& bank,
+                                 int pairs, uint64_t seed) {
+  torch::NoGradGuard no_grad;
+  model->eval();
+  ObservationSettings os;
+  os.raster.height = os.raster.width = model->config.input_size;
+  const Renderer renderer(patient, os);
+  const std::vector<int> split = bank.Indices(Split::kEval);
+  if (split.size() < 2) FailInput("pose bank", "needs at least two evaluation poses");
+  std::mt19937_64 rng(Mix(seed ^ 0xe7a1ull));
+  RegressionEval eval;
+  for (int start = 0; start < pairs; start += 64) {
+    const int n = std::min(64, pairs - start);
+    const Batch b = MakeBatch(renderer, patient.liver_moments, bank.poses, split, n, rng, nullptr);
+    const torch::Device device = model->parameters().front().device();
+    const torch::Tensor pred = model->forward(b.current.to(device), b.target.to(device)).cpu();
+    for (int i = 0; i < n; ++i) {
+      const Mat4 corrected = Orthonormalize(Mat4(ToMat4(pred[i]) * b.cur[i]));
+      eval.before.push_back(
+          std::sqrt(PoseError(RelativePose(b.tgt[i], b.cur[i]), patient.liver_moments)));
+      eval.after.push_back(
+          std::sqrt(PoseError(RelativePose(b.tgt[i], corrected), patient.liver_moments)));
+    }
+  }
+  model->train();
+  return eval;
+}
+
+PretrainResult Pretrain(const Patient& patient, const PoseBank& bank, const PretrainConfig& cfg,
+                        const std::filesystem::path& out, bool resume,
+                        const std::atomic<bool>* stop) {
+  if (cfg.steps < 1) FailInput("--steps", "must be >= 1");
+  if (cfg.batch < 1) FailInput("--batch", "must be >= 1");
+  NetConfig net = NetConfig::Preset(cfg.preset);
+  CheckpointMeta meta;
+  if (resume) {
+    meta = ReadCheckpointMeta(out, "pose_regressor");
+    net = meta.config;
+  }
+  const torch::Device device = ResolveDevice(cfg.device, "--device");
+  torch::manual_seed(cfg.seed);
+  PoseRegressor model(net);
+  torch::optim::Adam optimizer(model->parameters(), torch::optim::AdamOptions(cfg.lr));
+  if (resume) {
+    LoadCheckpoint(out, *model, &optimizer);
+    std::fprintf(stderr, "resuming %s at step %lld\n", out.c_str(), (long long)meta.step);
+  }
+  // Parameters move in place, so the optimiser keeps them; its state moves with them.
+  model->to(device);
+  for (auto& [key, state] : optimizer.state()) {
+    auto& adam = static_cast<torch::optim::AdamParamState&>(*state);
+    adam.exp_avg(adam.exp_avg().to(device));
+    adam.exp_avg_sq(adam.exp_avg_sq().to(device));
+  }
+  meta.kind = "pose_regressor";
+  meta.config = net;
+  meta.extra["hyper_parameters"] = cfg.ToJson();
+  std::fprintf(stderr, "pretrain hyper-parameters: %s\nnetwork: %s\n", cfg.ToJson().dump().c_str(),
+               net.ToJson().dump().c_str());
+
+  ObservationSettings os;
+  os.raster.height = os.raster.width = net.input_size;
+  const Renderer renderer(patient, os);
+  const std::vector<int> train = bank.Indices(Split::kTrain);
+  if (train.size() < 2) FailInput("pose bank", "needs at least two training poses");
+
+  PretrainResult result;
+  Progress progress("pretrain", cfg.steps, "steps");
+  double loss_avg = NAN, val_before = NAN, val_after = NAN;
+  auto save = [&](int64_t step) {
+    meta.step = step;
+    meta.extra["val_rmse_median_before"] = val_before;
+    meta.extra["val_rmse_median_after"] = val_after;
+    SaveCheckpoint(out, meta, *model, &optimizer);
+  };
+  int64_t step = meta.step;
+  const int64_t first_step = step;
+  const auto t0 = std::chrono::steady_clock::now();
+  auto elapsed_min = [&] {
+    return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count() / 60.0;
+  };
+  model->train();
+  while (step < cfg.steps) {
+    if ((stop && *stop) || (cfg.minutes > 0 && elapsed_min() >= cfg.minutes)) {
+      result.interrupted = stop && *stop;
+      break;
+    }
+    std::mt19937_64 rng(Mix(cfg.seed ^ Mix(uint64_t(step))));
+    const Batch b =
+        MakeBatch(renderer, patient.liver_moments, bank.poses, train, cfg.batch, rng, &cfg.augment);
+    const torch::Tensor pred = model->forward(b.current.to(device), b.target.to(device));
+    const torch::Tensor err =
+        CorrectionPointError(pred, b.delta.to(device), b.mean.to(device), b.second.to(device));
+    const torch::Tensor loss = (err + 1.0).sqrt().mean();  // point RMSE, mm
+    optimizer.zero_grad();
+    loss.backward();
+    optimizer.step();
+    ++step;
+    const double l = loss.item<double>();
+    loss_avg = std::isnan(loss_avg) ? l : 0.95 * loss_avg + 0.05 * l;
+    if (step % cfg.val_every == 0 || step == cfg.steps) {
+      const RegressionEval e = EvaluateRegressor(model, patient, bank, cfg.val_pairs, cfg.seed);
+      val_before = e.MedianBefore();
+      val_after = e.MedianAfter();
+    }
+    if (step % cfg.checkpoint_every == 0) save(step);
+    char note[200];
+    std::snprintf(
+        note, sizeof note, "loss %.2f mm  val RMSE %.2f -> %.2f mm  %.1f samples/s%s", loss_avg,
+        val_before, val_after,
+        double(step - first_step) * cfg.batch / std::max(1e-9, elapsed_min() * 60),
+        cfg.minutes > 0
+            ? ("  time left " + FormatDuration(60 * (cfg.minutes - elapsed_min()))).c_str()
+            : "");
+    progress.Update(step, note);
+  }
+  save(step);
+  progress.Finish("");
+  result.steps = step;
+  result.seconds = elapsed_min() * 60;
+  result.eval = EvaluateRegressor(model, patient, bank, cfg.val_pairs, cfg.seed);
+  return result;
+}
+
+}  // namespace lapreg

@@ -1,0 +1,75 @@
+// Supervised pre-training of the encoder (the paper's warm start, its ref. [17]): the pose
+// regressor of networks.h learns, from pairs of renders drawn from the pose bank's training
+// split, the correction Delta that takes the current pose to the target's. The loss is the
+// point RMSE of the paper's Eq. 2 between the predicted and the true corrections, over the liver's
+// vertices in the current camera frame (exact, from their moments).
+//
+// Step k draws its pairs and augmentations from a generator seeded by (seed, k), so a resumed
+// run continues exactly as an uninterrupted one: the checkpoint holds the weights, Adam's state
+// and k.
+#pragma once
+
+#include <atomic>
+#include <filesystem>
+#include <nlohmann/json_fwd.hpp>
+
+#include "lapreg/env/augment.h"
+#include "lapreg/env/pose_bank.h"
+#include "lapreg/net/networks.h"
+
+namespace lapreg {
+
+struct PretrainConfig {
+  std::string preset = "lite";  // network preset (networks.h), fixing the render size
+  int64_t steps = 2000;         // optimisation steps in all (a resumed run stops here too)
+  double minutes = 0;           // wall-clock budget; 0 = none. Stops at whichever comes first
+  int batch = 32;               // pose pairs per step
+  double lr = 3e-4;             // Adam learning rate
+  int val_pairs = 256;          // held-out pairs (evaluation split) for the validation RMSE
+  int val_every = 100;          // steps between validations
+  int checkpoint_every = 100;   // steps between checkpoints
+  uint64_t seed = 0;            // initialisation, pairs, augmentation
+  std::string device = "auto";  // "cpu", "cuda", or "auto" (CUDA when LibTorch has it)
+  AugmentConfig augment = [] {  // augmentation of the targets
+    AugmentConfig a;
+    a.enabled = true;
+    return a;
+  }();
+
+  nlohmann::json ToJson() const;
+};
+
+/// Held-out point RMSE (mm) of pairs before and after one regression step.
+struct RegressionEval {
+  std::vector<double> before, after;
+  double MedianBefore() const;
+  double MedianAfter() const;
+};
+
+struct PretrainResult {
+  int64_t steps = 0;
+  double seconds = 0;
+  bool interrupted = false;
+  RegressionEval eval;
+};
+
+/// Trains (or resumes from `out` when `resume`), checkpointing to `out`; stops early when
+/// `*stop` becomes true (Ctrl-C), saving first. Prints its progress to stderr.
+PretrainResult Pretrain(const Patient& patient, const PoseBank& bank, const PretrainConfig& config,
+                        const std::filesystem::path& out, bool resume,
+                        const std::atomic<bool>* stop);
+
+/// Eq. 2 between predicted and true corrections ([B, 3, 4] each): the mean of |A q + b|^2 over
+/// points q with mean `mean` [B, 3] and second moment `second` [B, 3, 3], A = R_pred - R_true,
+/// b = t_pred - t_true. [B], mm^2.
+torch::Tensor CorrectionPointError(const torch::Tensor& pred, const torch::Tensor& truth,
+                                   const torch::Tensor& mean, const torch::Tensor& second);
+
+/// The held-out evaluation of a trained regressor (on the model's device).
+RegressionEval EvaluateRegressor(PoseRegressor& model, const Patient& patient, const PoseBank& bank,
+                                 int pairs, uint64_t seed);
+
+/// "cpu", "cuda" or "auto"; InputError naming `flag` for others, or for "cuda" without CUDA.
+torch::Device ResolveDevice(const std::string& name, const std::string& flag);
+
+}  // namespace lapreg
