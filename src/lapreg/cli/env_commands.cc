@@ -13,19 +13,11 @@
 #include "lapreg/util/errors.h"
 #include "lapreg/util/npy.h"
 #include "lapreg/util/progress.h"
+#include "lapreg/util/stats.h"
 
 namespace fs = std::filesystem;
 
 namespace lapreg::cli {
-
-namespace {
-double Median(std::vector<double> v) {
-  if (v.empty()) return NAN;
-  std::sort(v.begin(), v.end());
-  const size_t n = v.size();
-  return n % 2 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
-}
-}  // namespace
 
 RolloutSummary Rollout(const Patient& patient, const PoseBank& bank, const std::string& policy,
                        int episodes, uint64_t seed, EnvConfig config) {

@@ -6,6 +6,7 @@
 #include "lapreg/cli/commands.h"
 #include "lapreg/net/pretrain.h"
 #include "lapreg/util/errors.h"
+#include "lapreg/util/stats.h"
 
 namespace lapreg::cli {
 namespace {
@@ -49,10 +50,17 @@ void AddNetCommands(CLI::App& app) {
     auto previous = std::signal(SIGINT, OnInterrupt);
     const PretrainResult r = Pretrain(patient, bank, a->cfg, a->out, a->resume, &g_stop);
     std::signal(SIGINT, previous);
-    std::cout << (r.interrupted ? "interrupted at step " : "trained to step ") << r.steps << " in "
-              << r.seconds << " s; held-out point RMSE (median of " << r.eval.before.size()
-              << " pairs): " << r.eval.MedianBefore() << " mm before, " << r.eval.MedianAfter()
-              << " mm after one regression step. Wrote " << a->out
+    auto quartiles = [](const std::vector<double>& v) {
+      char buf[96];
+      std::snprintf(buf, sizeof buf, "%.2f / %.2f / %.2f", Quantile(v, 0.25), Quantile(v, 0.5),
+                    Quantile(v, 0.75));
+      return std::string(buf);
+    };
+    std::cout << (r.interrupted ? "interrupted at step " : "trained to step ") << r.steps
+              << " in " << r.seconds << " s. Held-out point RMSE (mm) over "
+              << r.eval.before.size() << " pairs, quartiles 25 / 50 / 75 %: before "
+              << quartiles(r.eval.before) << ", after one regression step "
+              << quartiles(r.eval.after) << ". Wrote " << a->out
               << (r.interrupted ? " (continue with --resume)" : "") << "\n";
   });
 }

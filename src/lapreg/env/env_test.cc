@@ -16,27 +16,8 @@ namespace {
 
 namespace fs = std::filesystem;
 
-struct Fixture {
-  testing::TempDir tmp;
-  Patient patient;
-  PoseBank bank;
-};
-
-// The phantom and a small pose bank, made once through the CLI as a user would.
-const Fixture& Phantom() {
-  static const Fixture* f = [] {
-    auto* fx = new Fixture;
-    const fs::path dir = fx->tmp / "phantom";
-    EXPECT_EQ(RunCli({"lapreg", "phantom", "--out", dir.string()}), 0);
-    EXPECT_EQ(RunCli({"lapreg", "poses", "--patient", dir.string(), "--count", "3000", "--seed",
-                      "5", "--out", (fx->tmp / "bank").string()}),
-              0);
-    fx->patient = LoadPatient(dir);
-    fx->bank = ReadPoseBank(fx->tmp / "bank", fx->patient);
-    return fx;
-  }();
-  return *f;
-}
+using Fixture = testing::PhantomWithBank;
+const Fixture& Phantom() { return testing::SharedPhantom(); }
 
 TEST(Moves, AMoveIsTheExponentialOfItsTwist) {
   const Fixture& f = Phantom();

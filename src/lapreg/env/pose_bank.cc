@@ -7,6 +7,7 @@
 #include "lapreg/render/observation.h"
 #include "lapreg/util/atomic_output.h"
 #include "lapreg/util/errors.h"
+#include "lapreg/util/seeding.h"
 
 namespace lapreg {
 namespace {
@@ -18,14 +19,6 @@ uint64_t Fnv1a(const void* data, size_t n, uint64_t h) {
   const auto* p = static_cast<const uint8_t*>(data);
   for (size_t i = 0; i < n; ++i) h = (h ^ p[i]) * 1099511628211ull;
   return h;
-}
-
-// SplitMix64: independent streams per candidate from one seed.
-uint64_t Mix(uint64_t x) {
-  x += 0x9e3779b97f4a7c15ull;
-  x = (x ^ (x >> 30)) * 0xbf58476d1ce4e5b9ull;
-  x = (x ^ (x >> 27)) * 0x94d049bb133111ebull;
-  return x ^ (x >> 31);
 }
 
 }  // namespace
@@ -58,7 +51,7 @@ uint64_t PatientHash(const Patient& p) {
 }
 
 Mat4 CandidatePose(const Patient& patient, const PoseBankParams& params, int64_t i) {
-  std::mt19937_64 rng(Mix(params.seed ^ Mix(uint64_t(i))));
+  std::mt19937_64 rng(StreamSeed(params.seed, uint64_t(i)));
   std::uniform_real_distribution<double> u(-1.0, 1.0);
   const double r = params.rot_deg * M_PI / 180.0;
   const Vec3 t(params.trans_mm * u(rng), params.trans_mm * u(rng), params.trans_mm * u(rng));

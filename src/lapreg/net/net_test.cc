@@ -86,27 +86,10 @@ TEST(Pretrain, PointErrorIsEquationTwo) {
   EXPECT_NEAR(e, m, 1e-3 * m);
 }
 
-struct PhantomData {
-  testing::TempDir tmp;
-  Patient patient;
-  PoseBank bank;
-};
-
-const PhantomData& Data() {
-  static const PhantomData* d = [] {
-    auto* p = new PhantomData;
-    EXPECT_EQ(RunCli({"lapreg", "phantom", "--out", (p->tmp / "ph").string()}), 0);
-    p->patient = LoadPatient(p->tmp / "ph");
-    PoseBankParams params;
-    params.candidates = 600;
-    p->bank = GeneratePoseBank(p->patient, params);
-    return p;
-  }();
-  return *d;
-}
+const testing::PhantomWithBank& Data() { return testing::SharedPhantom(); }
 
 TEST(Pretrain, ResumingContinuesExactlyAndCheckpointsAreChecked) {
-  const PhantomData& d = Data();
+  const testing::PhantomWithBank& d = Data();
   testing::TempDir tmp;
   PretrainConfig cfg;
   cfg.batch = 4;
@@ -143,7 +126,7 @@ TEST(Pretrain, ResumingContinuesExactlyAndCheckpointsAreChecked) {
 }
 
 TEST(Pretrain, AnUntrainedRegressorLeavesPosesAsTheyAre) {
-  const PhantomData& d = Data();
+  const testing::PhantomWithBank& d = Data();
   torch::manual_seed(0);
   PoseRegressor model(NetConfig::Preset("lite"));
   const RegressionEval e = EvaluateRegressor(model, d.patient, d.bank, 16, 0);

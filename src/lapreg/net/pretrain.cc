@@ -8,22 +8,11 @@
 #include "lapreg/render/observation.h"
 #include "lapreg/util/errors.h"
 #include "lapreg/util/progress.h"
+#include "lapreg/util/seeding.h"
+#include "lapreg/util/stats.h"
 
 namespace lapreg {
 namespace {
-
-uint64_t Mix(uint64_t x) {  // SplitMix64
-  x += 0x9e3779b97f4a7c15ull;
-  x = (x ^ (x >> 30)) * 0xbf58476d1ce4e5b9ull;
-  x = (x ^ (x >> 27)) * 0x94d049bb133111ebull;
-  return x ^ (x >> 31);
-}
-
-double Median(std::vector<double> v) {
-  if (v.empty()) return NAN;
-  std::nth_element(v.begin(), v.begin() + v.size() / 2, v.end());
-  return v[v.size() / 2];
-}
 
 struct Batch {
   torch::Tensor current, target;  // [B, 6, S, S]
@@ -135,7 +124,7 @@ RegressionEval EvaluateRegressor(PoseRegressor& model, const Patient& patient, c
   const Renderer renderer(patient, os);
   const std::vector<int> split = bank.Indices(Split::kEval);
   if (split.size() < 2) FailInput("pose bank", "needs at least two evaluation poses");
-  std::mt19937_64 rng(Mix(seed ^ 0xe7a1ull));
+  std::mt19937_64 rng(SplitMix64(seed ^ 0xe7a1ull));  // apart from training's streams
   RegressionEval eval;
   for (int start = 0; start < pairs; start += 64) {
     const int n = std::min(64, pairs - start);
@@ -213,7 +202,7 @@ PretrainResult Pretrain(const Patient& patient, const PoseBank& bank, const Pret
       result.interrupted = stop && *stop;
       break;
     }
-    std::mt19937_64 rng(Mix(cfg.seed ^ Mix(uint64_t(step))));
+    std::mt19937_64 rng(StreamSeed(cfg.seed, uint64_t(step)));
     const Batch b =
         MakeBatch(renderer, patient.liver_moments, bank.poses, train, cfg.batch, rng, &cfg.augment);
     const torch::Tensor pred = model->forward(b.current.to(device), b.target.to(device));

@@ -14,15 +14,7 @@ namespace {
 
 namespace fs = std::filesystem;
 
-// The phantom patient as `lapreg phantom` writes it (reference pose from the view search).
-const Patient& PhantomPatient() {
-  static const Patient patient = [] {
-    testing::TempDir tmp;
-    EXPECT_EQ(RunCli({"lapreg", "phantom", "--out", (tmp / "phantom").string()}), 0);
-    return LoadPatient(tmp / "phantom");
-  }();
-  return patient;
-}
+const Patient& PhantomPatient() { return testing::SharedPhantom().patient; }
 
 struct Channels {
   std::vector<float> data;

@@ -41,7 +41,7 @@ void Progress::Update(int64_t done, const std::string& note) {
   Print(done, note, false);
 }
 
-void Progress::Finish(const std::string& note) { Print(done_ = total_, note, true); }
+void Progress::Finish(const std::string& note) { Print(done_, note, true); }
 
 void Progress::Print(int64_t done, const std::string& note, bool final) {
   const double s = Seconds();

@@ -12,7 +12,7 @@ class Progress {
   Progress(std::string label, int64_t total, std::string unit = "");
   /// Reports `done` items so far (absolute, not an increment).
   void Update(int64_t done, const std::string& note = "");
-  /// Prints the final line.
+  /// Prints the final line, with the last count reported.
   void Finish(const std::string& note = "");
   double Seconds() const;
 

@@ -1,4 +1,4 @@
-// Helpers for lapreg's tests only.
+// Helpers for lapreg's tests only (they may use every module).
 #pragma once
 
 #include <unistd.h>
@@ -12,6 +12,9 @@
 #include <optional>
 #include <random>
 #include <string>
+
+#include "lapreg/cli/commands.h"
+#include "lapreg/env/pose_bank.h"
 
 namespace lapreg::testing {
 
@@ -49,5 +52,28 @@ class TempDir {
  private:
   std::filesystem::path path_;
 };
+
+/// The built-in phantom as `lapreg phantom` writes it, with a pose bank of 3000 candidates
+/// (seed 5) from `lapreg poses`: made once per test binary, through the CLI as a user would.
+struct PhantomWithBank {
+  TempDir tmp;
+  Patient patient;
+  PoseBank bank;
+};
+
+inline const PhantomWithBank& SharedPhantom() {
+  static const PhantomWithBank* shared = [] {
+    auto* p = new PhantomWithBank;
+    const std::filesystem::path dir = p->tmp / "phantom", bank = p->tmp / "bank";
+    if (RunCli({"lapreg", "phantom", "--out", dir.string()}) != 0 ||
+        RunCli({"lapreg", "poses", "--patient", dir.string(), "--count", "3000", "--seed", "5",
+                "--out", bank.string()}) != 0)
+      throw std::runtime_error("could not make the test phantom");
+    p->patient = LoadPatient(dir);
+    p->bank = ReadPoseBank(bank, p->patient);
+    return p;
+  }();
+  return *shared;
+}
 
 }  // namespace lapreg::testing

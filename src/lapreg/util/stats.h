@@ -1,0 +1,24 @@
+// Summary statistics for reports.
+#pragma once
+
+#include <algorithm>
+#include <cmath>
+#include <vector>
+
+namespace lapreg {
+
+/// The q-quantile (0 <= q <= 1) with linear interpolation between order statistics; NaN when
+/// empty.
+inline double Quantile(std::vector<double> v, double q) {
+  if (v.empty()) return NAN;
+  std::sort(v.begin(), v.end());
+  const double pos = q * double(v.size() - 1);
+  const size_t lo = size_t(std::floor(pos));
+  const size_t hi = std::min(lo + 1, v.size() - 1);
+  return v[lo] + (pos - double(lo)) * (v[hi] - v[lo]);
+}
+
+/// The median (the mean of the two middle values for an even count); NaN when empty.
+inline double Median(std::vector<double> v) { return Quantile(std::move(v), 0.5); }
+
+}  // namespace lapreg
