@@ -30,6 +30,8 @@ void AddNetCommands(CLI::App& app) {
   cmd->add_option("--poses", a->poses, "Pose bank file")->required();
   cmd->add_option("--preset", a->cfg.preset, "lite (64 px) or paper (128 px)")
       ->capture_default_str();
+  cmd->add_option("--net-config", a->cfg.net_config,
+                  "JSON network config (widths, input size) instead of the preset");
   cmd->add_option("--steps", a->cfg.steps, "Optimisation steps in all")->capture_default_str();
   cmd->add_option("--minutes", a->cfg.minutes, "Stop after this long (0 = no limit)")
       ->capture_default_str();
@@ -56,11 +58,10 @@ void AddNetCommands(CLI::App& app) {
                     Quantile(v, 0.75));
       return std::string(buf);
     };
-    std::cout << (r.interrupted ? "interrupted at step " : "trained to step ") << r.steps
-              << " in " << r.seconds << " s. Held-out point RMSE (mm) over "
-              << r.eval.before.size() << " pairs, quartiles 25 / 50 / 75 %: before "
-              << quartiles(r.eval.before) << ", after one regression step "
-              << quartiles(r.eval.after) << ". Wrote " << a->out
+    std::cout << (r.interrupted ? "interrupted at step " : "trained to step ") << r.steps << " in "
+              << r.seconds << " s. Held-out point RMSE (mm) over " << r.eval.before.size()
+              << " pairs, quartiles 25 / 50 / 75 %: before " << quartiles(r.eval.before)
+              << ", after one regression step " << quartiles(r.eval.after) << ". Wrote " << a->out
               << (r.interrupted ? " (continue with --resume)" : "") << "\n";
   });
 }

@@ -52,9 +52,9 @@ void AddRenderCommands(CLI::App& app) {
     cmd->callback([=] {
       if (a->pose.empty() && !a->reference) FailInput("--pose", "give --pose FILE or --reference");
       if (a->size < 8 || a->size > 4096) FailInput("--size", "must lie in 8..4096");
-      const Mat4 T = a->pose.empty() ? *LoadPatientWithReference(a->patient).reference_pose
-                                     : ReadPoseFile(a->pose);
-      const Patient patient = LoadPatient(a->patient);
+      const Patient patient =
+          a->reference ? LoadPatientWithReference(a->patient) : LoadPatient(a->patient);
+      const Mat4 T = a->reference ? *patient.reference_pose : ReadPoseFile(a->pose);
       ObservationSettings s;
       s.raster.height = s.raster.width = a->size;
       const Renderer renderer(patient, s);

@@ -49,6 +49,34 @@ TEST(MeshIo, RoundTripsThroughVtkAndReadsOtherFormats) {
   EXPECT_EQ(ReadMesh(tmp / "t.stl").faces.size(), 1u);
 }
 
+TEST(MeshIo, ReadsLegacyVtk4AndXmlPolyData) {
+  TempDir tmp;
+  Write(tmp / "old.vtk",
+        "# vtk DataFile Version 4.2\nquad\nASCII\nDATASET POLYDATA\nPOINTS 4 float\n"
+        "0 0 0 1 0 0 1 1 0 0 1 0\nPOLYGONS 1 5\n4 0 1 2 3\n");
+  const TriMesh old = ReadMesh(tmp / "old.vtk");
+  EXPECT_EQ(old.vertices.size(), 4u);
+  EXPECT_EQ(old.faces.size(), 2u);  // the quad, triangulated
+  Write(tmp / "t.vtp", R"(<?xml version="1.0"?>
+<VTKFile type="PolyData" version="0.1" byte_order="LittleEndian">
+  <PolyData>
+    <Piece NumberOfPoints="3" NumberOfVerts="0" NumberOfLines="0" NumberOfStrips="0" NumberOfPolys="1">
+      <Points>
+        <DataArray type="Float32" NumberOfComponents="3" format="ascii">0 0 0 2 0 0 0 2 0</DataArray>
+      </Points>
+      <Polys>
+        <DataArray type="Int32" Name="connectivity" format="ascii">0 1 2</DataArray>
+        <DataArray type="Int32" Name="offsets" format="ascii">3</DataArray>
+      </Polys>
+    </Piece>
+  </PolyData>
+</VTKFile>
+)");
+  const TriMesh xml = ReadMesh(tmp / "t.vtp");
+  ASSERT_EQ(xml.faces.size(), 1u);
+  EXPECT_FLOAT_EQ(xml.vertices[1].x(), 2.0f);
+}
+
 TEST(MeshIo, DropsAndCountsDegenerateFaces) {
   TempDir tmp;
   Write(tmp / "d.obj", "v 0 0 0\nv 1 0 0\nv 0 1 0\nv 2 0 0\nf 1 2 3\nf 1 2 4\nf 1 1 3\n");

@@ -125,6 +125,33 @@ TEST(Pretrain, ResumingContinuesExactlyAndCheckpointsAreChecked) {
   EXPECT_THROW(ReadCheckpointMeta(tmp / "missing.pt", ""), InputError);
 }
 
+TEST(Pretrain, AStopRequestSavesAResumableCheckpoint) {
+  const testing::PhantomWithBank& d = Data();
+  testing::TempDir tmp;
+  PretrainConfig cfg;
+  cfg.batch = 2;
+  cfg.val_pairs = 4;
+  cfg.steps = 50;
+  const std::atomic<bool> stop{true};  // as after Ctrl-C
+  const PretrainResult r = Pretrain(d.patient, d.bank, cfg, tmp / "c.pt", false, &stop);
+  EXPECT_TRUE(r.interrupted);
+  EXPECT_EQ(r.steps, 0);
+  EXPECT_EQ(ReadCheckpointMeta(tmp / "c.pt", "pose_regressor").step, 0);
+  cfg.steps = 1;
+  EXPECT_EQ(Pretrain(d.patient, d.bank, cfg, tmp / "c.pt", true, nullptr).steps, 1);
+}
+
+TEST(Networks, ConfigFromJsonRoundTripsAndIsValidated) {
+  NetConfig c = NetConfig::Preset("lite");
+  c.c2 = 40;
+  EXPECT_EQ(NetConfig::FromJson(c.ToJson(), "x").c2, 40);
+  nlohmann::json bad = c.ToJson();
+  bad["input_size"] = 60;  // not divisible by 8
+  EXPECT_THROW(NetConfig::FromJson(bad, "x"), InputError);
+  bad.erase("c3");
+  EXPECT_THROW(NetConfig::FromJson(bad, "x"), InputError);
+}
+
 TEST(Pretrain, AnUntrainedRegressorLeavesPosesAsTheyAre) {
   const testing::PhantomWithBank& d = Data();
   torch::manual_seed(0);

@@ -6,6 +6,7 @@
 
 #include "lapreg/net/checkpoint.h"
 #include "lapreg/render/observation.h"
+#include "lapreg/util/atomic_output.h"
 #include "lapreg/util/errors.h"
 #include "lapreg/util/progress.h"
 #include "lapreg/util/seeding.h"
@@ -91,6 +92,7 @@ torch::Tensor CorrectionPointError(const torch::Tensor& pred, const torch::Tenso
 
 nlohmann::json PretrainConfig::ToJson() const {
   return {{"preset", preset},
+          {"net_config", net_config},
           {"steps", steps},
           {"minutes", minutes},
           {"batch", batch},
@@ -149,6 +151,11 @@ PretrainResult Pretrain(const Patient& patient, const PoseBank& bank, const Pret
   if (cfg.steps < 1) FailInput("--steps", "must be >= 1");
   if (cfg.batch < 1) FailInput("--batch", "must be >= 1");
   NetConfig net = NetConfig::Preset(cfg.preset);
+  if (!cfg.net_config.empty()) {
+    const auto j = nlohmann::json::parse(ReadFileOrFail(cfg.net_config), nullptr, false);
+    if (j.is_discarded()) FailInput(cfg.net_config, "not valid JSON");
+    net = NetConfig::FromJson(j, cfg.net_config);
+  }
   CheckpointMeta meta;
   if (resume) {
     meta = ReadCheckpointMeta(out, "pose_regressor");

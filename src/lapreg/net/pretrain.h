@@ -21,6 +21,7 @@ namespace lapreg {
 
 struct PretrainConfig {
   std::string preset = "lite";  // network preset (networks.h), fixing the render size
+  std::string net_config;       // a JSON NetConfig file instead of the preset (other widths)
   int64_t steps = 2000;         // optimisation steps in all (a resumed run stops here too)
   double minutes = 0;           // wall-clock budget; 0 = none. Stops at whichever comes first
   int batch = 32;               // pose pairs per step

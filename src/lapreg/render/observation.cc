@@ -97,21 +97,6 @@ void Renderer::Observe(const std::vector<Mat4>& poses, float* out,
   }
 }
 
-void Renderer::FromFragments(const Fragments& f, int b, float* out,
-                             const uint8_t* visibility) const {
-  const size_t npix = size_t(f.height) * f.width;
-  FromBuffers(f.pix_to_face.data() + b * npix, f.zbuf.data() + b * npix, out, visibility);
-}
-
-std::vector<int> Renderer::ComponentPixelCounts(const Fragments& f, int b) const {
-  std::vector<int> counts(num_components_, 0);
-  const size_t npix = size_t(f.height) * f.width;
-  const int32_t* p2f = f.pix_to_face.data() + b * npix;
-  for (size_t i = 0; i < npix; ++i)
-    if (p2f[i] >= 0) ++counts[face_component_[p2f[i]]];
-  return counts;
-}
-
 void Renderer::FromBuffers(const int32_t* pix_to_face, const float* zbuf, float* out,
                            const uint8_t* visibility) const {
   const int H = height(), W = width();

@@ -73,11 +73,6 @@ class Renderer {
   /// Writes [B, 6, H, W] float32 to `out`; `visibility` is null or H*W bytes.
   void Observe(const std::vector<Mat4>& cam_from_model, float* out,
                const uint8_t* visibility = nullptr) const;
-  /// The observation of image b of `fragments` into `out` (6*H*W floats).
-  void FromFragments(const Fragments& fragments, int b, float* out,
-                     const uint8_t* visibility = nullptr) const;
-  /// Visible pixels of each component in image b (index: ComponentId).
-  std::vector<int> ComponentPixelCounts(const Fragments& fragments, int b) const;
 
  private:
   void FromBuffers(const int32_t* pix_to_face, const float* zbuf, float* out,
