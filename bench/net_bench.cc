@@ -11,6 +11,14 @@
 namespace lapreg {
 namespace {
 
+// samples_per_s, and time_per_sample (an inverted rate, printed in seconds); batch = range(0).
+void SetSampleCounters(benchmark::State& state) {
+  const double samples = double(state.iterations() * state.range(0));
+  state.counters["samples_per_s"] = benchmark::Counter(samples, benchmark::Counter::kIsRate);
+  state.counters["time_per_sample"] =
+      benchmark::Counter(samples, benchmark::Counter::kIsRate | benchmark::Counter::kInvert);
+}
+
 void BM_Encoder(benchmark::State& state, const std::string& preset) {
   torch::NoGradGuard no_grad;
   const NetConfig c = NetConfig::Preset(preset);
@@ -18,11 +26,7 @@ void BM_Encoder(benchmark::State& state, const std::string& preset) {
   enc->eval();
   const torch::Tensor obs = torch::rand({state.range(0), 6, c.input_size, c.input_size});
   for (auto _ : state) benchmark::DoNotOptimize(enc(obs).data_ptr());
-  state.counters["samples_per_s"] =
-      benchmark::Counter(double(state.iterations() * state.range(0)), benchmark::Counter::kIsRate);
-  state.counters["ms_per_sample"] =
-      benchmark::Counter(double(state.iterations() * state.range(0)),
-                         benchmark::Counter::kIsRate | benchmark::Counter::kInvert);
+  SetSampleCounters(state);
 }
 
 void BM_PolicyStep(benchmark::State& state, const std::string& preset) {
@@ -36,11 +40,7 @@ void BM_PolicyStep(benchmark::State& state, const std::string& preset) {
     const PolicyOutput out = policy(policy->Encode(obs), target_enc);
     benchmark::DoNotOptimize(out.logits.data_ptr());
   }
-  state.counters["samples_per_s"] =
-      benchmark::Counter(double(state.iterations() * state.range(0)), benchmark::Counter::kIsRate);
-  state.counters["ms_per_sample"] =
-      benchmark::Counter(double(state.iterations() * state.range(0)),
-                         benchmark::Counter::kIsRate | benchmark::Counter::kInvert);
+  SetSampleCounters(state);
 }
 
 #define LAPREG_NET_BENCH(fn, preset)                  \

@@ -109,7 +109,13 @@ TEST_F(Cli, OverlayDrawsOverAFrameOfTheCamerasSize) {
       RunLapreg({"overlay", "--patient", Phantom().string(), "--pose", (out / "pose.json").string(),
                  "--image", (out / "frame.png").string(), "--out", (out / "o.png").string()});
   ASSERT_EQ(r.code, 0) << r.err;
+  // --reference draws at the same pose as the reference pose file.
+  ASSERT_EQ(RunLapreg({"overlay", "--patient", Phantom().string(), "--reference", "--image",
+                       (out / "frame.png").string(), "--out", (out / "r.png").string()})
+                .code,
+            0);
   const cv::Mat o = cv::imread((out / "o.png").string());
+  EXPECT_EQ(cv::countNonZero(cv::Mat(o != cv::imread((out / "r.png").string())).reshape(1)), 0);
   ASSERT_EQ(o.size(), frame.size());
   EXPECT_GT(cv::countNonZero(cv::Mat(o != frame).reshape(1)), 10000);  // something was drawn
   cv::Mat small(100, 100, CV_8UC3, cv::Scalar(0));

@@ -69,15 +69,20 @@ void AddRenderCommands(CLI::App& app) {
     auto* cmd = app.add_subcommand("overlay", "Draw the model at a pose over a frame");
     struct Args {
       std::string patient, pose, image, out;
+      bool reference = false;
     };
     auto a = std::make_shared<Args>();
     cmd->add_option("--patient", a->patient, "Patient folder")->required();
-    cmd->add_option("--pose", a->pose, "Pose file (cam_from_model)")->required();
+    auto* pose = cmd->add_option("--pose", a->pose, "Pose file (cam_from_model)");
+    auto* ref = cmd->add_flag("--reference", a->reference, "Use the patient's reference pose");
+    pose->excludes(ref);
     cmd->add_option("--image", a->image, "Frame (PNG or any image OpenCV reads)")->required();
     cmd->add_option("--out", a->out, "Output PNG")->required();
     cmd->callback([=] {
-      const Patient patient = LoadPatient(a->patient);
-      const Mat4 T = ReadPoseFile(a->pose);
+      if (a->pose.empty() && !a->reference) FailInput("--pose", "give --pose FILE or --reference");
+      const Patient patient =
+          a->reference ? LoadPatientWithReference(a->patient) : LoadPatient(a->patient);
+      const Mat4 T = a->reference ? *patient.reference_pose : ReadPoseFile(a->pose);
       const cv::Mat frame = ReadImage(a->image);
       if (frame.cols != patient.intrinsics.width || frame.rows != patient.intrinsics.height)
         FailInput(a->image, "frame is " + std::to_string(frame.cols) + "x" +
