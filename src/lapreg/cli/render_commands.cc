@@ -25,6 +25,29 @@ cv::Mat ReadImage(const fs::path& path) {
 
 }  // namespace
 
+namespace {
+// --pose FILE or --reference, shared by the commands that draw at one pose.
+struct PoseChoice {
+  std::string pose;
+  bool reference = false;
+};
+
+void AddPoseOptions(CLI::App* cmd, PoseChoice& choice) {
+  auto* pose = cmd->add_option("--pose", choice.pose, "Pose file (cam_from_model)");
+  auto* ref = cmd->add_flag("--reference", choice.reference, "Use the patient's reference pose");
+  pose->excludes(ref);
+}
+
+/// The patient and the chosen pose; the view search runs only when the reference is asked for.
+std::pair<Patient, Mat4> LoadPatientAndPose(const std::string& dir, const PoseChoice& choice) {
+  if (choice.pose.empty() && !choice.reference)
+    FailInput("--pose", "give --pose FILE or --reference");
+  Patient patient = choice.reference ? LoadPatientWithReference(dir) : LoadPatient(dir);
+  const Mat4 pose = choice.reference ? *patient.reference_pose : ReadPoseFile(choice.pose);
+  return {std::move(patient), pose};
+}
+}  // namespace
+
 void WriteObservation(const std::string& prefix, const std::vector<float>& obs, int H, int W) {
   StagedPath npy(prefix + ".npy", StagedPath::Kind::kFile);
   WriteFileAtomic(npy.path(), EncodeNpy({kNumChannels, H, W}, obs.data()));
@@ -38,23 +61,18 @@ void AddRenderCommands(CLI::App& app) {
   {
     auto* cmd = app.add_subcommand("render", "Render a patient's six-channel observation");
     struct Args {
-      std::string patient, pose, out;
-      bool reference = false;
+      std::string patient, out;
+      PoseChoice at;
       int size = 128;
     };
     auto a = std::make_shared<Args>();
     cmd->add_option("--patient", a->patient, "Patient folder")->required();
-    auto* pose = cmd->add_option("--pose", a->pose, "Pose file (cam_from_model)");
-    auto* ref = cmd->add_flag("--reference", a->reference, "Use the patient's reference pose");
-    pose->excludes(ref);
+    AddPoseOptions(cmd, a->at);
     cmd->add_option("--size", a->size, "Render size in pixels (square)")->capture_default_str();
     cmd->add_option("--out", a->out, "Output prefix: writes PREFIX.png and PREFIX.npy")->required();
     cmd->callback([=] {
-      if (a->pose.empty() && !a->reference) FailInput("--pose", "give --pose FILE or --reference");
       if (a->size < 8 || a->size > 4096) FailInput("--size", "must lie in 8..4096");
-      const Patient patient =
-          a->reference ? LoadPatientWithReference(a->patient) : LoadPatient(a->patient);
-      const Mat4 T = a->reference ? *patient.reference_pose : ReadPoseFile(a->pose);
+      const auto [patient, T] = LoadPatientAndPose(a->patient, a->at);
       ObservationSettings s;
       s.raster.height = s.raster.width = a->size;
       const Renderer renderer(patient, s);
@@ -68,21 +86,16 @@ void AddRenderCommands(CLI::App& app) {
   {
     auto* cmd = app.add_subcommand("overlay", "Draw the model at a pose over a frame");
     struct Args {
-      std::string patient, pose, image, out;
-      bool reference = false;
+      std::string patient, image, out;
+      PoseChoice at;
     };
     auto a = std::make_shared<Args>();
     cmd->add_option("--patient", a->patient, "Patient folder")->required();
-    auto* pose = cmd->add_option("--pose", a->pose, "Pose file (cam_from_model)");
-    auto* ref = cmd->add_flag("--reference", a->reference, "Use the patient's reference pose");
-    pose->excludes(ref);
+    AddPoseOptions(cmd, a->at);
     cmd->add_option("--image", a->image, "Frame (PNG or any image OpenCV reads)")->required();
     cmd->add_option("--out", a->out, "Output PNG")->required();
     cmd->callback([=] {
-      if (a->pose.empty() && !a->reference) FailInput("--pose", "give --pose FILE or --reference");
-      const Patient patient =
-          a->reference ? LoadPatientWithReference(a->patient) : LoadPatient(a->patient);
-      const Mat4 T = a->reference ? *patient.reference_pose : ReadPoseFile(a->pose);
+      const auto [patient, T] = LoadPatientAndPose(a->patient, a->at);
       const cv::Mat frame = ReadImage(a->image);
       if (frame.cols != patient.intrinsics.width || frame.rows != patient.intrinsics.height)
         FailInput(a->image, "frame is " + std::to_string(frame.cols) + "x" +
