@@ -4,20 +4,6 @@
 
 namespace lapreg {
 
-const char* EndReasonName(EndReason r) {
-  switch (r) {
-    case EndReason::kNone:
-      return "none";
-    case EndReason::kSuccess:
-      return "success";
-    case EndReason::kStepLimit:
-      return "step_limit";
-    case EndReason::kTerminated:
-      return "terminated";
-  }
-  return "?";
-}
-
 void EnvConfig::Validate() const {
   if (num_envs < 1) FailInput("num_envs", "must be >= 1");
   if (size < 8 || size > 1024) FailInput("size", "must lie in 8..1024");
@@ -50,7 +36,6 @@ BatchEnv::BatchEnv(const Patient& patient, const PoseBank& bank, const EnvConfig
   cur_.resize(N);
   tgt_.resize(N);
   step_count_.assign(N, 0);
-  m_start_.assign(N, 0.0);
   obs = torch::zeros({N, kNumChannels, H, H});
   target = torch::zeros({N, kNumChannels, H, H});
   reward = torch::zeros({N});
@@ -67,26 +52,20 @@ double BatchEnv::CurrentM(int i) const {
 }
 
 int BatchEnv::LiverPixels(int i) const {
-  const float* mask =
-      obs.data_ptr<float>() + (size_t(i) * kNumChannels + kChMask) * config_.size * config_.size;
-  int n = 0;
-  for (int p = 0; p < config_.size * config_.size; ++p) n += mask[p] > 0.5f;
-  return n;
+  const int npix = config_.size * config_.size;
+  return ChannelPixels(obs.data_ptr<float>() + size_t(i) * kNumChannels * npix, kChMask, npix);
 }
 
 void BatchEnv::StartEpisode(int i, const Mat4& target, const Mat4& start) {
   tgt_[i] = target;
   cur_[i] = start;
   RenderEpisodeStarts({i});
-  m.data_ptr<double>()[i] = m_start_[i];
+  m.data_ptr<double>()[i] = m0.data_ptr<double>()[i];
 }
 
 void BatchEnv::StartEpisodes(const std::vector<int>& envs) {
   for (int i : envs) {
-    std::uniform_int_distribution<size_t> pick(0, bank_poses_.size() - 1);
-    const size_t a = pick(rngs_[i]);
-    size_t b = pick(rngs_[i]);
-    while (b == a) b = pick(rngs_[i]);
+    const auto [a, b] = DistinctPair(bank_poses_.size(), rngs_[i]);
     tgt_[i] = bank_poses_[a];
     cur_[i] = bank_poses_[b];
   }
@@ -96,9 +75,10 @@ void BatchEnv::StartEpisodes(const std::vector<int>& envs) {
 void BatchEnv::RenderEpisodeStarts(const std::vector<int>& envs) {
   if (envs.empty()) return;
   std::vector<Mat4> targets, starts;
+  double* m0p = m0.data_ptr<double>();
   for (int i : envs) {
     step_count_[i] = 0;
-    m_start_[i] = CurrentM(i);
+    m0p[i] = CurrentM(i);
     targets.push_back(tgt_[i]);
     starts.push_back(cur_[i]);
   }
@@ -113,8 +93,6 @@ void BatchEnv::RenderEpisodeStarts(const std::vector<int>& envs) {
   const torch::Tensor idx = torch::tensor(std::vector<int64_t>(envs.begin(), envs.end()));
   target.index_copy_(0, idx, t);
   obs.index_copy_(0, idx, o);
-  double* m0p = m0.data_ptr<double>();
-  for (int i : envs) m0p[i] = m_start_[i];
 }
 
 void BatchEnv::Reset() {
@@ -126,8 +104,7 @@ void BatchEnv::Reset() {
   undone.zero_();
   end_reason.zero_();
   steps.zero_();
-  double* mp = m.data_ptr<double>();
-  for (int i = 0; i < config_.num_envs; ++i) mp[i] = m_start_[i];
+  m.copy_(m0);
 }
 
 void BatchEnv::Step(const std::vector<Action>& actions) {
@@ -158,12 +135,10 @@ void BatchEnv::Step(const std::vector<Action>& actions) {
       cur_[i] = prev[i];  // undo: the view would be empty
       ud[i] = true;
       rerender.push_back(i);
-      r = config_.reward.worsen;
-    } else {
-      r = StepReward(m_prev[i], CurrentM(i), config_.reward);
     }
+    const double m_now = ud[i] ? m_prev[i] : CurrentM(i);
+    r = ud[i] ? config_.reward.worsen : StepReward(m_prev[i], m_now, config_.reward);
     ++step_count_[i];
-    const double m_now = CurrentM(i);
     EndReason why = EndReason::kNone;
     if (actions[i].terminate)
       why = EndReason::kTerminated;
@@ -172,7 +147,7 @@ void BatchEnv::Step(const std::vector<Action>& actions) {
     else if (step_count_[i] >= config_.max_steps)
       why = EndReason::kStepLimit;
     if (why != EndReason::kNone)
-      r += FinalReward(m_start_[i], m_now, m_now < config_.success_m, config_.reward);
+      r += FinalReward(m0.data_ptr<double>()[i], m_now, m_now < config_.success_m, config_.reward);
     rw[i] = float(r);
     dn[i] = why != EndReason::kNone;
     mp[i] = m_now;

@@ -33,7 +33,6 @@
 namespace lapreg {
 
 enum class EndReason : int8_t { kNone = 0, kSuccess = 1, kStepLimit = 2, kTerminated = 3 };
-const char* EndReasonName(EndReason reason);
 
 struct EnvConfig {
   int num_envs = 16;                    // environments in the batch
@@ -99,7 +98,6 @@ class BatchEnv {
   std::vector<std::mt19937_64> rngs_;
   std::vector<Mat4> cur_, tgt_;
   std::vector<int> step_count_;
-  std::vector<double> m_start_;
 };
 
 }  // namespace lapreg

@@ -88,11 +88,8 @@ PoseBank GeneratePoseBank(const Patient& patient, const PoseBankParams& params,
     for (int j = 0; j < n; ++j) {
       const float* o = obs.data() + size_t(j) * kNumChannels * npix;
       int visible = 0;
-      for (int c : {kChLigament, kChRidgeRight, kChRidgeLeft, kChSilhouette}) {
-        int count = 0;
-        for (int i = 0; i < npix; ++i) count += o[c * npix + i] > 0.5f;
-        visible += count >= params.min_pixels;
-      }
+      for (int c : {kChLigament, kChRidgeRight, kChRidgeLeft, kChSilhouette})
+        visible += ChannelPixels(o, c, npix) >= params.min_pixels;
       if (visible >= params.min_structures) bank.poses.push_back(poses[j]);
     }
     if (on_progress) on_progress(start + n, int64_t(bank.poses.size()));

@@ -19,6 +19,7 @@
 #include <cstdint>
 #include <filesystem>
 #include <functional>
+#include <random>
 #include <vector>
 
 #include "lapreg/model/patient.h"
@@ -48,6 +49,15 @@ struct PoseBank {
   std::vector<int> Indices(Split split) const;
   static bool IsEval(int k) { return k % 10 == 9; }
 };
+
+/// Two distinct indices in [0, n) (n >= 2), uniformly: the target and the start of a pair.
+inline std::pair<size_t, size_t> DistinctPair(size_t n, std::mt19937_64& rng) {
+  std::uniform_int_distribution<size_t> pick(0, n - 1);
+  const size_t a = pick(rng);
+  size_t b = pick(rng);
+  while (b == a) b = pick(rng);
+  return {a, b};
+}
 
 /// A hash of what the poses depend on: the rendered mesh, its parts and the camera.
 uint64_t PatientHash(const Patient& patient);

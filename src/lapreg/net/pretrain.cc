@@ -26,11 +26,8 @@ Batch MakeBatch(const Renderer& renderer, const PointMoments& liver, const std::
                 const std::vector<int>& split, int B, std::mt19937_64& rng,
                 const AugmentConfig* augment) {
   Batch b;
-  std::uniform_int_distribution<size_t> pick(0, split.size() - 1);
   for (int i = 0; i < B; ++i) {
-    const size_t x = pick(rng);
-    size_t y = pick(rng);
-    while (y == x) y = pick(rng);
+    const auto [x, y] = DistinctPair(split.size(), rng);
     b.tgt.push_back(poses[split[x]]);
     b.cur.push_back(poses[split[y]]);
   }

@@ -50,6 +50,14 @@ struct ObservationSettings {
   int ExclusionRadius() const;
 };
 
+/// Pixels of `channel` set (> 0.5) in one observation (6 x num_pixels floats).
+inline int ChannelPixels(const float* observation, int channel, int num_pixels) {
+  const float* c = observation + size_t(channel) * num_pixels;
+  int n = 0;
+  for (int i = 0; i < num_pixels; ++i) n += c[i] > 0.5f;
+  return n;
+}
+
 /// Channel 5's normalisation, in place: statistics over the pixels with depth > 0 (the liver)
 /// that are visible (`visible` null or non-zero); zero pixels stay zero.
 void NormaliseDepth(float* depth, int num_pixels, const uint8_t* visible,

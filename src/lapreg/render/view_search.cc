@@ -46,10 +46,8 @@ ViewSearchResult FindReferencePose(const Patient& patient, const ViewSearchSetti
       const float* o = obs.data() + j * kNumChannels * npix;
       const int channels[4] = {kChLigament, kChRidgeRight, kChRidgeLeft, kChSilhouette};
       for (int s = 0; s < 4; ++s) {
-        int n = 0;
-        for (int i = 0; i < npix; ++i) n += o[channels[s] * npix + i] > 0.5f;
-        counts[b][s] = n;
-        best[s] = std::max(best[s], n);
+        counts[b][s] = ChannelPixels(o, channels[s], npix);
+        best[s] = std::max(best[s], counts[b][s]);
       }
       // Share of the liver's outline that the image border cuts off.
       int outline = 0, on_border = 0;
