@@ -1,5 +1,8 @@
 #include "lapreg/env/batch_env.h"
 
+#include <cmath>
+#include <sstream>
+
 #include "lapreg/util/errors.h"
 
 namespace lapreg {
@@ -26,15 +29,11 @@ ObservationSettings RenderSettings(const EnvConfig& c) {
 BatchEnv::BatchEnv(const Patient& patient, const PoseBank& bank, const EnvConfig& config)
     : config_(config), renderer_(patient, RenderSettings(config)), moments_(patient.liver_moments) {
   for (int k : bank.Indices(config_.split)) bank_poses_.push_back(bank.poses[k]);
-  if (bank_poses_.size() < 2)
-    FailInput("pose bank",
-              "needs at least two poses in the " +
-                  std::string(config_.split == Split::kTrain ? "training" : "evaluation") +
-                  " split");
   const int N = config_.num_envs, H = config_.size;
   for (int i = 0; i < N; ++i) rngs_.emplace_back(config_.seed + uint64_t(i));
   cur_.resize(N);
   tgt_.resize(N);
+  known_.assign(N, 1);
   step_count_.assign(N, 0);
   obs = torch::zeros({N, kNumChannels, H, H});
   target = torch::zeros({N, kNumChannels, H, H});
@@ -48,6 +47,7 @@ BatchEnv::BatchEnv(const Patient& patient, const PoseBank& bank, const EnvConfig
 }
 
 double BatchEnv::CurrentM(int i) const {
+  if (!known_[i]) return NAN;
   return PoseError(RelativePose(tgt_[i], cur_[i]), moments_);
 }
 
@@ -56,7 +56,27 @@ int BatchEnv::LiverPixels(int i) const {
   return ChannelPixels(obs.data_ptr<float>() + size_t(i) * kNumChannels * npix, kChMask, npix);
 }
 
+void BatchEnv::SetVisibility(std::vector<uint8_t> visible) {
+  if (!visible.empty() && visible.size() != size_t(config_.size) * config_.size)
+    throw std::invalid_argument("SetVisibility: one byte per pixel");
+  visibility_ = std::move(visible);
+}
+
+void BatchEnv::StartEpisode(int i, const float* target_observation, const Mat4& start) {
+  known_[i] = 0;
+  tgt_[i] = start;
+  cur_[i] = start;
+  step_count_[i] = 0;
+  m0.data_ptr<double>()[i] = NAN;
+  m.data_ptr<double>()[i] = NAN;
+  const int64_t H = config_.size;
+  std::copy(target_observation, target_observation + kNumChannels * H * H,
+            target.data_ptr<float>() + i * kNumChannels * H * H);
+  renderer_.Observe({start}, obs.data_ptr<float>() + i * kNumChannels * H * H, Visibility());
+}
+
 void BatchEnv::StartEpisode(int i, const Mat4& target, const Mat4& start) {
+  known_[i] = 1;
   tgt_[i] = target;
   cur_[i] = start;
   RenderEpisodeStarts({i});
@@ -64,8 +84,15 @@ void BatchEnv::StartEpisode(int i, const Mat4& target, const Mat4& start) {
 }
 
 void BatchEnv::StartEpisodes(const std::vector<int>& envs) {
+  if (envs.empty()) return;
+  if (bank_poses_.size() < 2)
+    FailInput("pose bank",
+              "needs at least two poses in the " +
+                  std::string(config_.split == Split::kTrain ? "training" : "evaluation") +
+                  " split");
   for (int i : envs) {
     const auto [a, b] = DistinctPair(bank_poses_.size(), rngs_[i]);
+    known_[i] = 1;
     tgt_[i] = bank_poses_[a];
     cur_[i] = bank_poses_[b];
   }
@@ -85,14 +112,53 @@ void BatchEnv::RenderEpisodeStarts(const std::vector<int>& envs) {
   const int64_t H = config_.size, K = int64_t(envs.size());
   torch::Tensor t = torch::empty({K, kNumChannels, H, H});
   torch::Tensor o = torch::empty({K, kNumChannels, H, H});
-  renderer_.Observe(targets, t.data_ptr<float>());
-  renderer_.Observe(starts, o.data_ptr<float>());
+  renderer_.Observe(targets, t.data_ptr<float>(), Visibility());
+  renderer_.Observe(starts, o.data_ptr<float>(), Visibility());
   std::vector<std::mt19937_64*> rngs;
   for (int i : envs) rngs.push_back(&rngs_[i]);
   AugmentTargets(t, config_.augment, rngs);
   const torch::Tensor idx = torch::tensor(std::vector<int64_t>(envs.begin(), envs.end()));
   target.index_copy_(0, idx, t);
   obs.index_copy_(0, idx, o);
+}
+
+EnvState BatchEnv::State() const {
+  EnvState s{cur_, tgt_, step_count_, {}, target.clone(), m0.clone()};
+  for (const auto& g : rngs_) {
+    std::ostringstream o;
+    o << g;
+    s.rngs.push_back(o.str());
+  }
+  return s;
+}
+
+void BatchEnv::Restore(const EnvState& s) {
+  const int N = config_.num_envs;
+  if (int(s.cur.size()) != N || int(s.tgt.size()) != N || int(s.step_count.size()) != N ||
+      int(s.rngs.size()) != N || !s.target.defined() || s.target.sizes() != target.sizes() ||
+      !s.m0.defined() || s.m0.numel() != N)
+    FailInput("environment state", "does not fit this batch of " + std::to_string(N) +
+                                       " environments at " + std::to_string(config_.size) + " px");
+  cur_ = s.cur;
+  tgt_ = s.tgt;
+  step_count_ = s.step_count;
+  for (int i = 0; i < N; ++i) {
+    std::istringstream in(s.rngs[i]);
+    in >> rngs_[i];
+    if (!in) FailInput("environment state", "bad generator state");
+  }
+  target.copy_(s.target);
+  m0.copy_(s.m0.to(torch::kFloat64));
+  known_.assign(N, 1);
+  renderer_.Observe(cur_, obs.data_ptr<float>(), Visibility());
+  reward.zero_();
+  done.zero_();
+  undone.zero_();
+  end_reason.zero_();
+  for (int i = 0; i < N; ++i) {
+    m.data_ptr<double>()[i] = CurrentM(i);
+    steps.data_ptr<int32_t>()[i] = step_count_[i];
+  }
 }
 
 void BatchEnv::Reset() {
@@ -119,7 +185,7 @@ void BatchEnv::Step(const std::vector<Action>& actions) {
       cur_[i] = ApplyMove(cur_[i], actions[i].move, actions[i].mode, config_.steps, moments_.mean,
                           config_.pivot);
   }
-  renderer_.Observe(cur_, obs.data_ptr<float>());
+  renderer_.Observe(cur_, obs.data_ptr<float>(), Visibility());
 
   float* rw = reward.data_ptr<float>();
   bool* dn = done.data_ptr<bool>();
@@ -146,7 +212,7 @@ void BatchEnv::Step(const std::vector<Action>& actions) {
       why = EndReason::kSuccess;
     else if (step_count_[i] >= config_.max_steps)
       why = EndReason::kStepLimit;
-    if (why != EndReason::kNone)
+    if (why != EndReason::kNone && known_[i])
       r += FinalReward(m0.data_ptr<double>()[i], m_now, m_now < config_.success_m, config_.reward);
     rw[i] = float(r);
     dn[i] = why != EndReason::kNone;
@@ -160,7 +226,7 @@ void BatchEnv::Step(const std::vector<Action>& actions) {
     for (int i : rerender) poses.push_back(cur_[i]);
     torch::Tensor o =
         torch::empty({int64_t(poses.size()), kNumChannels, config_.size, config_.size});
-    renderer_.Observe(poses, o.data_ptr<float>());
+    renderer_.Observe(poses, o.data_ptr<float>(), Visibility());
     obs.index_copy_(0, torch::tensor(std::vector<int64_t>(rerender.begin(), rerender.end())), o);
   }
   StartEpisodes(ended);

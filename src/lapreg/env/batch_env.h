@@ -23,6 +23,8 @@
 #include <torch/types.h>
 
 #include <random>
+#include <string>
+#include <vector>
 
 #include "lapreg/env/augment.h"
 #include "lapreg/env/moves.h"
@@ -50,6 +52,16 @@ struct EnvConfig {
   void Validate() const;
 };
 
+/// Everything that decides an environment batch's future: restoring it continues a run exactly
+/// (training checkpoints). The current views are not part of it; they are re-rendered.
+struct EnvState {
+  std::vector<Mat4> cur, tgt;
+  std::vector<int> step_count;
+  std::vector<std::string> rngs;  // each generator's state, as its operator<< writes it
+  torch::Tensor target;           // [N, 6, H, W] cached (augmented) targets
+  torch::Tensor m0;               // [N] float64
+};
+
 struct Action {
   int move = 0;  // 0..11, see MoveName
   StepMode mode = StepMode::kCoarse;
@@ -58,6 +70,7 @@ struct Action {
 
 class BatchEnv {
  public:
+  /// `bank` may be empty when episodes are only started with StartEpisode.
   BatchEnv(const Patient& patient, const PoseBank& bank, const EnvConfig& config);
 
   /// Starts a new episode in every environment.
@@ -66,15 +79,26 @@ class BatchEnv {
   void Step(const std::vector<Action>& actions);
   /// Starts environment i's episode at given poses instead of drawn ones (tests, registration).
   void StartEpisode(int i, const Mat4& target, const Mat4& start);
+  /// Starts environment i at `start` against a given target observation ([6, H, W] floats, a
+  /// real frame's) whose pose is unknown: m is NaN and steps are rewarded 0.
+  void StartEpisode(int i, const float* target_observation, const Mat4& start);
+  /// Pixels hidden in every view from now on (a real frame's instruments): H*W bytes, 1 =
+  /// visible, as the frame's target has them; empty = all visible.
+  void SetVisibility(std::vector<uint8_t> visible);
+
+  /// The state to resume from, and its restoration (InputError when it does not fit this batch).
+  EnvState State() const;
+  void Restore(const EnvState& state);
 
   const EnvConfig& config() const { return config_; }
   int size() const { return config_.num_envs; }
   void set_success_m(double m) { config_.success_m = m; }
   const Mat4& pose(int i) const { return cur_[i]; }
-  const Mat4& target_pose(int i) const { return tgt_[i]; }
+  const Mat4& target_pose(int i) const { return tgt_[i]; }  // meaningless when unknown
+  bool target_pose_known(int i) const { return known_[i]; }
   const PointMoments& liver_moments() const { return moments_; }
   const Vec3& liver_centroid() const { return moments_.mean; }
-  double CurrentM(int i) const;
+  double CurrentM(int i) const;  // NaN when the target's pose is unknown
 
   torch::Tensor obs;         // [N, 6, H, W] float32, current views
   torch::Tensor target;      // [N, 6, H, W] float32, cached targets
@@ -89,6 +113,7 @@ class BatchEnv {
  private:
   void StartEpisodes(const std::vector<int>& envs);  // draws poses, then renders
   void RenderEpisodeStarts(const std::vector<int>& envs);
+  const uint8_t* Visibility() const { return visibility_.empty() ? nullptr : visibility_.data(); }
   int LiverPixels(int i) const;
 
   EnvConfig config_;
@@ -97,7 +122,9 @@ class BatchEnv {
   std::vector<Mat4> bank_poses_;  // of the split
   std::vector<std::mt19937_64> rngs_;
   std::vector<Mat4> cur_, tgt_;
+  std::vector<char> known_;  // whether tgt_[i] is the target's pose
   std::vector<int> step_count_;
+  std::vector<uint8_t> visibility_;  // empty: all visible
 };
 
 }  // namespace lapreg

@@ -1,5 +1,7 @@
 #include "lapreg/net/checkpoint.h"
 
+#include <sstream>
+
 #include "lapreg/util/atomic_output.h"
 #include "lapreg/util/errors.h"
 
@@ -22,7 +24,12 @@ torch::serialize::InputArchive OpenArchive(const fs::path& path) {
 }  // namespace
 
 void SaveCheckpoint(const fs::path& path, const CheckpointMeta& meta, torch::nn::Module& model,
-                    torch::optim::Optimizer* optimizer) {
+                    torch::optim::Optimizer* optimizer, const TensorMap& tensors) {
+  WriteFileAtomic(path, SerializeCheckpoint(meta, model, optimizer, tensors));
+}
+
+std::string SerializeCheckpoint(const CheckpointMeta& meta, torch::nn::Module& model,
+                                torch::optim::Optimizer* optimizer, const TensorMap& tensors) {
   torch::serialize::OutputArchive archive;
   const nlohmann::json header = {
       {"format", "lapreg-checkpoint"},  {"version", kFormatVersion}, {"kind", meta.kind},
@@ -36,9 +43,19 @@ void SaveCheckpoint(const fs::path& path, const CheckpointMeta& meta, torch::nn:
     optimizer->save(state);
     archive.write("optimizer", state);
   }
-  StagedPath staged(path, StagedPath::Kind::kFile);
-  archive.save_to(staged.path().string());
-  staged.Commit();
+  if (!tensors.empty()) {
+    torch::serialize::OutputArchive extra;
+    std::vector<std::string> names;
+    for (const auto& [name, t] : tensors) {
+      extra.write(name, t, /*is_buffer=*/true);
+      names.push_back(name);
+    }
+    extra.write("names", c10::IValue(nlohmann::json(names).dump()));
+    archive.write("tensors", extra);
+  }
+  std::ostringstream bytes;
+  archive.save_to(bytes);
+  return bytes.str();
 }
 
 CheckpointMeta ReadCheckpointMeta(const fs::path& path, const std::string& kind) {
@@ -88,6 +105,35 @@ void LoadCheckpoint(const fs::path& path, torch::nn::Module& model,
     what = what.substr(0, what.find('\n'));
     FailInput(path, "weights do not fit the network: " + what);
   }
+}
+
+void MoveTraining(torch::nn::Module& model, torch::optim::Adam& optimizer,
+                  const torch::Device& device) {
+  model.to(device);
+  for (auto& [key, state] : optimizer.state()) {
+    auto& adam = static_cast<torch::optim::AdamParamState&>(*state);
+    adam.exp_avg(adam.exp_avg().to(device));
+    adam.exp_avg_sq(adam.exp_avg_sq().to(device));
+  }
+}
+
+TensorMap ReadCheckpointTensors(const fs::path& path) {
+  torch::serialize::InputArchive archive = OpenArchive(path);
+  torch::serialize::InputArchive extra;
+  TensorMap out;
+  if (!archive.try_read("tensors", extra)) return out;
+  c10::IValue names;
+  if (!extra.try_read("names", names) || !names.isString())
+    FailInput(path, "checkpoint tensors have no index");
+  const auto index = nlohmann::json::parse(names.toStringRef(), nullptr, false);
+  if (!index.is_array()) FailInput(path, "checkpoint tensors have a bad index");
+  for (const std::string& name : index) {
+    torch::Tensor t;
+    if (!extra.try_read(name, t, /*is_buffer=*/true))
+      FailInput(path, "checkpoint lacks tensor '" + name + "'");
+    out[name] = t;
+  }
+  return out;
 }
 
 }  // namespace lapreg

@@ -160,8 +160,26 @@ torch::Tensor PolicyImpl::Encode(const torch::Tensor& obs) {
   return encoder(obs);
 }
 
+torch::Tensor PolicyImpl::Embed(const torch::Tensor& cur, const torch::Tensor& tgt) {
+  return fusion(cur, tgt);
+}
+
 PolicyOutput PolicyImpl::forward(const torch::Tensor& cur, const torch::Tensor& tgt) {
-  const torch::Tensor h = torch::relu(projector(fusion(cur, tgt)));
+  return Heads(Embed(cur, tgt));
+}
+
+void PolicyImpl::WarmStart(PoseRegressor& regressor) {
+  torch::NoGradGuard no_grad;
+  auto copy = [](nn::Module& from, nn::Module& to) {
+    const auto src = from.named_parameters();
+    for (auto& p : to.named_parameters()) p.value().copy_(src[p.key()]);
+  };
+  copy(*regressor->encoder, *encoder);
+  copy(*regressor->fusion, *fusion);
+}
+
+PolicyOutput PolicyImpl::Heads(const torch::Tensor& embedding) {
+  const torch::Tensor h = torch::relu(projector(embedding));
   return {actor->forward(h), critic->forward(h).squeeze(1), step_head->forward(h).squeeze(1),
           terminate_head->forward(h).squeeze(1)};
 }

@@ -91,6 +91,11 @@ struct PolicyImpl : torch::nn::Module {
   explicit PolicyImpl(const NetConfig& c);
   torch::Tensor Encode(const torch::Tensor& obs);  // the frozen encoder, no gradient
   PolicyOutput forward(const torch::Tensor& current_enc, const torch::Tensor& target_enc);
+  /// forward() in two parts: the fusion's embedding [B, c3], and the heads on it.
+  torch::Tensor Embed(const torch::Tensor& current_enc, const torch::Tensor& target_enc);
+  PolicyOutput Heads(const torch::Tensor& embedding);
+  /// The warm start: encoder and fusion weights copied from a pre-trained pose regressor.
+  void WarmStart(PoseRegressor& regressor);
   NetConfig config;
   Encoder encoder{nullptr};
   Fusion fusion{nullptr};

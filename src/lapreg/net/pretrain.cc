@@ -166,13 +166,7 @@ PretrainResult Pretrain(const Patient& patient, const PoseBank& bank, const Pret
     LoadCheckpoint(out, *model, &optimizer);
     std::fprintf(stderr, "resuming %s at step %lld\n", out.c_str(), (long long)meta.step);
   }
-  // Parameters move in place, so the optimiser keeps them; its state moves with them.
-  model->to(device);
-  for (auto& [key, state] : optimizer.state()) {
-    auto& adam = static_cast<torch::optim::AdamParamState&>(*state);
-    adam.exp_avg(adam.exp_avg().to(device));
-    adam.exp_avg_sq(adam.exp_avg_sq().to(device));
-  }
+  MoveTraining(*model, optimizer, device);
   meta.kind = "pose_regressor";
   meta.config = net;
   meta.extra["hyper_parameters"] = cfg.ToJson();
