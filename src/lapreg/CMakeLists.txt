@@ -9,6 +9,7 @@ add_library(lapreg_core STATIC
   model/patient.cc
   model/phantom.cc
   model/shapes.cc
+  render/alignment.cc
   render/observation.cc
   render/picture.cc
   render/raster_reference.cc
@@ -46,11 +47,13 @@ add_library(lapreg_torch STATIC
   net/networks.cc
   net/pretrain.cc
   render/observation_torch.cc
+  rl/agent.cc
+  rl/train.cc
 )
 target_link_libraries(lapreg_torch PUBLIC lapreg_core ${TORCH_LIBRARIES})
 
-add_library(lapreg_cli STATIC cli/commands.cc cli/env_commands.cc cli/net_commands.cc
-            cli/patient_commands.cc cli/render_commands.cc)
+add_library(lapreg_cli STATIC cli/commands.cc cli/demo_command.cc cli/env_commands.cc cli/net_commands.cc
+            cli/patient_commands.cc cli/register_commands.cc cli/render_commands.cc)
 target_link_libraries(lapreg_cli PUBLIC lapreg_core lapreg_torch)
 if(TARGET CLI11::CLI11)
   target_link_libraries(lapreg_cli PUBLIC CLI11::CLI11)
@@ -71,6 +74,7 @@ if(LAPREG_BUILD_TESTS)
     net/net_test.cc
     render/observation_test.cc
     render/rasterizer_test.cc
+    rl/rl_test.cc
   )
   target_link_libraries(lapreg_tests PRIVATE lapreg_cli GTest::gtest GTest::gtest_main)
   # Tests find ../shared/data beside the checkout (or $LAPREG_DATA) and skip when it is absent.

@@ -1,10 +1,23 @@
 #include "lapreg/cli/commands.h"
 
+#include <ATen/Parallel.h>
+
+#include <algorithm>
 #include <iostream>
+#include <thread>
 
 #include "lapreg/util/errors.h"
 
 namespace lapreg {
+
+void cli::SetTorchThreads(int threads) {
+  at::set_num_threads(threads > 0 ? threads
+                                  : std::max(1, int(std::thread::hardware_concurrency())));
+}
+
+std::filesystem::path cli::AgentCheckpoint(const std::filesystem::path& agent) {
+  return std::filesystem::is_directory(agent) ? agent / "agent.pt" : agent;
+}
 
 int RunCli(int argc, const char* const* argv) {
   CLI::App app{"lapreg: register a preoperative liver model to laparoscopic frames"};
@@ -14,6 +27,8 @@ int RunCli(int argc, const char* const* argv) {
   cli::AddRenderCommands(app);
   cli::AddEnvCommands(app);
   cli::AddNetCommands(app);
+  cli::AddRegisterCommands(app);
+  cli::AddDemoCommand(app);
   try {
     if (argc > 1 && argv[1][0] != '-') {
       bool known = false;

@@ -4,11 +4,13 @@
 
 #include <CLI/CLI.hpp>
 #include <filesystem>
+#include <opencv2/core.hpp>
 #include <optional>
 #include <string>
 #include <vector>
 
 #include "lapreg/env/batch_env.h"
+#include "lapreg/env/real_target.h"
 #include "lapreg/model/patient.h"
 
 namespace lapreg {
@@ -20,24 +22,41 @@ int RunCli(const std::vector<std::string>& args);  // args[0] is the program nam
 
 namespace cli {
 // Each Add* registers a subcommand whose callback does the work.
-void AddPatientCommands(CLI::App& app);  // info, phantom, import-labelled, init-patient
-void AddRenderCommands(CLI::App& app);   // render, overlay, demo
-void AddEnvCommands(CLI::App& app);      // poses, rollout, target
-void AddNetCommands(CLI::App& app);      // pretrain
+void AddPatientCommands(CLI::App& app);   // info, phantom, import-labelled, init-patient
+void AddRenderCommands(CLI::App& app);    // render, overlay
+void AddEnvCommands(CLI::App& app);       // poses, rollout, target
+void AddNetCommands(CLI::App& app);       // pretrain, train
+void AddRegisterCommands(CLI::App& app);  // register
+void AddDemoCommand(CLI::App& app);       // demo
 
 /// PREFIX.png (six labelled panels) and PREFIX.npy (float32 [6, H, W]), both or neither.
 void WriteObservation(const std::string& prefix, const std::vector<float>& obs, int height,
                       int width);
 
-/// Episodes of a fixed policy ("oracle": the greedy expert, terminating when no move improves;
-/// "random": uniform moves and modes) on evaluation pairs. Success: final m < 10 mm^2.
-struct RolloutSummary {
-  std::vector<double> final_m;
-  std::vector<int> steps;
-  double success_rate = 0, median_final_m = 0, median_steps = 0;
+/// A real frame: its folder and name (real_target.h) and how to read its files.
+struct FrameChoice {
+  std::string dir, frame;
+  std::string colours = "patient4";  // ColourMap preset
+  std::string right_lobe = "auto";   // auto, left or right
+  bool depth_is_distance = false;
 };
-RolloutSummary Rollout(const Patient& patient, const PoseBank& bank, const std::string& policy,
-                       int episodes, uint64_t seed, EnvConfig config);
+void AddFrameOptions(CLI::App* cmd, FrameChoice& frame);  // --frame-dir, --frame, ...
+RealTarget LoadFrameTarget(const Patient& patient, const FrameChoice& frame, int size);
+
+/// An image file as OpenCV reads it (any depth and channels); InputError naming it otherwise.
+cv::Mat ReadImage(const std::filesystem::path& path);
+
+/// The model's landmarks and silhouette at `cam_from_model`, rendered at full resolution and
+/// drawn over `frame` (the camera's size; InputError naming `what` otherwise).
+cv::Mat DrawModelOver(const Patient& patient, const Mat4& cam_from_model, const cv::Mat& frame,
+                      const std::string& what);
+
+/// LibTorch's CPU threads: `threads`, or all cores for 0 (LibTorch's own default can be a single
+/// thread when it shares OpenMP with the renderer).
+void SetTorchThreads(int threads);
+
+/// The checkpoint of an agent: RUN_DIR/agent.pt for a run directory, else the file itself.
+std::filesystem::path AgentCheckpoint(const std::filesystem::path& agent);
 
 /// Patient 4's laparoscope (../shared/data/patient4/intrinsics.txt, 1920x1080 frames): the
 /// default camera of imported and phantom patients.

@@ -1,14 +1,19 @@
 // Subcommands of the registration environment: poses, rollout, target.
 #include <algorithm>
+#include <chrono>
+#include <cstdio>
 #include <iostream>
 #include <nlohmann/json.hpp>
+#include <optional>
 #include <random>
 
 #include "lapreg/cli/commands.h"
 #include "lapreg/env/batch_env.h"
 #include "lapreg/env/oracle.h"
 #include "lapreg/env/real_target.h"
+#include "lapreg/net/pretrain.h"
 #include "lapreg/render/picture.h"
+#include "lapreg/rl/agent.h"
 #include "lapreg/util/atomic_output.h"
 #include "lapreg/util/errors.h"
 #include "lapreg/util/npy.h"
@@ -19,51 +24,29 @@ namespace fs = std::filesystem;
 
 namespace lapreg::cli {
 
-RolloutSummary Rollout(const Patient& patient, const PoseBank& bank, const std::string& policy,
-                       int episodes, uint64_t seed, EnvConfig config) {
-  if (policy != "oracle" && policy != "random")
-    FailInput("--policy", "expected oracle or random, got '" + policy + "'");
-  if (episodes < 1) FailInput("--episodes", "must be >= 1");
-  config.seed = seed;
-  config.num_envs = std::min(config.num_envs, episodes);
-  BatchEnv env(patient, bank, config);
-  env.Reset();
-  std::mt19937_64 rng(seed ^ 0x5eedull);
-  std::uniform_int_distribution<int> move(0, kNumMoves - 1), mode(0, 1);
-  RolloutSummary s;
-  // Only episodes that started before `episodes` were reached are counted, so that the result
-  // does not favour short episodes.
-  std::vector<int> episode_of(env.size());
-  int started = env.size();
-  for (int i = 0; i < env.size(); ++i) episode_of[i] = i;
-  std::vector<Action> actions(env.size());
-  while (int(s.final_m.size()) < episodes) {
-    for (int i = 0; i < env.size(); ++i) {
-      if (policy == "oracle") {
-        const OracleChoice c = GreedyOracle(env.pose(i), env.target_pose(i), env.liver_moments(),
-                                            config.steps, env.liver_centroid(), config.pivot);
-        actions[i] = {c.move, c.mode, !c.improves};
-      } else {
-        actions[i] = {move(rng), StepMode(mode(rng)), false};
-      }
-    }
-    env.Step(actions);
-    const bool* done = env.done.data_ptr<bool>();
-    for (int i = 0; i < env.size(); ++i) {
-      if (!done[i]) continue;
-      if (episode_of[i] < episodes && int(s.final_m.size()) < episodes) {
-        s.final_m.push_back(env.m.data_ptr<double>()[i]);
-        s.steps.push_back(env.steps.data_ptr<int32_t>()[i]);
-      }
-      episode_of[i] = started++;
-    }
-  }
-  int successes = 0;
-  for (double m : s.final_m) successes += m < 10.0;
-  s.success_rate = double(successes) / s.final_m.size();
-  s.median_final_m = Median(s.final_m);
-  s.median_steps = Median(std::vector<double>(s.steps.begin(), s.steps.end()));
-  return s;
+void AddFrameOptions(CLI::App* cmd, FrameChoice& f) {
+  cmd->add_option("--frame-dir", f.dir, "Folder of the frame's files");
+  cmd->add_option("--frame", f.frame, "Frame name, e.g. 02");
+  cmd->add_option("--colour-map", f.colours, "Contour colours: patient4 or p2ilf")
+      ->capture_default_str();
+  cmd->add_option("--right-lobe", f.right_lobe,
+                  "auto, left or right: image side of the right lobe, for splitting the ridge")
+      ->capture_default_str();
+  cmd->add_flag("--depth-is-distance", f.depth_is_distance, "The depth file holds distances");
+}
+
+RealTarget LoadFrameTarget(const Patient& patient, const FrameChoice& f, int size) {
+  TargetOptions opt;
+  opt.size = size;
+  opt.colours = ColourMap::Preset(f.colours);
+  opt.depth_is_distance = f.depth_is_distance;
+  if (f.right_lobe == "left")
+    opt.right_lobe = RightLobe::kImageLeft;
+  else if (f.right_lobe == "right")
+    opt.right_lobe = RightLobe::kImageRight;
+  else if (f.right_lobe != "auto")
+    FailInput("--right-lobe", "expected auto, left or right");
+  return BuildRealTarget(FrameFiles::Find(f.dir, f.frame), patient.intrinsics, opt);
 }
 
 void AddEnvCommands(CLI::App& app) {
@@ -109,81 +92,101 @@ void AddEnvCommands(CLI::App& app) {
     });
   }
   {
-    auto* cmd = app.add_subcommand("rollout", "Run a fixed policy in the environment");
+    auto* cmd = app.add_subcommand(
+        "rollout",
+        "Register held-out pose pairs with the agent, the greedy oracle or random moves");
     struct Args {
-      std::string patient, poses, policy = "oracle";
-      int episodes = 100, envs = 16, size = 64;
-      uint64_t seed = 0;
+      std::string patient, poses, policy = "oracle", agent, pivot = "liver", device = "auto";
+      int episodes = 100, envs = 64, size = 64;
+      RegisterConfig rc;
+      double success_m = 50;
+      int threads = 0;
       bool json = false;
-      std::string pivot = "liver";
     };
     auto a = std::make_shared<Args>();
     cmd->add_option("--patient", a->patient, "Patient folder")->required();
     cmd->add_option("--poses", a->poses, "Pose bank file")->required();
-    cmd->add_option("--policy", a->policy, "oracle or random")->capture_default_str();
-    cmd->add_option("--episodes", a->episodes, "Episodes to run")->capture_default_str();
-    cmd->add_option("--envs", a->envs, "Batched environments")->capture_default_str();
-    cmd->add_option("--size", a->size, "Observation size")->capture_default_str();
+    cmd->add_option("--policy", a->policy, "agent, oracle or random")->capture_default_str();
+    cmd->add_option("--agent", a->agent,
+                    "For --policy agent: RUN_DIR of lapreg train, or a checkpoint file");
+    cmd->add_option("--episodes", a->episodes, "Pose pairs to register")->capture_default_str();
+    cmd->add_option("--envs", a->envs, "Registrations run side by side")->capture_default_str();
+    cmd->add_option("--size", a->size, "Observation size (the agent's own for --policy agent)")
+        ->capture_default_str();
     cmd->add_option("--pivot", a->pivot, "Rotation pivot: liver or camera")->capture_default_str();
-    cmd->add_option("--seed", a->seed, "Seed")->capture_default_str();
+    cmd->add_option("--max-steps", a->rc.max_steps, "Step limit")->capture_default_str();
+    cmd->add_option("--threshold", a->rc.threshold, "Terminate probability that ends (agent)")
+        ->capture_default_str();
+    cmd->add_option("--success-m", a->success_m, "Success: final m below this, mm^2")
+        ->capture_default_str();
+    cmd->add_option("--device", a->device, "cpu, cuda or auto")->capture_default_str();
+    cmd->add_option("--seed", a->rc.seed, "Seed of the pairs and of random moves")
+        ->capture_default_str();
+    cmd->add_option("--threads", a->threads, "CPU threads (0 = all)")->capture_default_str();
     cmd->add_flag("--json", a->json, "Print JSON");
     cmd->callback([=] {
+      SetTorchThreads(a->threads);
+      const Controller controller = ParseController(a->policy, "--policy");
+      if (a->episodes < 1) FailInput("--episodes", "must be >= 1");
       const Patient patient = LoadPatientWithReference(a->patient);
       const PoseBank bank = ReadPoseBank(a->poses, patient);
       EnvConfig config;
-      config.num_envs = a->envs;
       config.size = a->size;
-      config.split = Split::kEval;
       if (a->pivot == "camera")
         config.pivot = Pivot::kCamera;
       else if (a->pivot != "liver")
         FailInput("--pivot", "expected liver or camera");
-      const RolloutSummary s = Rollout(patient, bank, a->policy, a->episodes, a->seed, config);
-      nlohmann::json j = {{"episodes", s.final_m.size()},
+      std::optional<Policy> policy;
+      if (controller == Controller::kAgent) {
+        if (a->agent.empty()) FailInput("--agent", "--policy agent needs --agent");
+        policy = LoadPolicy(AgentCheckpoint(a->agent), ResolveDevice(a->device, "--device"));
+        config.size = (*policy)->config.input_size;
+      }
+      a->rc.batch = a->envs;
+      const auto t0 = std::chrono::steady_clock::now();
+      const auto regs = Register(controller, policy ? &*policy : nullptr, patient, bank, config,
+                                 HeldOutPairs(bank, a->episodes, a->rc.seed), a->rc);
+      const double secs =
+          std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+      const RegistrationSummary s = Summarise(regs, a->success_m);
+      nlohmann::json j = {{"policy", a->policy},
+                          {"episodes", s.count},
+                          {"success_below_m", a->success_m},
                           {"success_rate", s.success_rate},
                           {"median_final_m", s.median_final_m},
-                          {"median_steps", s.median_steps}};
+                          {"q25_final_m", s.q25_final_m},
+                          {"q75_final_m", s.q75_final_m},
+                          {"median_steps", s.median_steps},
+                          {"confident_rate", s.confident_rate},
+                          {"seconds", secs}};
       if (a->json)
         std::cout << j.dump() << "\n";
       else
-        std::cout << a->policy << ": " << s.final_m.size() << " episodes, success (m < 10 mm^2) "
-                  << 100 * s.success_rate << "%, median final m " << s.median_final_m
-                  << " mm^2, median steps " << s.median_steps << "\n";
+        std::printf(
+            "%s: %d pairs, success (m < %g mm^2) %.1f%%, final m median %.1f mm^2 "
+            "(quartiles %.1f / %.1f), median steps %.0f, %.1f%% ended confident, "
+            "%.1f s\n",
+            a->policy.c_str(), s.count, a->success_m, 100 * s.success_rate, s.median_final_m,
+            s.q25_final_m, s.q75_final_m, s.median_steps, 100 * s.confident_rate, secs);
     });
   }
   {
     auto* cmd = app.add_subcommand("target", "Build the target observation of a real frame");
     struct Args {
-      std::string patient, frame_dir, frame, out, colours = "patient4", right_lobe = "auto";
+      std::string patient, out;
+      FrameChoice frame;
       int size = 128;
-      bool distance = false;
     };
     auto a = std::make_shared<Args>();
     cmd->add_option("--patient", a->patient, "Patient folder (for the camera)")->required();
-    cmd->add_option("--frame-dir", a->frame_dir, "Folder of the frame's files")->required();
-    cmd->add_option("--frame", a->frame, "Frame name, e.g. 02")->required();
+    AddFrameOptions(cmd, a->frame);
     cmd->add_option("--size", a->size, "Observation size")->capture_default_str();
-    cmd->add_option("--colour-map", a->colours, "patient4 or p2ilf")->capture_default_str();
-    cmd->add_option("--right-lobe", a->right_lobe,
-                    "auto, left or right: image side of the "
-                    "right lobe, for splitting the ridge")
-        ->capture_default_str();
-    cmd->add_flag("--depth-is-distance", a->distance, "The depth file holds distances");
     cmd->add_option("--out", a->out, "Output prefix: PREFIX.png, PREFIX.npy")->required();
     cmd->callback([=] {
+      if (a->frame.dir.empty() || a->frame.frame.empty())
+        FailInput("--frame-dir", "give --frame-dir DIR and --frame NN");
       const Patient patient = LoadPatient(a->patient);
-      TargetOptions opt;
-      opt.size = a->size;
-      opt.colours = ColourMap::Preset(a->colours);
-      opt.depth_is_distance = a->distance;
-      if (a->right_lobe == "left")
-        opt.right_lobe = RightLobe::kImageLeft;
-      else if (a->right_lobe == "right")
-        opt.right_lobe = RightLobe::kImageRight;
-      else if (a->right_lobe != "auto")
-        FailInput("--right-lobe", "expected auto, left or right");
-      const RealTarget t =
-          BuildRealTarget(FrameFiles::Find(a->frame_dir, a->frame), patient.intrinsics, opt);
+      const RealTarget t = LoadFrameTarget(patient, a->frame, a->size);
       WriteObservation(a->out, t.obs, t.size, t.size);
       std::cout << "wrote " << a->out << ".png and " << a->out << ".npy (float32 [6, " << t.size
                 << ", " << t.size << "])\n";

@@ -1,11 +1,15 @@
-// Subcommands of the networks: pretrain.
+// Subcommands that train networks: pretrain (the warm start) and train (the agent).
 #include <atomic>
 #include <csignal>
+#include <cstdio>
 #include <iostream>
 
 #include "lapreg/cli/commands.h"
+#include "lapreg/net/checkpoint.h"
 #include "lapreg/net/pretrain.h"
+#include "lapreg/rl/train.h"
 #include "lapreg/util/errors.h"
+#include "lapreg/util/progress.h"
 #include "lapreg/util/stats.h"
 
 namespace lapreg::cli {
@@ -14,6 +18,93 @@ namespace {
 std::atomic<bool> g_stop{false};
 extern "C" void OnInterrupt(int) { g_stop = true; }
 
+// Runs `work` with Ctrl-C setting g_stop instead of killing the process.
+template <typename F>
+auto WithStopOnInterrupt(F work) {
+  g_stop = false;
+  auto previous = std::signal(SIGINT, OnInterrupt);
+  auto result = work(&g_stop);
+  std::signal(SIGINT, previous);
+  return result;
+}
+
+}  // namespace
+
+namespace {
+void AddTrainCommand(CLI::App& app) {
+  auto* cmd = app.add_subcommand("train", "Train the registration agent (PPO) on a patient");
+  struct Args {
+    std::string patient, poses, encoder, preset = "lite", out;
+    TrainConfig cfg;
+    bool resume = false;
+    int threads = 0;
+  };
+  auto a = std::make_shared<Args>();
+  TrainConfig& c = a->cfg;
+  cmd->add_option("--patient", a->patient, "Patient folder")->required();
+  cmd->add_option("--poses", a->poses, "Pose bank file")->required();
+  cmd->add_option("--encoder", a->encoder, "Pre-trained encoder (lapreg pretrain --out)");
+  cmd->add_option("--preset", a->preset, "lite or paper; must be the encoder's")
+      ->capture_default_str();
+  cmd->add_option("--out", a->out, "Run directory")->required();
+  cmd->add_option("--steps", c.steps, "Environment steps in all")->capture_default_str();
+  cmd->add_option("--minutes", c.minutes, "Stop after this long in all (0 = no limit)")
+      ->capture_default_str();
+  cmd->add_flag("--resume", a->resume, "Continue the run in --out");
+  cmd->add_option("--seed", c.seed, "Seed")->capture_default_str();
+  cmd->add_option("--imitation-steps", c.imitation_steps,
+                  "Steps of imitation of the greedy oracle (DAgger) before PPO")
+      ->capture_default_str();
+  cmd->add_option("--imitation-epochs", c.imitation_epochs, "Passes over each imitation rollout")
+      ->capture_default_str();
+  cmd->add_option("--imitation-lr", c.imitation_lr, "Learning rate while imitating")
+      ->capture_default_str();
+  cmd->add_flag("--freeze-fusion", c.freeze_fusion,
+                "Keep the pre-trained fusion frozen; only the heads learn (fast on CPUs)");
+  cmd->add_option("--envs", c.num_envs, "Environments stepped together")->capture_default_str();
+  cmd->add_option("--rollout", c.rollout, "Environment steps per update")->capture_default_str();
+  cmd->add_option("--epochs", c.epochs, "PPO epochs per update")->capture_default_str();
+  cmd->add_option("--minibatch", c.minibatch, "Minibatch size")->capture_default_str();
+  cmd->add_option("--lr", c.lr, "Adam learning rate")->capture_default_str();
+  cmd->add_option("--max-steps", c.max_steps, "Step limit of an episode")->capture_default_str();
+  cmd->add_option("--advance-window", c.advance_window,
+                  "Episodes over which the curriculum's success rate is taken")
+      ->capture_default_str();
+  cmd->add_option("--checkpoint-every", c.checkpoint_every, "Updates between checkpoints")
+      ->capture_default_str();
+  cmd->add_option("--eval-pairs", c.eval_pairs, "Held-out pairs evaluated at the end")
+      ->capture_default_str();
+  cmd->add_option("--device", c.device, "cpu, cuda or auto")->capture_default_str();
+  cmd->add_option("--threads", a->threads, "CPU threads (0 = all)")->capture_default_str();
+  cmd->callback([=] {
+    SetTorchThreads(a->threads);
+    a->cfg.Validate();
+    if (!a->resume) {
+      if (a->encoder.empty()) FailInput("--encoder", "needed to start a run (or give --resume)");
+      const std::string enc_preset = ReadCheckpointMeta(a->encoder, "pose_regressor").config.preset;
+      NetConfig::Preset(a->preset);  // validates the name
+      if (enc_preset != a->preset)
+        FailInput("--preset",
+                  "is " + a->preset + " but " + a->encoder + " was pre-trained as " + enc_preset);
+      if (std::filesystem::exists(std::filesystem::path(a->out) / "agent.pt"))
+        FailInput("--out", a->out + " already holds a run; continue it with --resume");
+    }
+    const Patient patient = LoadPatientWithReference(a->patient);
+    const PoseBank bank = ReadPoseBank(a->poses, patient);
+    const TrainResult r = WithStopOnInterrupt([&](const std::atomic<bool>* stop) {
+      return Train(patient, bank, a->encoder, a->cfg, a->out, a->resume, stop);
+    });
+    std::printf("%s at %lld environment steps (%lld updates, curriculum stage %d) in %s. ",
+                r.interrupted ? "interrupted" : "trained", (long long)r.steps, (long long)r.updates,
+                r.stage, FormatDuration(r.seconds).c_str());
+    if (r.eval.count > 0)
+      std::printf(
+          "Held-out: %d pairs, success (m < 50 mm^2) %.1f%%, final m median %.1f mm^2, "
+          "median steps %.0f. ",
+          r.eval.count, 100 * r.eval.success_rate, r.eval.median_final_m, r.eval.median_steps);
+    std::printf("Run in %s%s\n", a->out.c_str(), r.interrupted ? " (continue with --resume)" : "");
+  });
+}
 }  // namespace
 
 void AddNetCommands(CLI::App& app) {
@@ -43,15 +134,14 @@ void AddNetCommands(CLI::App& app) {
   cmd->add_option("--out", a->out, "Checkpoint file (encoder.pt)")->required();
   cmd->add_flag("--resume", a->resume, "Continue the checkpoint at --out");
   cmd->callback([=] {
-    if (a->threads > 0) torch::set_num_threads(a->threads);
+    SetTorchThreads(a->threads);
     const Patient patient = LoadPatientWithReference(a->patient);
     const PoseBank bank = ReadPoseBank(a->poses, patient);
     if (a->resume && !std::filesystem::exists(a->out))
       FailInput("--resume", "no checkpoint at " + a->out + " to resume");
-    g_stop = false;
-    auto previous = std::signal(SIGINT, OnInterrupt);
-    const PretrainResult r = Pretrain(patient, bank, a->cfg, a->out, a->resume, &g_stop);
-    std::signal(SIGINT, previous);
+    const PretrainResult r = WithStopOnInterrupt([&](const std::atomic<bool>* stop) {
+      return Pretrain(patient, bank, a->cfg, a->out, a->resume, stop);
+    });
     auto quartiles = [](const std::vector<double>& v) {
       char buf[96];
       std::snprintf(buf, sizeof buf, "%.2f / %.2f / %.2f", Quantile(v, 0.25), Quantile(v, 0.5),
@@ -64,6 +154,7 @@ void AddNetCommands(CLI::App& app) {
               << ", after one regression step " << quartiles(r.eval.after) << ". Wrote " << a->out
               << (r.interrupted ? " (continue with --resume)" : "") << "\n";
   });
+  AddTrainCommand(app);
 }
 
 }  // namespace lapreg::cli

@@ -14,7 +14,7 @@
 namespace fs = std::filesystem;
 
 namespace lapreg::cli {
-namespace {
+namespace {}  // namespace
 
 cv::Mat ReadImage(const fs::path& path) {
   ReadFileOrFail(path);  // existence and readability, with our message
@@ -23,7 +23,22 @@ cv::Mat ReadImage(const fs::path& path) {
   return image;
 }
 
-}  // namespace
+cv::Mat DrawModelOver(const Patient& patient, const Mat4& cam_from_model, const cv::Mat& frame,
+                      const std::string& what) {
+  if (frame.cols != patient.intrinsics.width || frame.rows != patient.intrinsics.height)
+    FailInput(what, "frame is " + std::to_string(frame.cols) + "x" + std::to_string(frame.rows) +
+                        " but the patient's camera is " + std::to_string(patient.intrinsics.width) +
+                        "x" + std::to_string(patient.intrinsics.height));
+  ObservationSettings s;
+  s.raster.height = frame.rows;
+  s.raster.width = frame.cols;
+  s.band_radius = std::max(1, frame.cols / 640);  // a thin line at full resolution
+  s.exclusion_radius = std::max(1, frame.cols / 200);
+  const Renderer renderer(patient, s);
+  std::vector<float> obs(size_t(kNumChannels) * frame.rows * frame.cols);
+  renderer.Observe({cam_from_model}, obs.data());
+  return OverlayPicture(frame, obs.data());
+}
 
 namespace {
 // --pose FILE or --reference, shared by the commands that draw at one pose.
@@ -96,44 +111,8 @@ void AddRenderCommands(CLI::App& app) {
     cmd->add_option("--out", a->out, "Output PNG")->required();
     cmd->callback([=] {
       const auto [patient, T] = LoadPatientAndPose(a->patient, a->at);
-      const cv::Mat frame = ReadImage(a->image);
-      if (frame.cols != patient.intrinsics.width || frame.rows != patient.intrinsics.height)
-        FailInput(a->image, "frame is " + std::to_string(frame.cols) + "x" +
-                                std::to_string(frame.rows) + " but the patient's camera is " +
-                                std::to_string(patient.intrinsics.width) + "x" +
-                                std::to_string(patient.intrinsics.height));
-      ObservationSettings s;
-      s.raster.height = frame.rows;
-      s.raster.width = frame.cols;
-      s.band_radius = std::max(1, frame.cols / 640);  // a thin line at full resolution
-      s.exclusion_radius = std::max(1, frame.cols / 200);
-      const Renderer renderer(patient, s);
-      std::vector<float> obs(size_t(kNumChannels) * frame.rows * frame.cols);
-      renderer.Observe({T}, obs.data());
-      WritePng(a->out, OverlayPicture(frame, obs.data()));
+      WritePng(a->out, DrawModelOver(patient, T, ReadImage(a->image), a->image));
       std::cout << "wrote " << a->out << "\n";
-    });
-  }
-  {
-    auto* cmd = app.add_subcommand(
-        "demo",
-        "Run lapreg on the built-in phantom (for now: make it and render its reference "
-        "view; registration is not built yet)");
-    auto out = std::make_shared<std::string>("out/demo");
-    cmd->add_option("--out", *out, "Output folder")->capture_default_str();
-    cmd->callback([=] {
-      const auto t0 = std::chrono::steady_clock::now();
-      const fs::path dir(*out);
-      std::cout << "[1/2] phantom patient -> " << (dir / "phantom").string() << "\n";
-      if (RunCli({"lapreg", "phantom", "--out", (dir / "phantom").string()}) != 0)
-        throw std::runtime_error("phantom failed");
-      std::cout << "[2/2] reference-view observation -> " << (dir / "reference").string() << "\n";
-      if (RunCli({"lapreg", "render", "--patient", (dir / "phantom").string(), "--reference",
-                  "--out", (dir / "reference").string()}) != 0)
-        throw std::runtime_error("render failed");
-      const double s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-      std::cout << "demo done in " << s << " s. Look at " << (dir / "reference.png").string()
-                << ". Training and registration are not built yet.\n";
     });
   }
 }

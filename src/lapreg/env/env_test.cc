@@ -214,18 +214,6 @@ TEST(PoseBank, KeepsOnlyPosesShowingEnoughStructuresAndChecksItsFile) {
   EXPECT_THROW(ReadPoseBank(tmp / "junk", f.patient), InputError);
 }
 
-TEST(Oracle, BringsMBelowTenIn95PercentOf200PhantomEpisodes) {
-  const Fixture& f = Phantom();
-  EnvConfig c;
-  c.num_envs = 16;
-  const cli::RolloutSummary s = cli::Rollout(f.patient, f.bank, "oracle", 200, 7, c);
-  ASSERT_EQ(s.final_m.size(), 200u);
-  EXPECT_GE(s.success_rate, 0.95);
-  for (int steps : s.steps) EXPECT_LE(steps, 256);
-  const cli::RolloutSummary random = cli::Rollout(f.patient, f.bank, "random", 32, 7, c);
-  EXPECT_LT(random.success_rate, 0.2);
-}
-
 TEST(Augment, IsSeededAndKeepsTheFieldOfViewDark) {
   const Fixture& f = Phantom();
   ObservationSettings s;

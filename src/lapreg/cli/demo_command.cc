@@ -1,0 +1,191 @@
+// Subcommand demo: the whole method on one patient (the built-in phantom by default) in one
+// command: pose bank, pre-training, PPO, evaluation against the oracle and random moves, a
+// report with overlays. Each stage runs the subcommand a user would run, so the demo is also the
+// worked example of the workflow; a stage whose output exists is reused.
+#include <chrono>
+#include <cstdio>
+#include <iostream>
+#include <nlohmann/json.hpp>
+
+#include "lapreg/cli/commands.h"
+#include "lapreg/geometry/pose_io.h"
+#include "lapreg/net/pretrain.h"
+#include "lapreg/rl/agent.h"
+#include "lapreg/util/atomic_output.h"
+#include "lapreg/util/errors.h"
+#include "lapreg/util/progress.h"
+
+namespace fs = std::filesystem;
+
+namespace lapreg::cli {
+namespace {
+
+std::string Minutes(double m) {
+  char buf[32];
+  std::snprintf(buf, sizeof buf, "%.3g", m);
+  return buf;
+}
+
+constexpr double kConvergedRate = 0.6;  // success below which the demo says training failed
+
+void Stage(int k, int n, const std::string& what) {
+  std::cout << "\n[" << k << "/" << n << "] " << what << std::endl;
+}
+
+void Run(const std::vector<std::string>& args) {
+  if (RunCli(args) != 0) throw std::runtime_error("demo: 'lapreg " + args[1] + "' failed");
+}
+
+std::string Row(const std::string& name, const RegistrationSummary& s, double seconds) {
+  char buf[256];
+  std::snprintf(buf, sizeof buf, "| %s | %.0f %% | %.1f | %.0f | %.3f |", name.c_str(),
+                100 * s.success_rate, s.median_final_m, s.median_steps, seconds / s.count);
+  return buf;
+}
+
+}  // namespace
+
+void AddDemoCommand(CLI::App& app) {
+  auto* cmd = app.add_subcommand(
+      "demo", "The whole pipeline on the built-in phantom (or --patient): train, register, report");
+  struct Args {
+    std::string patient, out = "out/demo";
+    double minutes = 10;
+    int pairs = 100;
+    uint64_t seed = 1;
+  };
+  auto a = std::make_shared<Args>();
+  cmd->add_option("--patient", a->patient, "Patient folder (default: the built-in phantom)");
+  cmd->add_option("--out", a->out, "Output folder")->capture_default_str();
+  cmd->add_option("--minutes", a->minutes, "Training budget, pre-training and PPO together")
+      ->capture_default_str();
+  cmd->add_option("--pairs", a->pairs, "Held-out pose pairs to evaluate")->capture_default_str();
+  cmd->add_option("--seed", a->seed, "Seed of every stage")->capture_default_str();
+  cmd->callback([=] {
+    if (!(a->minutes > 0)) FailInput("--minutes", "must be > 0");
+    if (a->pairs < 1) FailInput("--pairs", "must be >= 1");
+    const auto t0 = std::chrono::steady_clock::now();
+    const fs::path dir(a->out);
+    fs::create_directories(dir);
+    const std::string seed = std::to_string(a->seed);
+    const int n = 6;
+    std::string patient_dir = a->patient;
+    Stage(1, n, "patient");
+    if (patient_dir.empty()) {
+      patient_dir = (dir / "phantom").string();
+      if (fs::exists(dir / "phantom" / "patient.json"))
+        std::cout << "reusing " << patient_dir << "\n";
+      else
+        Run({"lapreg", "phantom", "--out", patient_dir});
+    }
+    const std::string bank = (dir / "poses.bank").string();
+    Stage(2, n, "pose bank (views around the reference pose showing the landmarks)");
+    if (fs::exists(bank))
+      std::cout << "reusing " << bank << "\n";
+    else
+      Run({"lapreg", "poses", "--patient", patient_dir, "--count", "20000", "--seed", seed, "--out",
+           bank});
+    const std::string encoder = (dir / "encoder.pt").string();
+    const std::string pre_minutes = Minutes(0.3 * a->minutes);
+    Stage(3, n,
+          "warm start: pose-regression pre-training of the encoder (" + pre_minutes + " min)");
+    if (fs::exists(encoder))
+      std::cout << "reusing " << encoder << "\n";
+    else
+      Run({"lapreg", "pretrain", "--patient", patient_dir, "--poses", bank, "--preset", "lite",
+           "--minutes", pre_minutes, "--steps", "1000000", "--seed", seed, "--out", encoder});
+    const std::string run = (dir / "agent").string();
+    const std::string rl_minutes = Minutes(0.7 * a->minutes);
+    Stage(4, n, "agent: imitation of the greedy oracle, then PPO (" + rl_minutes + " min)");
+    if (fs::exists(dir / "agent" / "agent.pt"))
+      std::cout << "reusing " << run << "\n";
+    else
+      Run({"lapreg",
+           "train",
+           "--patient",
+           patient_dir,
+           "--poses",
+           bank,
+           "--encoder",
+           encoder,
+           "--out",
+           run,
+           "--minutes",
+           rl_minutes,
+           "--steps",
+           "10000000",
+           "--imitation-steps",
+           std::to_string(int64_t(0.6 * 0.7 * a->minutes * 60 * 150)),
+           "--freeze-fusion",
+           "--eval-pairs",
+           "0",
+           "--seed",
+           seed});
+
+    Stage(5, n, "evaluation on " + std::to_string(a->pairs) + " held-out pose pairs");
+    const Patient patient = LoadPatientWithReference(patient_dir);
+    const PoseBank poses = ReadPoseBank(bank, patient);
+    Policy policy = LoadPolicy(fs::path(run) / "agent.pt", ResolveDevice("auto", "--device"));
+    const auto tasks = HeldOutPairs(poses, a->pairs, a->seed + 1000);  // not the training seed
+    EnvConfig env;
+    env.size = policy->config.input_size;
+    RegisterConfig rc;
+    std::vector<std::string> rows;
+    RegistrationSummary agent;
+    std::vector<Registration> agent_regs;
+    double agent_seconds = 0;
+    for (Controller c : {Controller::kAgent, Controller::kOracle, Controller::kRandom}) {
+      const auto t = std::chrono::steady_clock::now();
+      const auto regs = Register(c, &policy, patient, poses, env, tasks, rc);
+      const double s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t).count();
+      const RegistrationSummary sum = Summarise(regs, kTerminateBelowM);
+      const char* name = c == Controller::kAgent    ? "agent"
+                         : c == Controller::kOracle ? "greedy oracle (sees the true pose)"
+                                                    : "random moves";
+      rows.push_back(Row(name, sum, s));
+      std::cout << rows.back() << "\n";
+      if (c == Controller::kAgent) agent = sum, agent_regs = regs, agent_seconds = s;
+    }
+
+    Stage(6, n, "report with overlays");
+    std::string md = "# lapreg demo\n\nPatient `" + patient_dir + "`, " + std::to_string(a->pairs) +
+                     " held-out pose pairs, success = final m < 50 mm² (m: mean squared "
+                     "distance of the liver's points, paper Eq. 2).\n\n| controller | success | "
+                     "median final m (mm²) | median steps | s per registration (batched) |\n"
+                     "|---|---|---|---|---|\n";
+    for (const std::string& r : rows) md += r + "\n";
+    md += "\nOverlays (grey: the target's liver; colours: the model at the agent's result):\n\n";
+    for (int k = 0; k < std::min(3, a->pairs); ++k) {
+      const std::string png = "overlay_" + std::to_string(k) + ".png";
+      const std::string target = (dir / ("target_" + std::to_string(k) + ".json")).string();
+      const std::string start = (dir / ("start_" + std::to_string(k) + ".json")).string();
+      WritePoseFile(target, *tasks[k].target_pose);
+      WritePoseFile(start, tasks[k].start);
+      Run({"lapreg", "register", "--patient", patient_dir, "--agent", run, "--target-pose", target,
+           "--init", start, "--out", (dir / ("result_" + std::to_string(k) + ".json")).string(),
+           "--overlay", (dir / png).string()});
+      md += "- pair " + std::to_string(k) + ": m " + std::to_string(int(agent_regs[k].m[0])) +
+            " -> " + std::to_string(int(agent_regs[k].m_final())) + " mm² ![](" + png + ")\n";
+    }
+    const bool converged = agent.success_rate >= kConvergedRate;
+    if (!converged)
+      md +=
+          "\n**Training did not converge**: the agent succeeds on fewer than 60 % of the pairs. "
+          "Train longer (--minutes) or on a GPU.\n";
+    WriteFileAtomic(dir / "report.md", md);
+    const double secs =
+        std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    std::printf(
+        "\ndemo done in %s: the agent registers %.0f %% of %d held-out pairs (final m < 50 "
+        "mm²), median final m %.1f mm², %.3f s per registration. Report: %s\n",
+        FormatDuration(secs).c_str(), 100 * agent.success_rate, a->pairs, agent.median_final_m,
+        agent_seconds / a->pairs, (dir / "report.md").c_str());
+    if (!converged)
+      std::printf(
+          "Training did not converge (success below %.0f %%): train longer with "
+          "--minutes, or on a GPU.\n",
+          100 * kConvergedRate);
+  });
+}
+
+}  // namespace lapreg::cli

@@ -1,0 +1,344 @@
+#include <gtest/gtest.h>
+
+#include <fstream>
+#include <nlohmann/json.hpp>
+#include <opencv2/imgcodecs.hpp>
+#include <thread>
+
+#include "lapreg/cli/commands.h"
+#include "lapreg/geometry/pose_io.h"
+#include "lapreg/net/checkpoint.h"
+#include "lapreg/render/alignment.h"
+#include "lapreg/rl/agent.h"
+#include "lapreg/rl/train.h"
+#include "lapreg/util/atomic_output.h"
+#include "lapreg/util/errors.h"
+#include "lapreg/util/testing.h"
+
+namespace lapreg {
+namespace {
+
+const testing::PhantomWithBank& Data() { return testing::SharedPhantom(); }
+
+// An untrained lite pose regressor saved as pre-training would save it.
+std::filesystem::path UntrainedEncoder(const testing::TempDir& tmp) {
+  torch::manual_seed(3);
+  PoseRegressor regressor(NetConfig::Preset("lite"));
+  CheckpointMeta meta;
+  meta.kind = "pose_regressor";
+  meta.config = regressor->config;
+  SaveCheckpoint(tmp / "encoder.pt", meta, *regressor, nullptr);
+  return tmp / "encoder.pt";
+}
+
+std::vector<nlohmann::json> ReadJsonLines(const std::filesystem::path& path) {
+  std::vector<nlohmann::json> lines;
+  std::ifstream in(path);
+  for (std::string line; std::getline(in, line);) lines.push_back(nlohmann::json::parse(line));
+  return lines;
+}
+
+TEST(Register, TheOracleBringsMBelowTenIn95PercentOf200PhantomPairs) {
+  const auto& d = Data();
+  RegisterConfig rc;
+  rc.batch = 16;
+  const auto pairs = HeldOutPairs(d.bank, 200, 7);
+  const auto oracle = Register(Controller::kOracle, nullptr, d.patient, d.bank, {}, pairs, rc);
+  const RegistrationSummary s = Summarise(oracle, 10.0);
+  EXPECT_EQ(s.count, 200);
+  EXPECT_GE(s.success_rate, 0.95);
+  for (size_t k = 0; k < oracle.size(); ++k) {
+    const Registration& r = oracle[k];
+    EXPECT_LE(r.steps, rc.max_steps);
+    ASSERT_EQ(int(r.m.size()), r.steps + 1);
+    // m is the true pose error of the returned pose, and the oracle only ever improves it.
+    EXPECT_NEAR(
+        r.m_final(),
+        PoseError(RelativePose(*pairs[k].target_pose, r.cam_from_model), d.patient.liver_moments),
+        1e-6);
+    for (size_t t = 1; t < r.m.size(); ++t) EXPECT_LT(r.m[t], r.m[t - 1]);
+  }
+  rc.max_steps = 64;
+  const auto random = Register(Controller::kRandom, nullptr, d.patient, d.bank, {},
+                               HeldOutPairs(d.bank, 32, 7), rc);
+  EXPECT_LT(Summarise(random, 10.0).success_rate, 0.2);
+  for (const Registration& r : random) EXPECT_EQ(r.steps, 64);
+}
+
+TEST(Register, TheAgentStopsOnItsThresholdOrReturnsItsMostConfidentState) {
+  const auto& d = Data();
+  testing::TempDir tmp;
+  Policy policy = LoadPolicy(UntrainedEncoder(tmp), torch::kCPU);
+  RegisterConfig rc;
+  rc.max_steps = 12;
+  rc.batch = 3;
+  const auto pairs = HeldOutPairs(d.bank, 5, 1);
+  rc.threshold = 1.0;  // never reached: every registration runs to the step limit
+  const auto regs = Register(Controller::kAgent, &policy, d.patient, d.bank, {}, pairs, rc);
+  for (const Registration& r : regs) {
+    EXPECT_FALSE(r.confident);
+    EXPECT_EQ(r.steps, 12);
+    ASSERT_EQ(r.p_terminate.size(), 13u);
+    const auto best = std::max_element(r.p_terminate.begin(), r.p_terminate.end());
+    EXPECT_EQ(r.chosen, best - r.p_terminate.begin());
+  }
+  // The same inputs give the same registrations; batching does not change them.
+  rc.batch = 5;
+  const auto again = Register(Controller::kAgent, &policy, d.patient, d.bank, {}, pairs, rc);
+  for (size_t k = 0; k < regs.size(); ++k) {
+    EXPECT_EQ(regs[k].m, again[k].m);
+    EXPECT_TRUE(regs[k].cam_from_model.isApprox(again[k].cam_from_model, 1e-9));
+  }
+  rc.threshold = 1e-6;  // any probability exceeds it: stop at the start
+  for (const Registration& r :
+       Register(Controller::kAgent, &policy, d.patient, d.bank, {}, pairs, rc)) {
+    EXPECT_TRUE(r.confident);
+    EXPECT_EQ(r.steps, 0);
+  }
+}
+
+TEST(BatchEnv, RestoringItsStateContinuesExactly) {
+  const auto& d = Data();
+  EnvConfig c;
+  c.num_envs = 4;
+  c.max_steps = 3;  // episodes end and restart within the test
+  c.augment.enabled = true;
+  BatchEnv a(d.patient, d.bank, c);
+  a.Reset();
+  std::vector<Action> act(4, Action{0, StepMode::kCoarse, false});
+  for (int k = 0; k < 4; ++k) a.Step(act);
+  const EnvState s = a.State();
+  BatchEnv b(d.patient, d.bank, c);
+  b.Restore(s);
+  EXPECT_TRUE(torch::equal(a.obs, b.obs));
+  for (int k = 0; k < 5; ++k) {
+    for (int i = 0; i < 4; ++i) act[i].move = (k + i) % kNumMoves;
+    a.Step(act);
+    b.Step(act);
+    EXPECT_TRUE(torch::equal(a.obs, b.obs));
+    EXPECT_TRUE(torch::equal(a.target, b.target));
+    EXPECT_TRUE(torch::equal(a.reward, b.reward));
+  }
+  EnvConfig other = c;
+  other.num_envs = 3;
+  BatchEnv wrong(d.patient, d.bank, other);
+  EXPECT_THROW(wrong.Restore(s), InputError);
+}
+
+TrainConfig TinyTraining() {
+  TrainConfig c;
+  c.num_envs = 8;
+  c.rollout = 64;
+  c.minibatch = 32;
+  c.epochs = 2;
+  c.imitation_epochs = 1;
+  c.max_steps = 16;
+  c.steps = 192;  // three updates
+  c.imitation_steps = 64;
+  c.advance_window = 4;
+  c.eval_pairs = 6;
+  c.seed = 11;
+  c.device = "cpu";
+  return c;
+}
+
+TEST(Train, ATinyRunLogsCheckpointsAndEvaluates) {
+  const auto& d = Data();
+  testing::TempDir tmp;
+  const auto encoder = UntrainedEncoder(tmp);
+  const TrainResult r =
+      Train(d.patient, d.bank, encoder, TinyTraining(), tmp / "run", false, nullptr);
+  EXPECT_FALSE(r.interrupted);
+  EXPECT_EQ(r.steps, 192);
+  EXPECT_EQ(r.updates, 3);
+  EXPECT_EQ(r.eval.count, 6);
+  const auto lines = ReadJsonLines(tmp / "run" / "metrics.jsonl");
+  ASSERT_EQ(lines.size(), 3u);
+  EXPECT_EQ(lines[0]["charts/phase"], "imitation");
+  EXPECT_EQ(lines[1]["charts/phase"], "ppo");
+  // The first imitation rollout follows the expert.
+  EXPECT_DOUBLE_EQ(lines[0]["charts/expert_agreement"].get<double>(), 1.0);
+  EXPECT_TRUE(lines[0]["losses/imitation_ce"].is_number());
+  for (const char* k : {"losses/policy", "losses/value", "losses/entropy", "losses/step_bce",
+                        "losses/term_bce", "losses/approx_kl", "charts/sps"})
+    EXPECT_TRUE(lines[2][k].is_number()) << k;
+  // The entropy bonus anneals towards zero over the PPO steps.
+  EXPECT_GT(lines[1]["charts/ent_coef"].get<double>(), lines[2]["charts/ent_coef"].get<double>());
+  const auto config = nlohmann::json::parse(ReadFileOrFail(tmp / "run" / "config.json"));
+  EXPECT_EQ(config["hyper_parameters"]["rollout"], 64);
+  const CheckpointMeta meta = ReadCheckpointMeta(tmp / "run" / "agent.pt", "policy");
+  EXPECT_EQ(meta.extra["update"], 3);
+  const auto eval = nlohmann::json::parse(ReadFileOrFail(tmp / "run" / "eval.json"));
+  EXPECT_EQ(eval["pairs"], 6);
+
+  // The encoder stayed frozen: its weights are the pre-trained ones.
+  Policy trained = LoadPolicy(tmp / "run" / "agent.pt", torch::kCPU);
+  Policy start = LoadPolicy(encoder, torch::kCPU);
+  const auto a = trained->encoder->parameters(), b = start->encoder->parameters();
+  for (size_t i = 0; i < a.size(); ++i) EXPECT_TRUE(torch::equal(a[i], b[i]));
+  bool fusion_moved = false;
+  const auto fa = trained->fusion->parameters(), fb = start->fusion->parameters();
+  for (size_t i = 0; i < fa.size(); ++i) fusion_moved |= !torch::equal(fa[i], fb[i]);
+  EXPECT_TRUE(fusion_moved);
+}
+
+TEST(Train, AnInterruptedRunResumesExactly) {
+  const auto& d = Data();
+  testing::TempDir tmp;
+  const auto encoder = UntrainedEncoder(tmp);
+  TrainConfig cfg = TinyTraining();
+  cfg.eval_pairs = 0;
+  Train(d.patient, d.bank, encoder, cfg, tmp / "straight", false, nullptr);
+
+  // Stop as Ctrl-C would, once the first update is logged: wherever the stop lands, the saved
+  // state must continue as the uninterrupted run did.
+  std::atomic<bool> stop{false};
+  std::thread watcher([&] {
+    while (!stop) {
+      std::ifstream in(tmp / "cut" / "metrics.jsonl");
+      std::string line;
+      if (std::getline(in, line) && !line.empty()) stop = true;
+      std::this_thread::sleep_for(std::chrono::milliseconds(5));
+    }
+  });
+  const TrainResult first = Train(d.patient, d.bank, encoder, cfg, tmp / "cut", false, &stop);
+  stop = true;
+  watcher.join();
+  EXPECT_TRUE(first.interrupted);
+  EXPECT_LT(first.updates, 3);
+  const TrainResult resumed = Train(d.patient, d.bank, encoder, cfg, tmp / "cut", true, nullptr);
+  EXPECT_EQ(resumed.updates, 3);
+  Policy a = LoadPolicy(tmp / "straight" / "agent.pt", torch::kCPU);
+  Policy b = LoadPolicy(tmp / "cut" / "agent.pt", torch::kCPU);
+  const auto pa = a->parameters(), pb = b->parameters();
+  for (size_t i = 0; i < pa.size(); ++i) EXPECT_TRUE(torch::equal(pa[i], pb[i])) << i;
+  const auto la = ReadJsonLines(tmp / "straight" / "metrics.jsonl");
+  const auto lb = ReadJsonLines(tmp / "cut" / "metrics.jsonl");
+  ASSERT_EQ(la.size(), lb.size());
+  for (size_t k = 0; k < la.size(); ++k)
+    for (const char* key : {"losses/value", "losses/step_bce", "charts/episodic_return",
+                            "charts/stage", "charts/expert_agreement"})
+      EXPECT_EQ(la[k][key], lb[k][key]) << k << " " << key;
+}
+
+TEST(Train, TheCommandRefusesBadInputWithExitCodeTwo) {
+  const auto& d = Data();
+  testing::TempDir tmp;
+  const auto encoder = UntrainedEncoder(tmp);
+  const std::string patient = (d.tmp / "phantom").string(), poses = (d.tmp / "bank").string();
+  const std::string out = (tmp / "run").string();
+  auto run = [&](std::vector<std::string> extra) {
+    std::vector<std::string> args = {"lapreg",  "train", "--patient", patient,
+                                     "--poses", poses,   "--out",     out};
+    args.insert(args.end(), extra.begin(), extra.end());
+    return RunCli(args);
+  };
+  EXPECT_EQ(run({}), 2);                                                    // no encoder
+  EXPECT_EQ(run({"--encoder", encoder.string(), "--preset", "paper"}), 2);  // other preset
+  EXPECT_EQ(run({"--encoder", encoder.string(), "--rollout", "100", "--envs", "64"}), 2);
+  EXPECT_EQ(run({"--resume"}), 2);  // nothing to resume
+  EXPECT_FALSE(std::filesystem::exists(tmp / "run" / "agent.pt"));
+}
+
+}  // namespace
+}  // namespace lapreg
+
+namespace lapreg {
+namespace {
+
+std::vector<float> RenderAt(const Patient& patient, const Mat4& pose, int size) {
+  ObservationSettings s;
+  s.raster.height = s.raster.width = size;
+  std::vector<float> obs(size_t(kNumChannels) * size * size);
+  Renderer(patient, s).Observe({pose}, obs.data());
+  return obs;
+}
+
+TEST(Alignment, IsZeroForTheSameViewAndGrowsWithMisalignment) {
+  const auto& d = Data();
+  const Mat4 ref = *d.patient.reference_pose;
+  const std::vector<float> a = RenderAt(d.patient, ref, 64);
+  const Alignment same = CompareObservations(a.data(), a.data(), 64, 64);
+  EXPECT_DOUBLE_EQ(same.iou, 1.0);
+  EXPECT_DOUBLE_EQ(same.cost, 0.0);
+  double last = 0;
+  for (double mm : {5.0, 15.0, 30.0}) {
+    Mat4 moved = ref;
+    moved(0, 3) += mm;
+    const std::vector<float> b = RenderAt(d.patient, moved, 64);
+    const Alignment al = CompareObservations(b.data(), a.data(), 64, 64);
+    EXPECT_GT(al.cost, last) << mm;
+    EXPECT_LT(al.iou, 1.0);
+    last = al.cost;
+  }
+  // A landmark only one image has costs as much as a landmark can.
+  std::vector<float> no_ligament = a;
+  std::fill_n(no_ligament.begin() + kChLigament * 64 * 64, 64 * 64, 0.f);
+  const Alignment missing = CompareObservations(no_ligament.data(), a.data(), 64, 64);
+  EXPECT_EQ(missing.chamfer[kChLigament], 128.0);
+  EXPECT_GT(missing.cost, 0.2);
+}
+
+TEST(Register, SearchFindsTheTargetsOwnPoseAmongCandidates) {
+  const auto& d = Data();
+  const auto split = d.bank.Indices(Split::kEval);
+  std::vector<Mat4> candidates;
+  for (int k = 0; k < 50; ++k) candidates.push_back(d.bank.poses[split[k]]);
+  const Mat4 target = candidates[37];
+  EXPECT_TRUE(SearchStart(d.patient, candidates, RenderAt(d.patient, target, 64), {}, 64)
+                  .isApprox(target, 1e-12));
+}
+
+TEST(Register, TheCommandWritesResultAndOverlayOrRefusesBadInput) {
+  const auto& d = Data();
+  testing::TempDir tmp;
+  const auto encoder = UntrainedEncoder(tmp);
+  const auto tasks = HeldOutPairs(d.bank, 1, 4);
+  WritePoseFile(tmp / "target.json", *tasks[0].target_pose);
+  WritePoseFile(tmp / "start.json", tasks[0].start);
+  const std::string patient = (d.tmp / "phantom").string(), poses = (d.tmp / "bank").string();
+  auto run = [&](std::vector<std::string> extra) {
+    std::vector<std::string> args = {"lapreg",      "register",
+                                     "--patient",   patient,
+                                     "--agent",     encoder.string(),
+                                     "--out",       (tmp / "r.json").string(),
+                                     "--max-steps", "6"};
+    args.insert(args.end(), extra.begin(), extra.end());
+    return RunCli(args);
+  };
+  // Bad input: exit 2 and nothing written.
+  EXPECT_EQ(run({"--init", (tmp / "start.json").string()}), 2);  // no target
+  EXPECT_EQ(run({"--target-pose", (tmp / "target.json").string(), "--init", "search"}), 2);
+  EXPECT_EQ(run({"--target-pose", (tmp / "target.json").string(), "--init",
+                 (tmp / "missing.json").string()}),
+            2);
+  EXPECT_FALSE(std::filesystem::exists(tmp / "r.json"));
+
+  ASSERT_EQ(
+      run({"--target-pose", (tmp / "target.json").string(), "--init", (tmp / "start.json").string(),
+           "--threshold", "1", "--overlay", (tmp / "o.png").string()}),
+      0);
+  const auto r = nlohmann::json::parse(ReadFileOrFail(tmp / "r.json"));
+  EXPECT_EQ(r["steps"], 6);
+  EXPECT_EQ(r["p_terminate"].size(), 7u);
+  EXPECT_EQ(r["m"].size(), 7u);
+  const double m0 =
+      PoseError(RelativePose(*tasks[0].target_pose, tasks[0].start), d.patient.liver_moments);
+  EXPECT_NEAR(r["m"][0].get<double>(), m0, 1e-6 * m0);
+  EXPECT_FALSE(r["confident"]);
+  const cv::Mat overlay = cv::imread((tmp / "o.png").string());
+  EXPECT_EQ(overlay.cols, d.patient.intrinsics.width);
+
+  // K random starts run as one batch; the result is the most confident of them.
+  ASSERT_EQ(run({"--target-pose", (tmp / "target.json").string(), "--init-random", "3", "--poses",
+                 poses}),
+            0);
+  const auto k3 = nlohmann::json::parse(ReadFileOrFail(tmp / "r.json"));
+  ASSERT_EQ(k3["inits"].size(), 3u);
+  double best = 0;
+  for (const auto& init : k3["inits"]) best = std::max(best, init["p_terminate"].get<double>());
+  EXPECT_EQ(k3["p_terminate"][k3["chosen_step"].get<int>()].get<double>(), best);
+}
+
+}  // namespace
+}  // namespace lapreg
