@@ -342,3 +342,24 @@ TEST(Register, TheCommandWritesResultAndOverlayOrRefusesBadInput) {
 
 }  // namespace
 }  // namespace lapreg
+
+namespace lapreg {
+namespace {
+
+// The newcomer's command, on a budget of seconds: every stage runs and the report is written.
+TEST(Demo, RunsEveryStageAndWritesItsReport) {
+  testing::TempDir tmp;
+  ASSERT_EQ(RunCli({"lapreg", "demo", "--out", (tmp / "demo").string(), "--minutes", "0.05",
+                    "--pairs", "2"}),
+            0);
+  const std::string report = ReadFileOrFail(tmp / "demo" / "report.md");
+  for (const char* row : {"| agent |", "| greedy oracle", "| random moves |"})
+    EXPECT_NE(report.find(row), std::string::npos) << row;
+  EXPECT_TRUE(std::filesystem::exists(tmp / "demo" / "overlay_1.png"));
+  EXPECT_TRUE(std::filesystem::exists(tmp / "demo" / "agent" / "metrics.jsonl"));
+  // Seconds of training cannot give a working agent, and the demo says so.
+  EXPECT_NE(report.find("Training did not converge"), std::string::npos);
+}
+
+}  // namespace
+}  // namespace lapreg
