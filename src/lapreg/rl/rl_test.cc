@@ -363,3 +363,38 @@ TEST(Demo, RunsEveryStageAndWritesItsReport) {
 
 }  // namespace
 }  // namespace lapreg
+
+namespace lapreg {
+namespace {
+
+// A real frame of patient 4 as the target: its pose is unknown, so m is null, and the
+// instruments' pixels are hidden in every view the agent sees.
+TEST(Register, RegistersARealFrameOfPatientFour) {
+  LAPREG_REQUIRE_SHARED_DATA(data);
+  testing::TempDir tmp;
+  const auto encoder = UntrainedEncoder(tmp);
+  const std::filesystem::path P = data / "patient4";
+  ASSERT_EQ(RunCli({"lapreg", "init-patient", "--liver", (P / "model/liver.ply").string(),
+                    "--ligament", (P / "model/ligament.vtk").string(), "--ridge-right",
+                    (P / "model/right_ridge.vtk").string(), "--ridge-left",
+                    (P / "model/left_ridge.vtk").string(), "--intrinsics",
+                    (P / "intrinsics.txt").string(), "--image-size", "1920x1080", "--out",
+                    (tmp / "p4").string()}),
+            0);
+  const Patient p4 = LoadPatient(tmp / "p4");
+  ASSERT_TRUE(p4.reference_pose.has_value());
+  WritePoseFile(tmp / "start.json", *p4.reference_pose);
+  ASSERT_EQ(RunCli({"lapreg", "register", "--patient", (tmp / "p4").string(), "--agent",
+                    encoder.string(), "--frame-dir", (P / "frames").string(), "--frame", "02",
+                    "--init", (tmp / "start.json").string(), "--max-steps", "4", "--out",
+                    (tmp / "r.json").string(), "--overlay", (tmp / "o.png").string()}),
+            0);
+  const auto r = nlohmann::json::parse(ReadFileOrFail(tmp / "r.json"));
+  EXPECT_TRUE(r["m"].is_null());
+  EXPECT_TRUE(r["m_final"].is_null());
+  EXPECT_EQ(r["p_terminate"].size(), size_t(r["steps"].get<int>() + 1));
+  EXPECT_EQ(cv::imread((tmp / "o.png").string()).cols, 1920);
+}
+
+}  // namespace
+}  // namespace lapreg
