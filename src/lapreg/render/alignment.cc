@@ -22,31 +22,34 @@ cv::Mat DistanceTo(const float* channel, int H, int W) {
   return dist;
 }
 
-// Mean of `dist` over the on-pixels of `channel`; -1 when there are none.
-double MeanOver(const float* channel, const cv::Mat& dist, int n) {
+// Mean distance from the on-pixels of `from` to those `dist` measures: < 0 when `from` has none,
+// H + W when `dist` is empty (the other image lacks them).
+double MeanDistance(const float* from, const cv::Mat& dist, int H, int W) {
   double sum = 0;
   int count = 0;
-  for (int i = 0; i < n; ++i)
-    if (channel[i] > 0.5f) sum += dist.ptr<float>()[i], ++count;
-  return count ? sum / count : -1;
+  for (int i = 0; i < H * W; ++i)
+    if (from[i] > 0.5f) {
+      if (!dist.empty()) sum += dist.ptr<float>()[i];
+      ++count;
+    }
+  if (!count) return -1;
+  return dist.empty() ? double(H + W) : sum / count;
 }
 
 }  // namespace
 
-double MeanDistance(const float* from, const float* to, int channel, int H, int W) {
-  const size_t plane = size_t(H) * W;
-  const float* f = from + channel * plane;
-  const cv::Mat dist = DistanceTo(to + channel * plane, H, W);
-  if (dist.empty()) return ChannelPixels(from, channel, H * W) ? double(H + W) : -1;
-  return MeanOver(f, dist, H * W);
+AlignmentTarget::AlignmentTarget(const float* target, int H, int W)
+    : target_(target), height_(H), width_(W) {
+  for (int c = 0; c < 4; ++c) distance_[c] = DistanceTo(target + size_t(c) * H * W, H, W);
 }
 
-Alignment CompareObservations(const float* render, const float* target, int H, int W) {
+Alignment AlignmentTarget::Compare(const float* render) const {
+  const int H = height_, W = width_;
   const size_t plane = size_t(H) * W;
   Alignment a;
   int inter = 0, uni = 0;
   const float* mr = render + kChMask * plane;
-  const float* mt = target + kChMask * plane;
+  const float* mt = target_ + kChMask * plane;
   for (size_t i = 0; i < plane; ++i) {
     const bool r = mr[i] > 0.5f, t = mt[i] > 0.5f;
     inter += r && t;
@@ -56,8 +59,9 @@ Alignment CompareObservations(const float* render, const float* target, int H, i
   double landmark_sum = 0;
   int landmarks = 0;
   for (int c = 0; c < 4; ++c) {
-    const double rt = MeanDistance(render, target, c, H, W);
-    const double tr = MeanDistance(target, render, c, H, W);
+    const float* rc = render + c * plane;
+    const double rt = MeanDistance(rc, distance_[c], H, W);
+    const double tr = MeanDistance(target_ + c * plane, DistanceTo(rc, H, W), H, W);
     if (rt < 0 && tr < 0) {
       a.chamfer[c] = -1;
       continue;
@@ -68,6 +72,10 @@ Alignment CompareObservations(const float* render, const float* target, int H, i
   }
   a.cost = (1 - a.iou) + (landmarks ? landmark_sum / landmarks : 0.0);
   return a;
+}
+
+Alignment CompareObservations(const float* render, const float* target, int H, int W) {
+  return AlignmentTarget(target, H, W).Compare(render);
 }
 
 }  // namespace lapreg

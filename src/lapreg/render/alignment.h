@@ -8,6 +8,7 @@
 #pragma once
 
 #include <array>
+#include <opencv2/core.hpp>
 
 namespace lapreg {
 
@@ -17,12 +18,20 @@ struct Alignment {
   double cost = 0;
 };
 
+/// One target compared with many renders (a search, an optimiser): the target's distance
+/// transforms are computed once. Keeps a pointer to `target` ([6, H, W]), which must outlive it.
+class AlignmentTarget {
+ public:
+  AlignmentTarget(const float* target, int height, int width);
+  Alignment Compare(const float* render) const;
+
+ private:
+  const float* target_;
+  int height_, width_;
+  std::array<cv::Mat, 4> distance_;  // to the target's landmark pixels; empty when it has none
+};
+
 /// Compares [6, H, W] observations `render` and `target`.
 Alignment CompareObservations(const float* render, const float* target, int height, int width);
-
-/// Mean distance (px) from the on-pixels of channel `channel` of `from` to the nearest on-pixel
-/// of the same channel of `to`; < 0 when `from` has none, `height + width` when only `to` lacks
-/// them.
-double MeanDistance(const float* from, const float* to, int channel, int height, int width);
 
 }  // namespace lapreg

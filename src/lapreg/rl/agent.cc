@@ -195,6 +195,7 @@ Mat4 SearchStart(const Patient& patient, const std::vector<Mat4>& candidates,
   s.raster.height = s.raster.width = size;
   const Renderer renderer(patient, s);
   const size_t obs_size = size_t(kNumChannels) * size * size;
+  const AlignmentTarget aligned(target.data(), size, size);
   std::vector<float> renders;
   double best_cost = INFINITY;
   Mat4 best = candidates.front();
@@ -205,8 +206,7 @@ Mat4 SearchStart(const Patient& patient, const std::vector<Mat4>& candidates,
     renders.resize(chunk.size() * obs_size);
     renderer.Observe(chunk, renders.data(), visibility.empty() ? nullptr : visibility.data());
     for (size_t k = 0; k < chunk.size(); ++k) {
-      const double cost =
-          CompareObservations(renders.data() + k * obs_size, target.data(), size, size).cost;
+      const double cost = aligned.Compare(renders.data() + k * obs_size).cost;
       if (cost < best_cost) best_cost = cost, best = chunk[k];
     }
   }

@@ -76,7 +76,8 @@ std::vector<Registration> Register(Controller controller, Policy* policy, const 
                                    const RegisterConfig& config);
 
 /// --init search (beyond the paper): the pose among `candidates` whose render ([6, size, size],
-/// with `visibility` when not empty) best matches `target` by CompareObservations' cost.
+/// with `visibility` when not empty) best matches `target` by the alignment cost
+/// (render/alignment.h).
 Mat4 SearchStart(const Patient& patient, const std::vector<Mat4>& candidates,
                  const std::vector<float>& target, const std::vector<uint8_t>& visibility,
                  int size);
