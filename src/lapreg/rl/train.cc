@@ -46,13 +46,14 @@ void TrainConfig::Validate() const {
   if (eval_pairs < 0) FailInput("--eval-pairs", "must be >= 0");
 }
 
+// clang-format off
 #define LAPREG_TRAIN_FIELDS(X)                                                                  \
-  X(steps)                                                                                      \
-  X(minutes) X(seed) X(device) X(num_envs) X(rollout) X(max_steps) X(epochs) X(minibatch) X(lr) \
-      X(gamma) X(gae_lambda) X(clip) X(vf_coef) X(ent_coef) X(max_grad_norm) X(aux_coef)        \
-          X(term_pos_weight) X(freeze_fusion) X(curriculum) X(advance_rate) X(advance_window)   \
-              X(heads_from_stage) X(term_threshold) X(imitation_steps) X(imitation_epochs)      \
-                  X(imitation_lr) X(checkpoint_every) X(eval_pairs)
+  X(steps) X(minutes) X(seed) X(device) X(num_envs) X(rollout) X(max_steps) X(epochs)           \
+  X(minibatch) X(lr) X(gamma) X(gae_lambda) X(clip) X(vf_coef) X(ent_coef) X(max_grad_norm)    \
+  X(aux_coef) X(term_pos_weight) X(freeze_fusion) X(curriculum) X(advance_rate)                \
+  X(advance_window) X(heads_from_stage) X(term_threshold) X(imitation_steps)                   \
+  X(imitation_epochs) X(imitation_lr) X(checkpoint_every) X(eval_pairs)
+// clang-format on
 
 nlohmann::json TrainConfig::ToJson() const {
   nlohmann::json j;
@@ -147,13 +148,9 @@ TrainResult Train(const Patient& patient, const PoseBank& bank, const fs::path& 
   cfg.Validate();
   const NetConfig net = meta.config;
   const torch::Device device = ResolveDevice(cfg.device, "--device");
-  torch::manual_seed(cfg.seed);
-  Policy policy(net);
-  if (!resume) {
-    PoseRegressor regressor(net);
-    LoadCheckpoint(encoder, *regressor, nullptr);
-    policy->WarmStart(regressor);
-  }
+  torch::manual_seed(cfg.seed);  // the heads' initialisation
+  Policy policy = resume ? Policy(net) : LoadPolicy(encoder, torch::kCPU);
+  policy->train();
   if (cfg.freeze_fusion)
     for (auto& p : policy->fusion->parameters()) p.set_requires_grad(false);
   std::vector<torch::Tensor> params;
