@@ -64,6 +64,7 @@ void AddDemoCommand(CLI::App& app) {
   cmd->callback([=] {
     if (!(a->minutes > 0)) FailInput("--minutes", "must be > 0");
     if (a->pairs < 1) FailInput("--pairs", "must be >= 1");
+    SetTorchThreads(0);  // the evaluation below runs here, also when every stage is reused
     const auto t0 = std::chrono::steady_clock::now();
     const fs::path dir(a->out);
     fs::create_directories(dir);
