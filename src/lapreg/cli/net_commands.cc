@@ -128,6 +128,13 @@ void AddNetCommands(CLI::App& app) {
       ->capture_default_str();
   cmd->add_option("--batch", a->cfg.batch, "Pose pairs per step")->capture_default_str();
   cmd->add_option("--lr", a->cfg.lr, "Adam learning rate")->capture_default_str();
+  cmd->add_option("--near-share", a->cfg.near_share,
+                  "Share of pairs made of a pose and a small random motion of it")
+      ->capture_default_str();
+  cmd->add_option("--near-deg", a->cfg.near_deg, "Largest rotation of those motions")
+      ->capture_default_str();
+  cmd->add_option("--near-mm", a->cfg.near_mm, "Largest translation of those motions")
+      ->capture_default_str();
   cmd->add_option("--seed", a->cfg.seed, "Seed")->capture_default_str();
   cmd->add_option("--threads", a->threads, "CPU threads (0 = all)")->capture_default_str();
   cmd->add_option("--device", a->cfg.device, "cpu, cuda or auto")->capture_default_str();

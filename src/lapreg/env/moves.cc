@@ -10,6 +10,18 @@ const char* MoveName(int move) {
   return move >= 0 && move < kNumMoves ? kNames[move] : "?";
 }
 
+Vec6 TwistAboutPivot(const Vec6& xi_pivot, const Vec3& pivot_cam) {
+  Vec6 xi = xi_pivot;
+  xi.head<3>() -= xi_pivot.tail<3>().cross(pivot_cam);
+  return xi;
+}
+
+Mat4 MoveAboutPivot(const Mat4& cam_from_model, const Vec6& xi_pivot, const Vec3& pivot_model) {
+  const Vec3 pivot_cam =
+      cam_from_model.topLeftCorner<3, 3>() * pivot_model + cam_from_model.topRightCorner<3, 1>();
+  return Orthonormalize(Mat4(Se3Exp(TwistAboutPivot(xi_pivot, pivot_cam)) * cam_from_model));
+}
+
 Vec6 MoveTwist(int move, StepMode mode, const StepSizes& steps, const Vec3& pivot_cam) {
   const bool fine = mode == StepMode::kFine;
   const double sign = move % 2 == 0 ? 1.0 : -1.0;
@@ -19,9 +31,8 @@ Vec6 MoveTwist(int move, StepMode mode, const StepSizes& steps, const Vec3& pivo
   if (move < 6) {
     xi.head<3>() = axis * (fine ? steps.fine_mm : steps.coarse_mm);
   } else {
-    const Vec3 omega = axis * ((fine ? steps.fine_deg : steps.coarse_deg) * M_PI / 180.0);
-    xi.head<3>() = -omega.cross(pivot_cam);
-    xi.tail<3>() = omega;
+    xi.tail<3>() = axis * ((fine ? steps.fine_deg : steps.coarse_deg) * M_PI / 180.0);
+    xi = TwistAboutPivot(xi, pivot_cam);
   }
   return xi;
 }

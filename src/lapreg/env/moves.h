@@ -34,6 +34,15 @@ const char* MoveName(int move);
 /// about +-x, +-y, +-z through `pivot_cam` (v = -omega x pivot).
 Vec6 MoveTwist(int move, StepMode mode, const StepSizes& steps, const Vec3& pivot_cam);
 
+/// A twist whose rotation `xi_pivot.tail<3>()` turns about `pivot_cam` instead of the camera
+/// centre: v = xi_pivot.head<3>() - omega x pivot_cam.
+Vec6 TwistAboutPivot(const Vec6& xi_pivot, const Vec3& pivot_cam);
+
+/// Exp(TwistAboutPivot(xi_pivot, pivot)) * cam_from_model with the pivot at `pivot_model` seen
+/// from `cam_from_model`: the continuous form of the liver-pivot moves (pre-training's near
+/// pairs, the CMA-ES baseline's search space).
+Mat4 MoveAboutPivot(const Mat4& cam_from_model, const Vec6& xi_pivot, const Vec3& pivot_model);
+
 /// Exp(MoveTwist(...)) * cam_from_model, with the pivot at `pivot_model` (the liver's centroid,
 /// model frame) seen from the current pose, or at the camera centre.
 Mat4 ApplyMove(const Mat4& cam_from_model, int move, StepMode mode, const StepSizes& steps,

@@ -4,6 +4,7 @@
 #include <nlohmann/json.hpp>
 #include <random>
 
+#include "lapreg/env/moves.h"
 #include "lapreg/net/checkpoint.h"
 #include "lapreg/render/observation.h"
 #include "lapreg/util/atomic_output.h"
@@ -22,14 +23,35 @@ struct Batch {
   std::vector<Mat4> cur, tgt;
 };
 
+// `cam_from_model` moved by a random rotation about the liver's centroid of up to `deg` and a
+// random translation of up to `mm`, both of uniform size in a uniform direction.
+Mat4 NearPose(const Mat4& cam_from_model, const Vec3& centroid_model, double deg, double mm,
+              std::mt19937_64& rng) {
+  std::normal_distribution<double> n01;
+  std::uniform_real_distribution<double> u01;
+  auto direction = [&] {
+    Vec3 d(n01(rng), n01(rng), n01(rng));
+    return d.norm() > 1e-12 ? Vec3(d.normalized()) : Vec3::UnitX();
+  };
+  Vec6 xi;
+  xi.tail<3>() = direction() * (u01(rng) * deg * M_PI / 180.0);
+  xi.head<3>() = direction() * (u01(rng) * mm);
+  return MoveAboutPivot(cam_from_model, xi, centroid_model);
+}
+
 Batch MakeBatch(const Renderer& renderer, const PointMoments& liver, const std::vector<Mat4>& poses,
                 const std::vector<int>& split, int B, std::mt19937_64& rng,
-                const AugmentConfig* augment) {
+                const AugmentConfig* augment, const PretrainConfig* near) {
   Batch b;
+  std::uniform_real_distribution<double> u01;
   for (int i = 0; i < B; ++i) {
     const auto [x, y] = DistinctPair(split.size(), rng);
     b.tgt.push_back(poses[split[x]]);
-    b.cur.push_back(poses[split[y]]);
+    // Only drawn when asked for, so that runs without near pairs keep their pairs.
+    if (near && near->near_share > 0 && u01(rng) < near->near_share)
+      b.cur.push_back(NearPose(b.tgt.back(), liver.mean, near->near_deg, near->near_mm, rng));
+    else
+      b.cur.push_back(poses[split[y]]);
   }
   const int64_t S = renderer.height();
   b.current = torch::empty({B, kNumChannels, S, S});
@@ -98,6 +120,9 @@ nlohmann::json PretrainConfig::ToJson() const {
           {"val_every", val_every},
           {"checkpoint_every", checkpoint_every},
           {"seed", seed},
+          {"near_share", near_share},
+          {"near_deg", near_deg},
+          {"near_mm", near_mm},
           {"augment", augment.enabled}};
 }
 
@@ -127,7 +152,8 @@ RegressionEval EvaluateRegressor(PoseRegressor& model, const Patient& patient, c
   RegressionEval eval;
   for (int start = 0; start < pairs; start += 64) {
     const int n = std::min(64, pairs - start);
-    const Batch b = MakeBatch(renderer, patient.liver_moments, bank.poses, split, n, rng, nullptr);
+    const Batch b =
+        MakeBatch(renderer, patient.liver_moments, bank.poses, split, n, rng, nullptr, nullptr);
     const torch::Device device = model->parameters().front().device();
     const torch::Tensor pred = model->forward(b.current.to(device), b.target.to(device)).cpu();
     for (int i = 0; i < n; ++i) {
@@ -147,6 +173,10 @@ PretrainResult Pretrain(const Patient& patient, const PoseBank& bank, const Pret
                         const std::atomic<bool>* stop) {
   if (cfg.steps < 1) FailInput("--steps", "must be >= 1");
   if (cfg.batch < 1) FailInput("--batch", "must be >= 1");
+  if (!(cfg.near_share >= 0 && cfg.near_share <= 1))
+    FailInput("--near-share", "must lie in [0, 1]");
+  if (!(cfg.near_deg >= 0)) FailInput("--near-deg", "must be >= 0");
+  if (!(cfg.near_mm >= 0)) FailInput("--near-mm", "must be >= 0");
   NetConfig net = NetConfig::Preset(cfg.preset);
   if (!cfg.net_config.empty()) {
     const auto j = nlohmann::json::parse(ReadFileOrFail(cfg.net_config), nullptr, false);
@@ -201,8 +231,8 @@ PretrainResult Pretrain(const Patient& patient, const PoseBank& bank, const Pret
       break;
     }
     std::mt19937_64 rng(StreamSeed(cfg.seed, uint64_t(step)));
-    const Batch b =
-        MakeBatch(renderer, patient.liver_moments, bank.poses, train, cfg.batch, rng, &cfg.augment);
+    const Batch b = MakeBatch(renderer, patient.liver_moments, bank.poses, train, cfg.batch, rng,
+                              &cfg.augment, &cfg);
     const torch::Tensor pred = model->forward(b.current.to(device), b.target.to(device));
     const torch::Tensor err =
         CorrectionPointError(pred, b.delta.to(device), b.mean.to(device), b.second.to(device));

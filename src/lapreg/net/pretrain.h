@@ -30,6 +30,13 @@ struct PretrainConfig {
   int val_every = 100;          // steps between validations
   int checkpoint_every = 100;   // steps between checkpoints
   uint64_t seed = 0;            // initialisation, pairs, augmentation
+  // Share of pairs whose current pose is the target's moved by a small random motion (rotation
+  // about the liver's centroid up to near_deg, translation up to near_mm) instead of another bank
+  // pose: bank pairs are tens of mm apart, while the agent must tell poses apart to a few mm
+  // where it ends, so the regressor needs close pairs as well.
+  double near_share = 0;
+  double near_deg = 15;
+  double near_mm = 30;
   std::string device = "auto";  // "cpu", "cuda", or "auto" (CUDA when LibTorch has it)
   AugmentConfig augment = [] {  // augmentation of the targets
     AugmentConfig a;
