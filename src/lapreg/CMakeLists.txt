@@ -9,6 +9,9 @@ add_library(lapreg_core STATIC
   model/patient.cc
   model/phantom.cc
   model/shapes.cc
+  eval/plots.cc
+  optim/cmaes.cc
+  optim/cmaes_registration.cc
   render/alignment.cc
   render/observation.cc
   render/picture.cc
@@ -47,12 +50,13 @@ add_library(lapreg_torch STATIC
   net/networks.cc
   net/pretrain.cc
   render/observation_torch.cc
+  eval/evaluation.cc
   rl/agent.cc
   rl/train.cc
 )
 target_link_libraries(lapreg_torch PUBLIC lapreg_core ${TORCH_LIBRARIES})
 
-add_library(lapreg_cli STATIC cli/commands.cc cli/demo_command.cc cli/env_commands.cc cli/net_commands.cc
+add_library(lapreg_cli STATIC cli/commands.cc cli/demo_command.cc cli/env_commands.cc cli/eval_commands.cc cli/net_commands.cc
             cli/patient_commands.cc cli/register_commands.cc cli/render_commands.cc)
 target_link_libraries(lapreg_cli PUBLIC lapreg_core lapreg_torch)
 if(TARGET CLI11::CLI11)
@@ -69,9 +73,11 @@ if(LAPREG_BUILD_TESTS)
   add_executable(lapreg_tests
     cli/cli_test.cc
     env/env_test.cc
+    eval/eval_test.cc
     geometry/se3_test.cc
     model/patient_test.cc
     net/net_test.cc
+    optim/optim_test.cc
     render/observation_test.cc
     render/rasterizer_test.cc
     rl/rl_test.cc

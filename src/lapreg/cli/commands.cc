@@ -28,6 +28,7 @@ int RunCli(int argc, const char* const* argv) {
   cli::AddEnvCommands(app);
   cli::AddNetCommands(app);
   cli::AddRegisterCommands(app);
+  cli::AddEvalCommands(app);
   cli::AddDemoCommand(app);
   try {
     if (argc > 1 && argv[1][0] != '-') {

@@ -11,6 +11,7 @@
 
 #include "lapreg/env/batch_env.h"
 #include "lapreg/env/real_target.h"
+#include "lapreg/eval/evaluation.h"
 #include "lapreg/model/patient.h"
 
 namespace lapreg {
@@ -27,6 +28,7 @@ void AddRenderCommands(CLI::App& app);    // render, overlay
 void AddEnvCommands(CLI::App& app);       // poses, rollout, target
 void AddNetCommands(CLI::App& app);       // pretrain, train
 void AddRegisterCommands(CLI::App& app);  // register
+void AddEvalCommands(CLI::App& app);      // eval, eval-frames
 void AddDemoCommand(CLI::App& app);       // demo
 
 /// PREFIX.png (six labelled panels) and PREFIX.npy (float32 [6, H, W]), both or neither.
@@ -41,7 +43,21 @@ struct FrameChoice {
   bool depth_is_distance = false;
 };
 void AddFrameOptions(CLI::App* cmd, FrameChoice& frame);  // --frame-dir, --frame, ...
+/// The frame as a size x size target, or at the camera's full resolution for size 0.
 RealTarget LoadFrameTarget(const Patient& patient, const FrameChoice& frame, int size);
+
+/// --cmaes-size, --cmaes-renders, --cmaes-sigma-mm, --cmaes-sigma-deg.
+void AddCmaesOptions(CLI::App* cmd, CmaesRegistrationConfig& config);
+
+/// A target (`target_pose` rendered, or else the real `frame`) at the agent's and at CMA-ES's
+/// size; a size <= 0 leaves that view empty.
+TargetViews LoadTargetViews(const Patient& patient, const std::optional<Mat4>& target_pose,
+                            const FrameChoice& frame, int agent_size, int cmaes_size);
+
+/// A grey picture of the target's liver (rendered at `target_pose`, or the frame's mask) at full
+/// resolution, for overlays without an RGB frame.
+cv::Mat TargetBackground(const Patient& patient, const std::optional<Mat4>& target_pose,
+                         const FrameChoice& frame);
 
 /// An image file as OpenCV reads it (any depth and channels); InputError naming it otherwise.
 cv::Mat ReadImage(const std::filesystem::path& path);

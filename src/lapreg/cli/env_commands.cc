@@ -38,6 +38,7 @@ void AddFrameOptions(CLI::App* cmd, FrameChoice& f) {
 RealTarget LoadFrameTarget(const Patient& patient, const FrameChoice& f, int size) {
   TargetOptions opt;
   opt.size = size;
+  opt.full_resolution = size == 0;
   opt.colours = ColourMap::Preset(f.colours);
   opt.depth_is_distance = f.depth_is_distance;
   if (f.right_lobe == "left")
@@ -187,9 +188,9 @@ void AddEnvCommands(CLI::App& app) {
         FailInput("--frame-dir", "give --frame-dir DIR and --frame NN");
       const Patient patient = LoadPatient(a->patient);
       const RealTarget t = LoadFrameTarget(patient, a->frame, a->size);
-      WriteObservation(a->out, t.obs, t.size, t.size);
-      std::cout << "wrote " << a->out << ".png and " << a->out << ".npy (float32 [6, " << t.size
-                << ", " << t.size << "])\n";
+      WriteObservation(a->out, t.obs, t.height, t.width);
+      std::cout << "wrote " << a->out << ".png and " << a->out << ".npy (float32 [6, " << t.height
+                << ", " << t.width << "])\n";
     });
   }
 }

@@ -5,8 +5,10 @@
 #include <nlohmann/json.hpp>
 #include <opencv2/imgproc.hpp>
 #include <random>
+#include <tuple>
 
 #include "lapreg/cli/commands.h"
+#include "lapreg/eval/evaluation.h"
 #include "lapreg/geometry/pose_io.h"
 #include "lapreg/net/pretrain.h"
 #include "lapreg/render/picture.h"
@@ -18,9 +20,7 @@
 namespace fs = std::filesystem;
 
 namespace lapreg::cli {
-namespace {
 
-// A grey picture of the target's liver at full resolution, for overlays without an RGB frame.
 cv::Mat TargetBackground(const Patient& patient, const std::optional<Mat4>& target_pose,
                          const FrameChoice& frame) {
   cv::Mat mask;
@@ -43,35 +43,78 @@ cv::Mat TargetBackground(const Patient& patient, const std::optional<Mat4>& targ
   return grey;
 }
 
-}  // namespace
+void AddCmaesOptions(CLI::App* cmd, CmaesRegistrationConfig& c) {
+  cmd->add_option("--cmaes-size", c.size, "CMA-ES: render size of its cost, px")
+      ->capture_default_str();
+  cmd->add_option("--cmaes-renders", c.max_renders, "CMA-ES: renders at most per start")
+      ->capture_default_str();
+  cmd->add_option("--cmaes-sigma-mm", c.sigma_mm, "CMA-ES: initial translation step, mm")
+      ->capture_default_str();
+  cmd->add_option("--cmaes-sigma-deg", c.sigma_deg, "CMA-ES: initial rotation step, degrees")
+      ->capture_default_str();
+}
+
+TargetViews LoadTargetViews(const Patient& patient, const std::optional<Mat4>& target_pose,
+                            const FrameChoice& frame, int agent_size, int cmaes_size) {
+  TargetViews v;
+  v.target_pose = target_pose;
+  for (const auto& [size, obs, visibility] :
+       {std::tuple{agent_size, &v.agent_obs, &v.agent_visibility},
+        std::tuple{cmaes_size, &v.cmaes_obs, &v.cmaes_visibility}}) {
+    if (size <= 0) continue;
+    if (target_pose) {
+      ObservationSettings s;
+      s.raster.height = s.raster.width = size;
+      obs->resize(size_t(kNumChannels) * size * size);
+      Renderer(patient, s).Observe({*target_pose}, obs->data());
+    } else {
+      RealTarget t = LoadFrameTarget(patient, frame, size);
+      *obs = std::move(t.obs);
+      *visibility = std::move(t.visibility);
+    }
+  }
+  return v;
+}
 
 void AddRegisterCommands(CLI::App& app) {
   auto* cmd = app.add_subcommand(
-      "register", "Register the model to a target (a pose or a real frame) with a trained agent");
+      "register", "Register the model to a target (a pose or a real frame): agent or CMA-ES");
   struct Args {
-    std::string patient, agent, target_pose, init, poses, out, overlay, image;
+    std::string patient, agent, target_pose, init, poses, out, overlay, image, method = "rl",
+                                                                               refine;
     std::string device = "auto";
     FrameChoice frame;
     int init_random = 0, threads = 0;
     bool no_step_mode = false;
     RegisterConfig rc;
+    CmaesRegistrationConfig cmaes;
+    double refine_scale = EvalConfig{}.refine_scale;
   };
   auto a = std::make_shared<Args>();
   cmd->add_option("--patient", a->patient, "Patient folder")->required();
-  cmd->add_option("--agent", a->agent, "RUN_DIR of lapreg train (or its agent.pt)")->required();
+  cmd->add_option("--agent", a->agent, "RUN_DIR of lapreg train (or its agent.pt)");
+  cmd->add_option("--method", a->method, "rl (the agent), cmaes (no agent) or rl+cmaes")
+      ->capture_default_str();
+  cmd->add_option("--refine", a->refine, "cmaes: refine the agent's result (= --method rl+cmaes)");
   cmd->add_option("--target-pose", a->target_pose, "Target: the view from this pose file");
   AddFrameOptions(cmd, a->frame);
   cmd->add_option("--init", a->init,
                   "Start: a pose file, or 'search' (the pose-bank pose whose render best "
                   "matches the target)");
   cmd->add_option("--init-random", a->init_random,
-                  "Start from K random pose-bank poses at once; the most confident result wins");
+                  "Start from K random pose-bank poses at once; the most confident (rl) or "
+                  "lowest-cost (cmaes) result wins");
   cmd->add_option("--poses", a->poses, "Pose bank (for --init search and --init-random)");
-  cmd->add_option("--seed", a->rc.seed, "Seed of --init-random")->capture_default_str();
+  cmd->add_option("--seed", a->rc.seed, "Seed of --init-random and of CMA-ES")
+      ->capture_default_str();
   cmd->add_option("--threshold", a->rc.threshold, "Terminate probability that ends")
       ->capture_default_str();
   cmd->add_option("--max-steps", a->rc.max_steps, "Step limit")->capture_default_str();
   cmd->add_flag("--no-step-mode", a->no_step_mode, "Always coarse steps (ablation)");
+  AddCmaesOptions(cmd, a->cmaes);
+  cmd->add_option("--refine-scale", a->refine_scale,
+                  "rl+cmaes: CMA-ES's initial steps relative to --cmaes-sigma-*")
+      ->capture_default_str();
   cmd->add_option("--device", a->device, "cpu, cuda or auto")->capture_default_str();
   cmd->add_option("--threads", a->threads, "CPU threads (0 = all)")->capture_default_str();
   cmd->add_option("--out", a->out, "Result JSON")->required();
@@ -83,6 +126,17 @@ void AddRegisterCommands(CLI::App& app) {
     if (by_pose == by_frame)
       FailInput("--target-pose", "give either --target-pose FILE or --frame-dir DIR --frame NN");
     if (by_frame && a->frame.frame.empty()) FailInput("--frame", "--frame-dir needs --frame NN");
+    if (!a->refine.empty() && a->refine != "cmaes") FailInput("--refine", "expected cmaes");
+    std::string method_name = a->method;
+    if (!a->refine.empty()) {
+      if (a->method != "rl") FailInput("--refine", "refines the agent; leave --method at rl");
+      method_name = "rl+cmaes";
+    }
+    const std::vector<Method> methods = ParseMethods(method_name, "--method");
+    if (methods.size() != 1) FailInput("--method", "give one method");
+    const Method method = methods[0];
+    if (NeedsAgent(methods) && a->agent.empty())
+      FailInput("--agent", "--method " + method_name + " needs a trained agent");
     const bool search = a->init == "search";
     if (a->init.empty() == (a->init_random == 0))
       FailInput("--init", "give --init POSE.json, --init search or --init-random K");
@@ -93,97 +147,102 @@ void AddRegisterCommands(CLI::App& app) {
       FailInput("--image", "is the background of --overlay; give --overlay too");
 
     const Patient patient = LoadPatient(a->patient);
-    Policy policy = LoadPolicy(AgentCheckpoint(a->agent), ResolveDevice(a->device, "--device"));
-    const int S = policy->config.input_size;
+    std::optional<Policy> policy;
+    if (NeedsAgent(methods))
+      policy = LoadPolicy(AgentCheckpoint(a->agent), ResolveDevice(a->device, "--device"));
+    const int S = policy ? (*policy)->config.input_size : 0;
     const PoseBank bank = a->poses.empty() ? PoseBank{} : ReadPoseBank(a->poses, patient);
     RegisterConfig rc = a->rc;
     rc.step_head = !a->no_step_mode;
+    CmaesRegistrationConfig cc = a->cmaes;
+    cc.seed = StreamSeed(rc.seed, 0xc3a5ull);
 
-    // The target, as the agent sees it.
-    std::optional<Mat4> target_pose;
-    std::vector<float> target_obs;
-    if (by_pose) {
-      target_pose = ReadPoseFile(a->target_pose);
-      ObservationSettings s;
-      s.raster.height = s.raster.width = S;
-      target_obs.resize(size_t(kNumChannels) * S * S);
-      Renderer(patient, s).Observe({*target_pose}, target_obs.data());
-    } else {
-      RealTarget t = LoadFrameTarget(patient, a->frame, S);
-      target_obs = std::move(t.obs);
-      rc.visibility = std::move(t.visibility);
-    }
+    // The target, as each method sees it.
+    const std::optional<Mat4> target_pose =
+        by_pose ? std::optional<Mat4>(ReadPoseFile(a->target_pose)) : std::nullopt;
+    const TargetViews views =
+        LoadTargetViews(patient, target_pose, a->frame, S, method == Method::kRl ? 0 : cc.size);
 
     // The starts.
     std::vector<Mat4> starts;
     if (a->init_random > 0) {
-      if (bank.poses.empty()) FailInput(a->poses, "holds no poses");
-      std::mt19937_64 rng(StreamSeed(rc.seed, 0x1417ull));
-      std::uniform_int_distribution<size_t> pick(0, bank.poses.size() - 1);
-      for (int k = 0; k < a->init_random; ++k) starts.push_back(bank.poses[pick(rng)]);
+      starts = RandomStarts(bank, a->init_random, rc.seed);
     } else if (search) {
-      starts.push_back(SearchStart(patient, bank.poses, target_obs, rc.visibility, S));
+      // Matched at the agent's size, or at CMA-ES's without an agent.
+      starts.push_back(SearchStart(patient, bank.poses, S ? views.agent_obs : views.cmaes_obs,
+                                   S ? views.agent_visibility : views.cmaes_visibility,
+                                   S ? S : cc.size));
     } else {
       starts.push_back(ReadPoseFile(a->init));
     }
 
-    std::vector<RegistrationTask> tasks;
-    for (const Mat4& s : starts) tasks.push_back({s, target_pose, target_obs});
-    EnvConfig env;
-    env.size = S;
-    const auto t0 = std::chrono::steady_clock::now();
-    const std::vector<Registration> regs =
-        Register(Controller::kAgent, &policy, patient, bank, env, tasks, rc);
-    const double seconds =
-        std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-    size_t best = 0;  // the most confident of the starts
-    for (size_t k = 1; k < regs.size(); ++k)
-      if (regs[k].p_terminate[regs[k].chosen] > regs[best].p_terminate[regs[best].chosen]) best = k;
-    const Registration& r = regs[best];
-
+    const TargetRegistration result = RegisterTarget(method, policy ? &*policy : nullptr, patient,
+                                                     bank, starts, views, rc, cc, a->refine_scale);
     auto number_or_null = [](double x) {
       return std::isfinite(x) ? nlohmann::json(x) : nlohmann::json();
     };
-    nlohmann::json inits = nlohmann::json::array();
-    for (size_t k = 0; k < regs.size(); ++k)
-      inits.push_back({{"start", PoseToJson(starts[k])},
-                       {"cam_from_model", PoseToJson(regs[k].cam_from_model)},
-                       {"steps", regs[k].steps},
-                       {"confident", regs[k].confident},
-                       {"p_terminate", regs[k].p_terminate[regs[k].chosen]},
-                       {"m_final", number_or_null(regs[k].m_final())}});
-    nlohmann::json m = nlohmann::json::array();
-    for (double x : r.m) m.push_back(number_or_null(x));
-    const nlohmann::json result = {
-        {"cam_from_model", PoseToJson(r.cam_from_model)},
-        {"steps", r.steps},
-        {"chosen_step", r.chosen},
-        {"confident", r.confident},
-        {"seconds", seconds},
-        {"threshold", rc.threshold},
-        {"max_steps", rc.max_steps},
-        {"step_mode", rc.step_head},
-        {"init", a->init_random > 0 ? "random" : (search ? "search" : "file")},
-        {"p_terminate", r.p_terminate},
-        {"m", target_pose ? m : nlohmann::json()},
-        {"m_final", number_or_null(r.m_final())},
-        {"inits", inits}};
+    const double m_final =
+        target_pose
+            ? PoseError(RelativePose(*target_pose, result.cam_from_model), patient.liver_moments)
+            : NAN;
+    nlohmann::json out = {{"method", MethodName(method)},
+                          {"cam_from_model", PoseToJson(result.cam_from_model)},
+                          {"seconds", result.seconds},
+                          {"renders", result.renders},
+                          {"init", a->init_random > 0 ? "random" : (search ? "search" : "file")},
+                          {"m_final", number_or_null(m_final)}};
+    std::string summary;
+    if (!result.rl.empty()) {
+      const Registration& r = result.rl[result.rl_best];
+      nlohmann::json inits = nlohmann::json::array();
+      for (size_t k = 0; k < result.rl.size(); ++k)
+        inits.push_back({{"start", PoseToJson(starts[k])},
+                         {"cam_from_model", PoseToJson(result.rl[k].cam_from_model)},
+                         {"steps", result.rl[k].steps},
+                         {"confident", result.rl[k].confident},
+                         {"p_terminate", result.rl[k].p_terminate[result.rl[k].chosen]},
+                         {"m_final", number_or_null(result.rl[k].m_final())}});
+      nlohmann::json m = nlohmann::json::array();
+      for (double x : r.m) m.push_back(number_or_null(x));
+      out["steps"] = r.steps;
+      out["chosen_step"] = r.chosen;
+      out["confident"] = r.confident;
+      out["threshold"] = rc.threshold;
+      out["max_steps"] = rc.max_steps;
+      out["step_mode"] = rc.step_head;
+      out["p_terminate"] = r.p_terminate;
+      out["m"] = target_pose ? m : nlohmann::json();
+      out["inits"] = inits;
+      char buf[160];
+      std::snprintf(buf, sizeof buf, "the agent in %d steps (%s, p_terminate %.2f)", r.steps,
+                    r.confident ? "confident" : "most confident step of the limit",
+                    r.p_terminate[r.chosen]);
+      summary = buf;
+    }
+    if (result.cmaes) {
+      out["cmaes"] = {{"cost", result.cmaes->cost},
+                      {"renders", result.cmaes->renders},
+                      {"generations", result.cmaes->generations}};
+      char buf[128];
+      std::snprintf(buf, sizeof buf, "%sCMA-ES (cost %.3f, %d renders)",
+                    summary.empty() ? "" : "; refined by ", result.cmaes->cost,
+                    result.cmaes->renders);
+      summary += buf;
+    }
     if (!a->overlay.empty()) {
       const cv::Mat background =
           a->image.empty() ? TargetBackground(patient, target_pose, a->frame) : ReadImage(a->image);
-      const cv::Mat picture = DrawModelOver(patient, r.cam_from_model, background,
+      const cv::Mat picture = DrawModelOver(patient, result.cam_from_model, background,
                                             a->image.empty() ? a->overlay : a->image);
       StagedPath json(a->out, StagedPath::Kind::kFile);
-      WriteFileAtomic(json.path(), result.dump(2) + "\n");
+      WriteFileAtomic(json.path(), out.dump(2) + "\n");
       WritePng(a->overlay, picture);
       json.Commit();
     } else {
-      WriteFileAtomic(a->out, result.dump(2) + "\n");
+      WriteFileAtomic(a->out, out.dump(2) + "\n");
     }
-    std::printf("registered in %d steps (%s, p_terminate %.2f) in %.2f s%s. Wrote %s%s%s\n",
-                r.steps, r.confident ? "confident" : "most confident step of the limit",
-                r.p_terminate[r.chosen], seconds,
-                target_pose ? (", final m " + std::to_string(r.m_final()) + " mm^2").c_str() : "",
+    std::printf("registered by %s in %.2f s%s. Wrote %s%s%s\n", summary.c_str(), result.seconds,
+                target_pose ? (", final m " + std::to_string(m_final) + " mm^2").c_str() : "",
                 a->out.c_str(), a->overlay.empty() ? "" : " and ", a->overlay.c_str());
   });
 }

@@ -29,12 +29,7 @@ cv::Mat DrawModelOver(const Patient& patient, const Mat4& cam_from_model, const 
     FailInput(what, "frame is " + std::to_string(frame.cols) + "x" + std::to_string(frame.rows) +
                         " but the patient's camera is " + std::to_string(patient.intrinsics.width) +
                         "x" + std::to_string(patient.intrinsics.height));
-  ObservationSettings s;
-  s.raster.height = frame.rows;
-  s.raster.width = frame.cols;
-  s.band_radius = std::max(1, frame.cols / 640);  // a thin line at full resolution
-  s.exclusion_radius = std::max(1, frame.cols / 200);
-  const Renderer renderer(patient, s);
+  const Renderer renderer(patient, FullResolutionSettings(frame.rows, frame.cols));
   std::vector<float> obs(size_t(kNumChannels) * frame.rows * frame.cols);
   renderer.Observe({cam_from_model}, obs.data());
   return OverlayPicture(frame, obs.data());

@@ -254,7 +254,7 @@ TEST(RealTarget, Patient4Frame02) {
   const fs::path frames = data / "patient4" / "frames";
   const Intrinsics k = cli::DefaultIntrinsics();  // patient 4's laparoscope
   const RealTarget t = BuildRealTarget(FrameFiles::Find(frames, "02"), k, TargetOptions{});
-  const int n = t.size * t.size;
+  const int n = t.height * t.width;
   auto count = [&](int c) {
     int px = 0;
     for (int i = 0; i < n; ++i) px += t.obs[c * n + i] > 0;

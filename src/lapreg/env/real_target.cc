@@ -70,12 +70,12 @@ cv::Mat ReadImage(const fs::path& path, int flags, const Intrinsics& camera) {
   return m;
 }
 
-// Full-resolution 0/1 byte mask -> size x size, set where at least `fraction` is covered (any
+// Full-resolution 0/1 byte mask -> `size`, set where at least `fraction` is covered (any
 // coverage for fraction 0).
-cv::Mat Shrink(const cv::Mat& mask01, int size, double fraction) {
+cv::Mat Shrink(const cv::Mat& mask01, cv::Size size, double fraction) {
   cv::Mat f, small;
   mask01.convertTo(f, CV_32F);
-  cv::resize(f, small, {size, size}, 0, 0, cv::INTER_AREA);
+  cv::resize(f, small, size, 0, 0, cv::INTER_AREA);
   cv::Mat out = fraction > 0 ? (small >= fraction) : (small > 1e-6);
   return out / 255;
 }
@@ -109,10 +109,13 @@ cv::Mat ReadDepth(const fs::path& path, const Intrinsics& camera) {
 
 RealTarget BuildRealTarget(const FrameFiles& files, const Intrinsics& camera,
                            const TargetOptions& opt) {
-  const int S = opt.size;
-  if (S < 8 || S > 1024) FailInput("--size", "must lie in 8..1024");
+  if (!opt.full_resolution && (opt.size < 8 || opt.size > 1024))
+    FailInput("--size", "must lie in 8..1024");
+  const int H = opt.full_resolution ? camera.height : opt.size;
+  const int W = opt.full_resolution ? camera.width : opt.size;
+  const cv::Size size(W, H);
   const cv::Mat liver_full = BinaryFile(files.liver_mask, camera);
-  const cv::Mat liver = Shrink(liver_full, S, 0.5);
+  const cv::Mat liver = Shrink(liver_full, size, 0.5);
 
   // Structure masks at full resolution.
   std::vector<cv::Mat> full(kNumChannels);
@@ -147,7 +150,7 @@ RealTarget BuildRealTarget(const FrameFiles& files, const Intrinsics& camera,
   }
   std::vector<cv::Mat> small(kNumChannels);
   for (int c : {kChLigament, kChRidgeRight, kChRidgeLeft, kChSilhouette})
-    small[c] = Shrink(full[c], S, 0.0);
+    small[c] = Shrink(full[c], size, 0.0);
   // The silhouette as the renderer draws it: outside the liver mask, next to the line.
   cv::dilate(small[kChSilhouette], small[kChSilhouette], cv::Mat::ones(3, 3, CV_8U));
   small[kChSilhouette] &= (liver == 0) / 255;
@@ -155,7 +158,7 @@ RealTarget BuildRealTarget(const FrameFiles& files, const Intrinsics& camera,
   if (single_ridge) {
     const cv::Mat ridge = small[kChRidgeRight].clone();
     small[kChRidgeRight] = ridge.clone();
-    small[kChRidgeLeft] = cv::Mat::zeros(S, S, CV_8U);
+    small[kChRidgeLeft] = cv::Mat::zeros(H, W, CV_8U);
     std::vector<cv::Point> lig;
     cv::findNonZero(small[kChLigament], lig);
     if (lig.size() >= 2) {
@@ -167,7 +170,7 @@ RealTarget BuildRealTarget(const FrameFiles& files, const Intrinsics& camera,
       const float dx = pca.eigenvectors.at<float>(0, 0), dy = pca.eigenvectors.at<float>(0, 1);
       auto side = [&](int x, int y) { return dx * (y - my) - dy * (x - mx) > 0; };
       // Which side is the image's left? Compare with a point far to the left on the line's row.
-      const bool left_side = side(int(mx) - 4 * S, int(my));
+      const bool left_side = side(int(mx) - 4 * W, int(my));
       bool right_side;
       if (opt.right_lobe == RightLobe::kImageLeft) {
         right_side = left_side;
@@ -175,13 +178,13 @@ RealTarget BuildRealTarget(const FrameFiles& files, const Intrinsics& camera,
         right_side = !left_side;
       } else {
         long balance = 0;
-        for (int y = 0; y < S; ++y)
-          for (int x = 0; x < S; ++x)
+        for (int y = 0; y < H; ++y)
+          for (int x = 0; x < W; ++x)
             if (liver.at<uint8_t>(y, x)) balance += side(x, y) ? 1 : -1;
         right_side = balance >= 0;
       }
-      for (int y = 0; y < S; ++y)
-        for (int x = 0; x < S; ++x)
+      for (int y = 0; y < H; ++y)
+        for (int x = 0; x < W; ++x)
           if (ridge.at<uint8_t>(y, x) && side(x, y) != right_side) {
             small[kChRidgeRight].at<uint8_t>(y, x) = 0;
             small[kChRidgeLeft].at<uint8_t>(y, x) = 1;
@@ -190,14 +193,15 @@ RealTarget BuildRealTarget(const FrameFiles& files, const Intrinsics& camera,
   }
 
   RealTarget t;
-  t.size = S;
-  t.visibility.assign(size_t(S) * S, 1);
+  t.height = H;
+  t.width = W;
+  const size_t npix = size_t(H) * W;
+  t.visibility.assign(npix, 1);
   if (files.visibility) {
     const cv::Mat without_tool = BinaryFile(*files.visibility, camera);
-    const cv::Mat tool = Shrink(liver_full & (without_tool == 0) / 255, S, 0.5);
-    for (int i = 0; i < S * S; ++i) t.visibility[i] = tool.data[i] ? 0 : 1;
+    const cv::Mat tool = Shrink(liver_full & (without_tool == 0) / 255, size, 0.5);
+    for (size_t i = 0; i < npix; ++i) t.visibility[i] = tool.data[i] ? 0 : 1;
   }
-  const size_t npix = size_t(S) * S;
   t.obs.assign(kNumChannels * npix, 0.0f);
   for (int c : {kChLigament, kChRidgeRight, kChRidgeLeft, kChSilhouette})
     for (size_t i = 0; i < npix; ++i) t.obs[c * npix + i] = small[c].data[i] ? 1.0f : 0.0f;
@@ -215,9 +219,9 @@ RealTarget BuildRealTarget(const FrameFiles& files, const Intrinsics& camera,
     cv::Mat dm;
     d.copyTo(dm, valid);
     cv::Mat sum, count;
-    cv::resize(dm, sum, {S, S}, 0, 0, cv::INTER_AREA);
+    cv::resize(dm, sum, size, 0, 0, cv::INTER_AREA);
     valid.convertTo(count, CV_32F, 1.0 / 255);
-    cv::resize(count, count, {S, S}, 0, 0, cv::INTER_AREA);
+    cv::resize(count, count, size, 0, 0, cv::INTER_AREA);
     for (size_t i = 0; i < npix; ++i) {
       const float c = count.at<float>(int(i));
       const float v = c > 1e-6f ? sum.at<float>(int(i)) / c : 0.0f;  // mean over valid pixels

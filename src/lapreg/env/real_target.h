@@ -63,7 +63,8 @@ struct FrameFiles {
 };
 
 struct TargetOptions {
-  int size = 128;  // px, square like the renders
+  int size = 128;                // px, square like the renders
+  bool full_resolution = false;  // the camera's width x height instead (eval-frames' metrics)
   ColourMap colours = ColourMap::Preset("patient4");
   RightLobe right_lobe = RightLobe::kAuto;
   bool depth_is_distance = false;   // the depth file holds distances (larger = farther)
@@ -71,9 +72,9 @@ struct TargetOptions {
 };
 
 struct RealTarget {
-  int size = 0;
-  std::vector<float> obs;           // [6, size, size]
-  std::vector<uint8_t> visibility;  // [size, size], 1 = visible
+  int height = 0, width = 0;
+  std::vector<float> obs;           // [6, height, width]
+  std::vector<uint8_t> visibility;  // [height, width], 1 = visible
 };
 
 /// InputError naming the file when one is unreadable or its size differs from `camera`'s.

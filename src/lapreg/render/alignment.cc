@@ -61,7 +61,7 @@ Alignment AlignmentTarget::Compare(const float* render) const {
   for (int c = 0; c < 4; ++c) {
     const float* rc = render + c * plane;
     const double rt = MeanDistance(rc, distance_[c], H, W);
-    const double tr = MeanDistance(target_ + c * plane, DistanceTo(rc, H, W), H, W);
+    const double tr = MeanDistanceBetween(target_ + c * plane, rc, H, W);
     if (rt < 0 && tr < 0) {
       a.chamfer[c] = -1;
       continue;
@@ -72,6 +72,10 @@ Alignment AlignmentTarget::Compare(const float* render) const {
   }
   a.cost = (1 - a.iou) + (landmarks ? landmark_sum / landmarks : 0.0);
   return a;
+}
+
+double MeanDistanceBetween(const float* from, const float* to, int H, int W) {
+  return MeanDistance(from, DistanceTo(to, H, W), H, W);
 }
 
 Alignment CompareObservations(const float* render, const float* target, int H, int W) {

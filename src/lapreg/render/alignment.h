@@ -31,6 +31,10 @@ class AlignmentTarget {
   std::array<cv::Mat, 4> distance_;  // to the target's landmark pixels; empty when it has none
 };
 
+/// Mean distance (px) from the on-pixels of `from` to the nearest on-pixel of `to`, both [H, W]
+/// planes: < 0 when `from` has none, H + W when `to` has none. eval-frames' contour distance.
+double MeanDistanceBetween(const float* from, const float* to, int height, int width);
+
 /// Compares [6, H, W] observations `render` and `target`.
 Alignment CompareObservations(const float* render, const float* target, int height, int width);
 

@@ -31,6 +31,15 @@ int ScaledRadius(const RasterSettings& r, double radius_at_128) {
 }
 }  // namespace
 
+ObservationSettings FullResolutionSettings(int height, int width) {
+  ObservationSettings s;
+  s.raster.height = height;
+  s.raster.width = width;
+  s.band_radius = std::max(1, width / 640);
+  s.exclusion_radius = std::max(1, width / 200);
+  return s;
+}
+
 int ObservationSettings::BandRadius() const {
   return band_radius > 0 ? band_radius : ScaledRadius(raster, 1.0);
 }

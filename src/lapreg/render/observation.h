@@ -50,6 +50,11 @@ struct ObservationSettings {
   int ExclusionRadius() const;
 };
 
+/// Settings for drawing and measuring at a camera's full resolution: thin lines (a silhouette
+/// band of width/640 px, a landmark exclusion of width/200 px, at least 1) instead of the sizes
+/// scaled from 128 px, which would be 11 and 79 px wide at 1920x1080.
+ObservationSettings FullResolutionSettings(int height, int width);
+
 /// Pixels of `channel` set (> 0.5) in one observation (6 x num_pixels floats).
 inline int ChannelPixels(const float* observation, int channel, int num_pixels) {
   const float* c = observation + size_t(channel) * num_pixels;

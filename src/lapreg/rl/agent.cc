@@ -38,6 +38,15 @@ Policy LoadPolicy(const std::filesystem::path& checkpoint, const torch::Device& 
   return policy;
 }
 
+std::vector<Mat4> RandomStarts(const PoseBank& bank, int k, uint64_t seed) {
+  if (bank.poses.empty()) FailInput("--poses", "the pose bank holds no poses");
+  std::mt19937_64 rng(StreamSeed(seed, 0x1417ull));
+  std::uniform_int_distribution<size_t> pick(0, bank.poses.size() - 1);
+  std::vector<Mat4> starts;
+  for (int i = 0; i < k; ++i) starts.push_back(bank.poses[pick(rng)]);
+  return starts;
+}
+
 std::vector<RegistrationTask> HeldOutPairs(const PoseBank& bank, int n, uint64_t seed) {
   const std::vector<int> split = bank.Indices(Split::kEval);
   if (split.size() < 2) FailInput("pose bank", "needs at least two evaluation poses");
@@ -138,6 +147,7 @@ std::vector<Registration> Register(Controller controller, Policy* policy, const 
       r.m.push_back(task.target_pose
                         ? PoseError(RelativePose(*task.target_pose, e.pose(i)), e.liver_moments())
                         : NAN);
+      r.poses.push_back(e.pose(i));
       const int t = int(r.m.size()) - 1;  // moves made so far
       bool stop = t >= config.max_steps;
       switch (controller) {
@@ -185,6 +195,36 @@ std::vector<Registration> Register(Controller controller, Policy* policy, const 
     start(finished);
   }
   return out;
+}
+
+Registration StopAtThreshold(const Registration& run, double threshold) {
+  if (run.p_terminate.empty() || run.poses.size() != run.p_terminate.size())
+    throw std::invalid_argument("StopAtThreshold: needs an agent's run with its poses");
+  Registration r = run;
+  const int n = int(run.p_terminate.size());
+  int stop = -1;
+  for (int t = 0; t < n && stop < 0; ++t)
+    if (run.p_terminate[t] > threshold) stop = t;
+  r.confident = stop >= 0;
+  if (r.confident) {
+    r.chosen = r.steps = stop;
+  } else {
+    r.steps = n - 1;
+    r.chosen = int(std::max_element(run.p_terminate.begin(), run.p_terminate.end()) -
+                   run.p_terminate.begin());
+  }
+  r.p_terminate.resize(r.steps + 1);
+  r.m.resize(r.steps + 1);
+  r.poses.resize(r.steps + 1);
+  r.cam_from_model = r.poses[r.chosen];
+  return r;
+}
+
+size_t MostConfident(const std::vector<Registration>& regs) {
+  size_t best = 0;
+  for (size_t k = 1; k < regs.size(); ++k)
+    if (regs[k].p_terminate[regs[k].chosen] > regs[best].p_terminate[regs[best].chosen]) best = k;
+  return best;
 }
 
 Mat4 SearchStart(const Patient& patient, const std::vector<Mat4>& candidates,

@@ -60,8 +60,19 @@ struct Registration {
   int chosen = 0;                  // index of the returned state among the visited ones
   std::vector<float> p_terminate;  // agent: per visited state, the start included
   std::vector<double> m;           // per visited state, mm^2; NaN when the target pose is unknown
+  std::vector<Mat4> poses;         // per visited state
   double m_final() const { return m[chosen]; }
 };
+
+/// The registration the paper's inference would have returned at `threshold` from an agent's
+/// run that went on past it (run at threshold 1, it visits the same states up to any stop):
+/// the first state whose terminate probability exceeds `threshold`, else the most confident.
+/// So one run per pair measures every threshold.
+Registration StopAtThreshold(const Registration& run, double threshold);
+
+/// The index of the most confident registration (highest terminate probability at its result):
+/// the winner among K initialisations of one target.
+size_t MostConfident(const std::vector<Registration>& regs);
 
 /// A policy for acting: the warm start from a pre-training checkpoint (kind "pose_regressor")
 /// or a trained agent (kind "policy"), on `device`, in eval mode.
@@ -81,6 +92,9 @@ std::vector<Registration> Register(Controller controller, Policy* policy, const 
 Mat4 SearchStart(const Patient& patient, const std::vector<Mat4>& candidates,
                  const std::vector<float>& target, const std::vector<uint8_t>& visibility,
                  int size);
+
+/// `k` poses drawn from the whole bank, fixed by `seed`: random initialisations (paper, Inference).
+std::vector<Mat4> RandomStarts(const PoseBank& bank, int k, uint64_t seed);
 
 /// `n` pose pairs (target, start) of distinct poses of the bank's evaluation split, fixed by
 /// `seed`, as tasks.

@@ -20,16 +20,7 @@ namespace {
 
 const testing::PhantomWithBank& Data() { return testing::SharedPhantom(); }
 
-// An untrained lite pose regressor saved as pre-training would save it.
-std::filesystem::path UntrainedEncoder(const testing::TempDir& tmp) {
-  torch::manual_seed(3);
-  PoseRegressor regressor(NetConfig::Preset("lite"));
-  CheckpointMeta meta;
-  meta.kind = "pose_regressor";
-  meta.config = regressor->config;
-  SaveCheckpoint(tmp / "encoder.pt", meta, *regressor, nullptr);
-  return tmp / "encoder.pt";
-}
+using testing::UntrainedEncoder;
 
 std::vector<nlohmann::json> ReadJsonLines(const std::filesystem::path& path) {
   std::vector<nlohmann::json> lines;
@@ -374,13 +365,7 @@ TEST(Register, RegistersARealFrameOfPatientFour) {
   testing::TempDir tmp;
   const auto encoder = UntrainedEncoder(tmp);
   const std::filesystem::path P = data / "patient4";
-  ASSERT_EQ(RunCli({"lapreg", "init-patient", "--liver", (P / "model/liver.ply").string(),
-                    "--ligament", (P / "model/ligament.vtk").string(), "--ridge-right",
-                    (P / "model/right_ridge.vtk").string(), "--ridge-left",
-                    (P / "model/left_ridge.vtk").string(), "--intrinsics",
-                    (P / "intrinsics.txt").string(), "--image-size", "1920x1080", "--out",
-                    (tmp / "p4").string()}),
-            0);
+  testing::InitPatient4(data, tmp / "p4");
   const Patient p4 = LoadPatient(tmp / "p4");
   ASSERT_TRUE(p4.reference_pose.has_value());
   WritePoseFile(tmp / "start.json", *p4.reference_pose);

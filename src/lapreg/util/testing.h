@@ -15,6 +15,8 @@
 
 #include "lapreg/cli/commands.h"
 #include "lapreg/env/pose_bank.h"
+#include "lapreg/net/checkpoint.h"
+#include "lapreg/net/networks.h"
 
 namespace lapreg::testing {
 
@@ -74,6 +76,30 @@ inline const PhantomWithBank& SharedPhantom() {
     return p;
   }();
   return *shared;
+}
+
+/// An untrained lite pose regressor saved as pre-training would save it (an agent for tests of
+/// the machinery).
+inline std::filesystem::path UntrainedEncoder(const TempDir& tmp) {
+  torch::manual_seed(3);
+  PoseRegressor regressor(NetConfig::Preset("lite"));
+  CheckpointMeta meta;
+  meta.kind = "pose_regressor";
+  meta.config = regressor->config;
+  SaveCheckpoint(tmp / "encoder.pt", meta, *regressor, nullptr);
+  return tmp / "encoder.pt";
+}
+
+/// Patient 4 of ../shared/data (`data`) as `lapreg init-patient` makes it, at `out`.
+inline void InitPatient4(const std::filesystem::path& data, const std::filesystem::path& out) {
+  const std::filesystem::path P = data / "patient4";
+  if (RunCli({"lapreg", "init-patient", "--liver", (P / "model/liver.ply").string(), "--ligament",
+              (P / "model/ligament.vtk").string(), "--ridge-right",
+              (P / "model/right_ridge.vtk").string(), "--ridge-left",
+              (P / "model/left_ridge.vtk").string(), "--intrinsics",
+              (P / "intrinsics.txt").string(), "--image-size", "1920x1080", "--out",
+              out.string()}) != 0)
+    throw std::runtime_error("could not make patient 4's folder");
 }
 
 }  // namespace lapreg::testing

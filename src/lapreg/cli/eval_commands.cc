@@ -1,0 +1,270 @@
+// Subcommands eval (the paper's synthetic protocol) and eval-frames (real frames, image-space
+// alignment at full resolution), each method side by side.
+#include <algorithm>
+#include <chrono>
+#include <cstdio>
+#include <iostream>
+#include <nlohmann/json.hpp>
+#include <opencv2/imgproc.hpp>
+#include <set>
+
+#include "lapreg/cli/commands.h"
+#include "lapreg/geometry/pose_io.h"
+#include "lapreg/net/pretrain.h"
+#include "lapreg/render/picture.h"
+#include "lapreg/util/atomic_output.h"
+#include "lapreg/util/errors.h"
+#include "lapreg/util/progress.h"
+#include "lapreg/util/seeding.h"
+#include "lapreg/util/stats.h"
+
+namespace fs = std::filesystem;
+
+namespace lapreg::cli {
+namespace {
+
+// Options both commands take: the agent and how the methods run.
+struct MethodArgs {
+  std::string patient, agent, poses, out, methods = "rl", device = "auto";
+  int threads = 0;
+  bool no_step_mode = false;
+  EvalConfig cfg;
+};
+
+void AddMethodOptions(CLI::App* cmd, MethodArgs& a) {
+  cmd->add_option("--patient", a.patient, "Patient folder")->required();
+  cmd->add_option("--agent", a.agent, "RUN_DIR of lapreg train (or its agent.pt)");
+  cmd->add_option("--poses", a.poses, "Pose bank (pairs, random initialisations)")->required();
+  cmd->add_option("--methods", a.methods, "Comma list of rl, cmaes, rl+cmaes")
+      ->capture_default_str();
+  cmd->add_option("--threshold", a.cfg.threshold, "Terminate threshold of rl and rl+cmaes")
+      ->capture_default_str();
+  cmd->add_option("--max-steps", a.cfg.max_steps, "Step limit of the agent")->capture_default_str();
+  cmd->add_flag("--no-step-mode", a.no_step_mode, "Always coarse steps (ablation)");
+  AddCmaesOptions(cmd, a.cfg.cmaes);
+  cmd->add_option("--refine-scale", a.cfg.refine_scale,
+                  "rl+cmaes: CMA-ES's initial steps relative to --cmaes-sigma-*")
+      ->capture_default_str();
+  cmd->add_option("--seed", a.cfg.seed, "Seed")->capture_default_str();
+  cmd->add_option("--device", a.device, "cpu, cuda or auto")->capture_default_str();
+  cmd->add_option("--threads", a.threads, "CPU threads (0 = all)")->capture_default_str();
+  cmd->add_option("--out", a.out, "Report folder")->required();
+}
+
+// Validates the shared options, loads what they name, and fills cfg.methods.
+struct Loaded {
+  Patient patient;
+  PoseBank bank;
+  std::optional<Policy> policy;
+};
+Loaded LoadMethods(MethodArgs& a) {
+  SetTorchThreads(a.threads);
+  a.cfg.methods = ParseMethods(a.methods, "--methods");
+  a.cfg.step_mode = !a.no_step_mode;
+  if (!(a.cfg.threshold > 0 && a.cfg.threshold <= 1))
+    FailInput("--threshold", "must lie in (0, 1]");
+  if (a.cfg.max_steps < 0) FailInput("--max-steps", "must be >= 0");
+  if (!(a.cfg.refine_scale > 0)) FailInput("--refine-scale", "must be > 0");
+  if (NeedsAgent(a.cfg.methods) && a.agent.empty())
+    FailInput("--agent", "--methods " + a.methods + " needs a trained agent");
+  Loaded l;
+  l.patient = LoadPatientWithReference(a.patient);
+  l.bank = ReadPoseBank(a.poses, l.patient);
+  if (NeedsAgent(a.cfg.methods))
+    l.policy = LoadPolicy(AgentCheckpoint(a.agent), ResolveDevice(a.device, "--device"));
+  CmaesRenderer(l.patient, a.cfg.cmaes);  // validates --cmaes-size before any work
+  return l;
+}
+
+// The frames of a folder: every NN with an NN_liver_mask.png, in name order.
+std::vector<std::string> FramesIn(const fs::path& dir) {
+  if (!fs::is_directory(dir)) FailInput(dir, "no such frame folder");
+  const std::string suffix = "_liver_mask.png";
+  std::set<std::string> names;
+  for (const auto& e : fs::directory_iterator(dir)) {
+    const std::string f = e.path().filename().string();
+    if (f.size() > suffix.size() && f.compare(f.size() - suffix.size(), suffix.size(), suffix) == 0)
+      names.insert(f.substr(0, f.size() - suffix.size()));
+  }
+  if (names.empty()) FailInput(dir, "holds no NN_liver_mask.png");
+  return {names.begin(), names.end()};
+}
+
+std::string Px(double x) {
+  if (!std::isfinite(x)) return "–";
+  char buf[32];
+  std::snprintf(buf, sizeof buf, "%.1f", x);
+  return buf;
+}
+
+}  // namespace
+
+void AddEvalCommands(CLI::App& app) {
+  {
+    auto* cmd = app.add_subcommand(
+        "eval", "The paper's synthetic protocol on held-out pose pairs; methods side by side");
+    struct Args : MethodArgs {
+      std::string thresholds = "0.5:0.9:0.1";
+    };
+    auto a = std::make_shared<Args>();
+    AddMethodOptions(cmd, *a);
+    cmd->add_option("--pairs", a->cfg.pairs, "Held-out pose pairs")->capture_default_str();
+    cmd->add_option("--thresholds", a->thresholds, "Terminate thresholds of rl, FIRST:LAST:STEP")
+        ->capture_default_str();
+    cmd->add_option("--mask-noise", a->cfg.mask_noise,
+                    "Share of landmark pixels removed (and as many false ones added) in every "
+                    "target (paper Table 2)")
+        ->capture_default_str();
+    cmd->add_option("--batch", a->cfg.batch, "Agent registrations side by side")
+        ->capture_default_str();
+    cmd->callback([=] {
+      a->cfg.thresholds = ParseThresholds(a->thresholds, "--thresholds");
+      if (a->cfg.pairs < 1) FailInput("--pairs", "must be >= 1");
+      if (a->cfg.batch < 1) FailInput("--batch", "must be >= 1");
+      if (!(a->cfg.mask_noise >= 0 && a->cfg.mask_noise <= 1))
+        FailInput("--mask-noise", "must lie in [0, 1]");
+      Loaded l = LoadMethods(*a);
+      EvalReport report = Evaluate(l.policy ? &*l.policy : nullptr, l.patient, l.bank, a->cfg);
+      report.config["patient"] = a->patient;
+      report.config["agent"] = a->agent;
+      WriteEvalReport(report, a->out);
+      for (const auto* group : {&report.by_threshold, &report.methods})
+        for (const MethodResults& r : *group) {
+          const nlohmann::json s = SummariseMethod(r);
+          std::printf("%-9s %s  median m %8.1f mm^2  m<50 %5.1f %%  m<10 %5.1f %%  median %.3f s\n",
+                      r.method.c_str(),
+                      std::isnan(r.threshold) ? "     " : ("@" + Px(r.threshold)).c_str(),
+                      s["m_median"].get<double>(), 100 * s["below_50"].get<double>(),
+                      100 * s["below_10"].get<double>(), s["seconds_median"].get<double>());
+        }
+      std::cout << "wrote " << a->out << "/report.md (with report.json, violin_m.png, steps.png)\n";
+    });
+  }
+  {
+    auto* cmd = app.add_subcommand(
+        "eval-frames",
+        "Register every real frame of a folder from random starts; full-resolution alignment");
+    struct Args : MethodArgs {
+      FrameChoice frame;
+      std::string frames;
+      int inits = 10;
+    };
+    auto a = std::make_shared<Args>();
+    AddMethodOptions(cmd, *a);
+    AddFrameOptions(cmd, a->frame);
+    cmd->add_option("--frames", a->frames, "Comma list of frames (default: all in --frame-dir)");
+    cmd->add_option("--inits", a->inits, "Random initialisations per frame")->capture_default_str();
+    cmd->callback([=] {
+      if (a->frame.dir.empty()) FailInput("--frame-dir", "is required");
+      if (!a->frame.frame.empty()) FailInput("--frame", "use --frames for eval-frames");
+      if (a->inits < 1) FailInput("--inits", "must be >= 1");
+      std::vector<std::string> frames;
+      if (a->frames.empty()) {
+        frames = FramesIn(a->frame.dir);
+      } else {
+        std::stringstream ss(a->frames);
+        for (std::string f; std::getline(ss, f, ',');) frames.push_back(f);
+      }
+      for (const std::string& f : frames) FrameFiles::Find(a->frame.dir, f);  // fail early
+      Loaded l = LoadMethods(*a);
+      const EvalConfig& cfg = a->cfg;
+      RegisterConfig rc;
+      rc.threshold = cfg.threshold;
+      rc.max_steps = cfg.max_steps;
+      rc.step_head = cfg.step_mode;
+      const int S = l.policy ? (*l.policy)->config.input_size : 0;
+
+      StagedPath staged(a->out, StagedPath::Kind::kDirectory);
+      nlohmann::json report = {{"config", cfg.ToJson()}, {"frames", nlohmann::json::array()}};
+      report["config"]["patient"] = a->patient;
+      report["config"]["agent"] = a->agent;
+      report["config"]["inits"] = a->inits;
+      report["config"]["frame_dir"] = a->frame.dir;
+      std::string md = "# lapreg eval-frames\n\nFrames of `" + a->frame.dir + "`, " +
+                       std::to_string(a->inits) + " random initialisations each (seed " +
+                       std::to_string(cfg.seed) +
+                       "). Alignment at full resolution: Dice of the liver masks, and the mean "
+                       "distance (px) from the annotated ligament, ridge and silhouette pixels "
+                       "to the rendered ones; instrument pixels left out.\n\n"
+                       "| frame | method | Dice | ligament px | ridge px | silhouette px | "
+                       "seconds | renders |\n|---|---|---|---|---|---|---|---|\n";
+      Progress progress("eval-frames", int64_t(frames.size() * cfg.methods.size()),
+                        "registrations");
+      int done = 0;
+      for (size_t fi = 0; fi < frames.size(); ++fi) {
+        FrameChoice fc = a->frame;
+        fc.frame = frames[fi];
+        const TargetViews views = LoadTargetViews(l.patient, std::nullopt, fc, S, cfg.cmaes.size);
+        const RealTarget full_target = LoadFrameTarget(l.patient, fc, 0);
+        const std::vector<Mat4> starts = RandomStarts(l.bank, a->inits, StreamSeed(cfg.seed, fi));
+        // The starts themselves, as a reference row.
+        std::vector<double> start_dice;
+        for (const Mat4& s : starts)
+          start_dice.push_back(MeasureFrameAlignment(l.patient, s, full_target).dice);
+        nlohmann::json fj = {{"frame", fc.frame},
+                             {"start_dice_median", Median(start_dice)},
+                             {"methods", nlohmann::json::array()}};
+        md += "| " + fc.frame + " | the starts (median) | " + Px(100 * Median(start_dice)) +
+              " % | | | | | |\n";
+        const FrameFiles files = FrameFiles::Find(fc.dir, fc.frame);
+        const cv::Mat background = files.contours ? ReadImage(*files.contours)
+                                                  : TargetBackground(l.patient, std::nullopt, fc);
+        for (Method method : cfg.methods) {
+          CmaesRegistrationConfig cc = cfg.cmaes;
+          cc.seed = StreamSeed(cfg.seed ^ 0xc3a5ull, fi);
+          const TargetRegistration r =
+              RegisterTarget(method, l.policy ? &*l.policy : nullptr, l.patient, l.bank, starts,
+                             views, rc, cc, cfg.refine_scale);
+          const FrameAlignment al = MeasureFrameAlignment(l.patient, r.cam_from_model, full_target);
+          const std::string png = fc.frame + "_" + MethodName(method) + ".png";
+          WritePng(staged.path() / png,
+                   DrawModelOver(l.patient, r.cam_from_model, background, png));
+          auto num = [](double x) {
+            return std::isfinite(x) ? nlohmann::json(x) : nlohmann::json();
+          };
+          nlohmann::json mj = {{"method", MethodName(method)},
+                               {"cam_from_model", PoseToJson(r.cam_from_model)},
+                               {"dice", al.dice},
+                               {"ligament_px", num(al.ligament_px)},
+                               {"ridge_px", num(al.ridge_px)},
+                               {"silhouette_px", num(al.silhouette_px)},
+                               {"seconds", r.seconds},
+                               {"renders", r.renders},
+                               {"overlay", png}};
+          if (!r.rl.empty()) {
+            const Registration& best = r.rl[r.rl_best];
+            mj["steps"] = best.steps;
+            mj["confident"] = best.confident;
+            mj["p_terminate"] = best.p_terminate[best.chosen];
+          }
+          if (r.cmaes) mj["cmaes_cost"] = r.cmaes->cost;
+          fj["methods"].push_back(mj);
+          md += "| " + fc.frame + " | " + MethodName(method) + " | " + Px(100 * al.dice) + " % | " +
+                Px(al.ligament_px) + " | " + Px(al.ridge_px) + " | " + Px(al.silhouette_px) +
+                " | " + Px(r.seconds) + " | " + std::to_string(r.renders) + " |\n";
+          std::printf(
+              "frame %s %-9s Dice %5.1f %%  ligament %s px  ridge %s px  silhouette %s px  "
+              "%.1f s\n",
+              fc.frame.c_str(), MethodName(method), 100 * al.dice, Px(al.ligament_px).c_str(),
+              Px(al.ridge_px).c_str(), Px(al.silhouette_px).c_str(), r.seconds);
+          progress.Update(++done);
+        }
+        report["frames"].push_back(fj);
+      }
+      progress.Finish();
+      md += "\nOverlays (the model at the result over the annotation): ";
+      for (const std::string& f : frames)
+        for (Method m : cfg.methods) {
+          const std::string png = f + "_" + MethodName(m) + ".png";
+          md += "[" + png + "](" + png + ") ";
+        }
+      md += "\n";
+      WriteFileAtomic(staged.path() / "report.json", report.dump(1) + "\n");
+      WriteFileAtomic(staged.path() / "report.md", md);
+      staged.Commit();
+      std::cout << "wrote " << a->out << "/report.md (with report.json and overlays)\n";
+    });
+  }
+}
+
+}  // namespace lapreg::cli

@@ -1,0 +1,295 @@
+#include <gtest/gtest.h>
+
+#include <nlohmann/json.hpp>
+#include <opencv2/imgcodecs.hpp>
+
+#include "lapreg/env/moves.h"
+#include "lapreg/eval/evaluation.h"
+#include "lapreg/eval/plots.h"
+#include "lapreg/geometry/pose_io.h"
+#include "lapreg/util/atomic_output.h"
+#include "lapreg/util/errors.h"
+#include "lapreg/util/testing.h"
+
+namespace lapreg {
+namespace {
+
+namespace fs = std::filesystem;
+const testing::PhantomWithBank& Data() { return testing::SharedPhantom(); }
+
+std::vector<float> Render(const Patient& patient, const Mat4& pose, int H, int W) {
+  ObservationSettings s;
+  s.raster.height = H;
+  s.raster.width = W;
+  std::vector<float> obs(size_t(kNumChannels) * H * W);
+  Renderer(patient, s).Observe({pose}, obs.data());
+  return obs;
+}
+
+TEST(Eval, ParsesThresholdsAndMethods) {
+  EXPECT_EQ(ParseThresholds("0.5:0.9:0.1", "--t"), (std::vector<double>{0.5, 0.6, 0.7, 0.8, 0.9}));
+  EXPECT_EQ(ParseThresholds("0.8", "--t"), (std::vector<double>{0.8}));
+  EXPECT_EQ(ParseThresholds("0.3,0.95", "--t"), (std::vector<double>{0.3, 0.95}));
+  for (const char* bad : {"0:0.9:0.1", "0.9:0.5:0.1", "0.5:0.9", "x", "1.5", ""})
+    EXPECT_THROW(ParseThresholds(bad, "--t"), InputError) << bad;
+  EXPECT_EQ(ParseMethods("rl,cmaes,rl+cmaes", "--m"),
+            (std::vector<Method>{Method::kRl, Method::kCmaes, Method::kRlCmaes}));
+  EXPECT_FALSE(NeedsAgent(ParseMethods("cmaes", "--m")));
+  EXPECT_TRUE(NeedsAgent(ParseMethods("cmaes,rl+cmaes", "--m")));
+  for (const char* bad : {"rl,rl", "sgd", ""}) EXPECT_THROW(ParseMethods(bad, "--m"), InputError);
+}
+
+TEST(Eval, MaskNoiseRemovesItsShareAndAddsFalsePositivesInsideTheLiversBox) {
+  const auto& d = Data();
+  const int S = 128;
+  const std::vector<float> clean = Render(d.patient, *d.patient.reference_pose, S, S);
+  std::vector<float> noisy = clean;
+  std::mt19937_64 rng(4);
+  AddMaskNoise(noisy.data(), S, S, 0.3, rng);
+  const size_t plane = size_t(S) * S;
+  int x0 = S, x1 = -1, y0 = S, y1 = -1;
+  for (int i = 0; i < S * S; ++i)
+    if (clean[kChMask * plane + i] > 0.5f)
+      x0 = std::min(x0, i % S), x1 = std::max(x1, i % S), y0 = std::min(y0, i / S),
+      y1 = std::max(y1, i / S);
+  for (int c : {kChLigament, kChSilhouette}) {
+    int on = 0, kept = 0, added = 0;
+    for (size_t i = 0; i < plane; ++i) {
+      const bool was = clean[c * plane + i] > 0.5f, is = noisy[c * plane + i] > 0.5f;
+      on += was;
+      kept += was && is;
+      if (is && !was) {
+        ++added;
+        const int x = int(i % S), y = int(i / S);
+        EXPECT_TRUE(x >= x0 && x <= x1 && y >= y0 && y <= y1);
+      }
+    }
+    ASSERT_GT(on, 60) << ChannelName(c);
+    // About 70 % kept (binomial; 0.3 * on removed and as many drawn, some onto kept pixels).
+    EXPECT_NEAR(double(kept) / on, 0.7, 0.12) << ChannelName(c);
+    EXPECT_GT(added, 0.15 * on) << ChannelName(c);
+    EXPECT_LE(added, on - kept);
+  }
+  // The liver mask and depth are untouched; the same seed gives the same noise.
+  for (size_t i = 0; i < plane; ++i) {
+    ASSERT_EQ(noisy[kChMask * plane + i], clean[kChMask * plane + i]);
+    ASSERT_EQ(noisy[kChDepth * plane + i], clean[kChDepth * plane + i]);
+  }
+  std::vector<float> again = clean;
+  std::mt19937_64 rng2(4);
+  AddMaskNoise(again.data(), S, S, 0.3, rng2);
+  EXPECT_EQ(again, noisy);
+}
+
+// One run past every threshold gives, at each, what a run stopping there gives.
+TEST(Eval, StopAtThresholdMatchesARunThatStops) {
+  const auto& d = Data();
+  testing::TempDir tmp;
+  Policy policy = LoadPolicy(testing::UntrainedEncoder(tmp), torch::kCPU);
+  RegisterConfig rc;
+  rc.max_steps = 16;
+  rc.batch = 4;
+  const auto pairs = HeldOutPairs(d.bank, 4, 2);
+  rc.threshold = 1.0;
+  const auto runs = Register(Controller::kAgent, &policy, d.patient, d.bank, {}, pairs, rc);
+  std::vector<float> p;
+  for (const Registration& r : runs) {
+    ASSERT_EQ(r.poses.size(), r.p_terminate.size());
+    p.insert(p.end(), r.p_terminate.begin(), r.p_terminate.end());
+  }
+  std::sort(p.begin(), p.end());
+  // Thresholds at which some registrations stop early and some run to the limit.
+  for (double thr : {double(p[p.size() / 2]), double(p[p.size() * 9 / 10])}) {
+    rc.threshold = thr;
+    const auto direct = Register(Controller::kAgent, &policy, d.patient, d.bank, {}, pairs, rc);
+    for (size_t k = 0; k < pairs.size(); ++k) {
+      const Registration cut = StopAtThreshold(runs[k], thr);
+      EXPECT_EQ(cut.steps, direct[k].steps);
+      EXPECT_EQ(cut.chosen, direct[k].chosen);
+      EXPECT_EQ(cut.confident, direct[k].confident);
+      EXPECT_EQ(cut.m, direct[k].m);
+      EXPECT_TRUE(cut.cam_from_model.isApprox(direct[k].cam_from_model, 1e-12));
+    }
+  }
+}
+
+TEST(Eval, FrameAlignmentIsPerfectAtTheTruePoseAndWorseAway) {
+  const auto& d = Data();
+  const Intrinsics& k = d.patient.intrinsics;
+  const Mat4 truth = *d.patient.reference_pose;
+  RealTarget t;
+  t.height = k.height;
+  t.width = k.width;
+  t.obs.resize(size_t(kNumChannels) * k.height * k.width);
+  Renderer(d.patient, FullResolutionSettings(k.height, k.width)).Observe({truth}, t.obs.data());
+  t.visibility.assign(size_t(k.height) * k.width, 1);
+  const FrameAlignment same = MeasureFrameAlignment(d.patient, truth, t);
+  EXPECT_DOUBLE_EQ(same.dice, 1.0);
+  EXPECT_DOUBLE_EQ(same.ligament_px, 0.0);
+  EXPECT_DOUBLE_EQ(same.ridge_px, 0.0);
+  EXPECT_DOUBLE_EQ(same.silhouette_px, 0.0);
+  Vec6 xi;
+  xi << 8, 0, 0, 0, 0, 0;  // 8 mm sideways: an image shift of f * 8 / z, about 50 px
+  const Mat4 moved_pose = MoveAboutPivot(truth, xi, d.patient.liver_moments.mean);
+  const FrameAlignment moved = MeasureFrameAlignment(d.patient, moved_pose, t);
+  const Vec3 centre = moved_pose.topLeftCorner<3, 3>() * d.patient.liver_moments.mean +
+                      moved_pose.topRightCorner<3, 1>();
+  const double shift_px = k.fx * 8 / centre.z();
+  EXPECT_LT(moved.dice, 0.95);
+  // A line moved by the shift lies at most about the shift away (less where it runs along it).
+  for (double px : {moved.ligament_px, moved.ridge_px, moved.silhouette_px}) {
+    EXPECT_GT(px, 3);
+    EXPECT_LT(px, 1.3 * shift_px);
+  }
+}
+
+TEST(Eval, PlotsHaveAColumnOrRowPerGroupAndMarkMeanAndMedian) {
+  // Group a's mean (of log10: 1.5) lies above its median (1); b's coincide (blue over red).
+  std::vector<PlotGroup> groups = {{"a", {1, 10, 10, 10000}}, {"b", {5, 5, 5, NAN}}};
+  const cv::Mat v = ViolinPlot("t", "m", groups, true);
+  EXPECT_EQ(v.cols, 80 + 2 * 140 + 20);
+  int red = 0, blue = 0;
+  for (int y = 0; y < v.rows; ++y)
+    for (int x = 0; x < v.cols; ++x) {
+      const cv::Vec3b p = v.at<cv::Vec3b>(y, x);
+      red += p == cv::Vec3b(40, 40, 220);
+      blue += p == cv::Vec3b(200, 90, 30);
+    }
+  EXPECT_GT(red, 150);   // one line, 2/3 of a 140-px column, 2 px thick
+  EXPECT_GT(blue, 300);  // two
+  const cv::Mat h = HistogramPlot("t", "steps", groups, 0, 1000, 10);
+  EXPECT_EQ(h.rows, 40 + 2 * 110 + 40);
+}
+
+TEST(Eval, TheCommandReportsEveryThresholdAndMethod) {
+  const auto& d = Data();
+  testing::TempDir tmp;
+  const std::string encoder = testing::UntrainedEncoder(tmp).string();
+  const std::string patient = (d.tmp / "phantom").string(), poses = (d.tmp / "bank").string();
+  const std::string out = (tmp / "report").string();
+  auto run = [&](std::vector<std::string> extra, const std::string& to = "",
+                 const std::string& cmaes_size = "64") {
+    std::vector<std::string> args = {
+        "lapreg",       "eval",     "--patient",       patient,
+        "--poses",      poses,      "--out",           to.empty() ? out : to,
+        "--pairs",      "3",        "--max-steps",     "8",
+        "--cmaes-size", cmaes_size, "--cmaes-renders", "200"};
+    args.insert(args.end(), extra.begin(), extra.end());
+    return RunCli(args);
+  };
+  // Bad input: exit 2, nothing written.
+  EXPECT_EQ(run({"--agent", encoder, "--thresholds", "0.5:0.2:0.1"}), 2);
+  EXPECT_EQ(run({"--agent", encoder, "--methods", "rl,sgd"}), 2);
+  EXPECT_EQ(run({"--methods", "rl"}), 2);  // no agent
+  EXPECT_EQ(run({"--agent", encoder, "--mask-noise", "1.5"}), 2);
+  EXPECT_EQ(run({"--agent", encoder, "--methods", "cmaes"}, "", "4"), 2);
+  EXPECT_FALSE(fs::exists(out));
+
+  ASSERT_EQ(run({"--agent", encoder, "--methods", "rl,cmaes,rl+cmaes", "--mask-noise", "0.2",
+                 "--no-step-mode", "--seed", "3"}),
+            0);
+  const auto j = nlohmann::json::parse(ReadFileOrFail(tmp / "report" / "report.json"));
+  ASSERT_EQ(j["by_threshold"].size(), 5u);
+  ASSERT_EQ(j["methods"].size(), 3u);
+  EXPECT_EQ(j["config"]["mask_noise"], 0.2);
+  EXPECT_EQ(j["config"]["step_mode"], false);
+  for (const auto& row : j["by_threshold"]) {
+    EXPECT_EQ(row["count"], 3);
+    EXPECT_LE(row["steps_median"].get<double>(), 8);
+  }
+  // CMA-ES never ends worse than its start; refining starts from the agent's result.
+  const auto& pp = j["per_pair"];
+  for (int k = 0; k < 3; ++k) {
+    EXPECT_GT(pp["initial_m"][k].get<double>(), 0);
+    EXPECT_LE(pp["cmaes m"][k].get<double>(), 1.5 * pp["initial_m"][k].get<double>());
+  }
+  EXPECT_GT(j["methods"][1]["renders_median"].get<double>(), 100);
+  // The phantom has a tumour: its error is reported.
+  EXPECT_TRUE(j["methods"][0].contains("tumour_mm_median"));
+  for (const char* f : {"report.md", "violin_m.png", "steps.png"})
+    EXPECT_TRUE(fs::exists(tmp / "report" / f)) << f;
+  EXPECT_EQ(cv::imread((tmp / "report" / "violin_m.png").string()).cols, 80 + 5 * 140 + 20);
+
+  // CMA-ES alone needs no agent.
+  ASSERT_EQ(run({"--methods", "cmaes"}, (tmp / "c").string()), 0);
+  EXPECT_TRUE(
+      nlohmann::json::parse(ReadFileOrFail(tmp / "c" / "report.json"))["by_threshold"].empty());
+}
+
+TEST(Eval, RegisterByCmaesNeedsNoAgentAndRefinesTheAgent) {
+  const auto& d = Data();
+  testing::TempDir tmp;
+  const auto tasks = HeldOutPairs(d.bank, 1, 9);
+  WritePoseFile(tmp / "target.json", *tasks[0].target_pose);
+  WritePoseFile(tmp / "start.json", tasks[0].start);
+  const std::string patient = (d.tmp / "phantom").string();
+  auto run = [&](std::vector<std::string> extra) {
+    std::vector<std::string> args = {"lapreg",        "register",
+                                     "--patient",     patient,
+                                     "--target-pose", (tmp / "target.json").string(),
+                                     "--init",        (tmp / "start.json").string(),
+                                     "--out",         (tmp / "r.json").string(),
+                                     "--cmaes-size",  "64"};
+    args.insert(args.end(), extra.begin(), extra.end());
+    return RunCli(args);
+  };
+  EXPECT_EQ(run({}), 2);  // rl needs --agent
+  EXPECT_EQ(run({"--method", "cmaes", "--refine", "cmaes"}), 2);
+  EXPECT_EQ(run({"--refine", "sgd"}), 2);
+  ASSERT_EQ(run({"--method", "cmaes"}), 0);
+  const auto r = nlohmann::json::parse(ReadFileOrFail(tmp / "r.json"));
+  EXPECT_EQ(r["method"], "cmaes");
+  const double m0 =
+      PoseError(RelativePose(*tasks[0].target_pose, tasks[0].start), d.patient.liver_moments);
+  EXPECT_LT(r["m_final"].get<double>(), 0.05 * m0);
+  EXPECT_LE(r["renders"].get<int>(), 3000);
+  const Mat4 pose = ReadPoseFile(tmp / "r.json");
+  EXPECT_NEAR(PoseError(RelativePose(*tasks[0].target_pose, pose), d.patient.liver_moments),
+              r["m_final"].get<double>(), 1e-6);
+
+  ASSERT_EQ(run({"--agent", testing::UntrainedEncoder(tmp).string(), "--refine", "cmaes",
+                 "--max-steps", "4", "--threshold", "1"}),
+            0);
+  const auto rr = nlohmann::json::parse(ReadFileOrFail(tmp / "r.json"));
+  EXPECT_EQ(rr["method"], "rl+cmaes");
+  EXPECT_EQ(rr["steps"], 4);
+  EXPECT_TRUE(rr.contains("cmaes"));
+  EXPECT_EQ(rr["renders"].get<int>(), 5 + rr["cmaes"]["renders"].get<int>());
+}
+
+TEST(Eval, FramesOfPatientFourAreRegisteredAndMeasured) {
+  LAPREG_REQUIRE_SHARED_DATA(data);
+  testing::TempDir tmp;
+  testing::InitPatient4(data, tmp / "p4");
+  const std::string p4 = (tmp / "p4").string(), bank = (tmp / "bank").string();
+  ASSERT_EQ(
+      RunCli({"lapreg", "poses", "--patient", p4, "--count", "300", "--seed", "1", "--out", bank}),
+      0);
+  const std::string out = (tmp / "frames").string();
+  std::vector<std::string> args = {"lapreg",          "eval-frames",
+                                   "--patient",       p4,
+                                   "--poses",         bank,
+                                   "--frame-dir",     (data / "patient4" / "frames").string(),
+                                   "--inits",         "2",
+                                   "--methods",       "cmaes",
+                                   "--cmaes-size",    "64",
+                                   "--cmaes-renders", "300",
+                                   "--out",           out};
+  EXPECT_EQ(RunCli({"lapreg", "eval-frames", "--patient", p4, "--poses", bank, "--frame-dir",
+                    (tmp / "nowhere").string(), "--methods", "cmaes", "--out", out}),
+            2);
+  ASSERT_EQ(RunCli(args), 0);
+  const auto j = nlohmann::json::parse(ReadFileOrFail(tmp / "frames" / "report.json"));
+  ASSERT_EQ(j["frames"].size(), 2u);  // 02 and 03
+  for (const auto& f : j["frames"]) {
+    const auto& m = f["methods"][0];
+    // CMA-ES keeps the better of its starts by its own cost; Dice at full resolution follows.
+    EXPECT_GT(m["dice"].get<double>(), f["start_dice_median"].get<double>());
+    EXPECT_GT(m["dice"].get<double>(), 0.6);
+    EXPECT_GT(m["ligament_px"].get<double>(), 0);
+    EXPECT_TRUE(fs::exists(tmp / "frames" / m["overlay"].get<std::string>()));
+  }
+}
+
+}  // namespace
+}  // namespace lapreg

@@ -1,0 +1,473 @@
+#include "lapreg/eval/evaluation.h"
+
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <opencv2/imgcodecs.hpp>
+#include <set>
+#include <sstream>
+
+#include "lapreg/eval/plots.h"
+#include "lapreg/render/alignment.h"
+#include "lapreg/render/observation.h"
+#include "lapreg/util/atomic_output.h"
+#include "lapreg/util/errors.h"
+#include "lapreg/util/progress.h"
+#include "lapreg/util/seeding.h"
+#include "lapreg/util/stats.h"
+
+namespace lapreg {
+namespace {
+
+double SecondsSince(std::chrono::steady_clock::time_point t) {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now() - t).count();
+}
+
+// The target of pair k as seen at `renderer`'s size, with the protocol's mask noise (the same
+// draws for every method at a size).
+std::vector<float> TargetObservation(const Renderer& renderer, const Mat4& target_pose, int k,
+                                     const EvalConfig& c) {
+  const int H = renderer.height(), W = renderer.width();
+  std::vector<float> obs(size_t(kNumChannels) * H * W);
+  renderer.Observe({target_pose}, obs.data());
+  if (c.mask_noise > 0) {
+    std::mt19937_64 rng(StreamSeed(c.seed ^ 0x6e015eull, uint64_t(k)));
+    AddMaskNoise(obs.data(), H, W, c.mask_noise, rng);
+  }
+  return obs;
+}
+
+std::string Fixed(double x, int digits) {
+  if (!std::isfinite(x)) return "–";
+  char buf[48];
+  std::snprintf(buf, sizeof buf, "%.*f", digits, x);
+  return buf;
+}
+
+std::string Label(const MethodResults& r) {
+  return std::isnan(r.threshold) ? r.method : r.method + " @ " + Fixed(r.threshold, 2);
+}
+
+nlohmann::json NumbersOrNull(const std::vector<double>& v) {
+  nlohmann::json j = nlohmann::json::array();
+  for (double x : v) j.push_back(std::isfinite(x) ? nlohmann::json(x) : nlohmann::json());
+  return j;
+}
+
+}  // namespace
+
+const char* MethodName(Method method) {
+  switch (method) {
+    case Method::kRl:
+      return "rl";
+    case Method::kCmaes:
+      return "cmaes";
+    case Method::kRlCmaes:
+      return "rl+cmaes";
+  }
+  return "?";
+}
+
+std::vector<Method> ParseMethods(const std::string& list, const std::string& flag) {
+  std::vector<Method> out;
+  std::stringstream ss(list);
+  std::string name;
+  while (std::getline(ss, name, ',')) {
+    Method m;
+    if (name == "rl")
+      m = Method::kRl;
+    else if (name == "cmaes")
+      m = Method::kCmaes;
+    else if (name == "rl+cmaes")
+      m = Method::kRlCmaes;
+    else
+      FailInput(flag, "unknown method '" + name + "' (expected rl, cmaes or rl+cmaes)");
+    if (std::find(out.begin(), out.end(), m) != out.end())
+      FailInput(flag, "names '" + name + "' twice");
+    out.push_back(m);
+  }
+  if (out.empty()) FailInput(flag, "names no method");
+  return out;
+}
+
+std::vector<double> ParseThresholds(const std::string& text, const std::string& flag) {
+  std::vector<double> out;
+  auto number = [&](const std::string& s) {
+    size_t used = 0;
+    double x = NAN;
+    try {
+      x = std::stod(s, &used);
+    } catch (const std::exception&) {
+    }
+    if (used != s.size() || !(x > 0 && x <= 1))
+      FailInput(flag, "'" + s + "' is not a threshold in (0, 1]");
+    return x;
+  };
+  if (text.find(':') != std::string::npos) {
+    std::vector<std::string> parts;
+    std::stringstream ss(text);
+    std::string p;
+    while (std::getline(ss, p, ':')) parts.push_back(p);
+    if (parts.size() != 3) FailInput(flag, "expected FIRST:LAST:STEP, got '" + text + "'");
+    const double first = number(parts[0]), last = number(parts[1]), step = number(parts[2]);
+    if (last < first) FailInput(flag, "LAST is below FIRST in '" + text + "'");
+    for (int k = 0; first + k * step <= last + 1e-9; ++k)
+      out.push_back(std::round((first + k * step) * 1e6) / 1e6);
+  } else {
+    std::stringstream ss(text);
+    std::string p;
+    while (std::getline(ss, p, ',')) out.push_back(number(p));
+  }
+  if (out.empty()) FailInput(flag, "names no threshold");
+  return out;
+}
+
+void AddMaskNoise(float* obs, int H, int W, double share, std::mt19937_64& rng) {
+  if (!(share >= 0 && share <= 1)) FailInput("--mask-noise", "must lie in [0, 1]");
+  const size_t plane = size_t(H) * W;
+  const float* mask = obs + kChMask * plane;
+  int x0 = W, x1 = -1, y0 = H, y1 = -1;
+  for (int y = 0; y < H; ++y)
+    for (int x = 0; x < W; ++x)
+      if (mask[size_t(y) * W + x] > 0.5f)
+        x0 = std::min(x0, x), x1 = std::max(x1, x), y0 = std::min(y0, y), y1 = std::max(y1, y);
+  std::bernoulli_distribution drop(share);
+  for (int c : {kChLigament, kChRidgeRight, kChRidgeLeft, kChSilhouette}) {
+    float* ch = obs + c * plane;
+    int removed = 0;
+    for (size_t i = 0; i < plane; ++i)
+      if (ch[i] > 0.5f && drop(rng)) ch[i] = 0, ++removed;
+    if (x1 < 0) continue;
+    std::uniform_int_distribution<int> px(x0, x1), py(y0, y1);
+    for (int k = 0; k < removed; ++k) ch[size_t(py(rng)) * W + px(rng)] = 1;
+  }
+}
+
+nlohmann::json EvalConfig::ToJson() const {
+  nlohmann::json methods_json = nlohmann::json::array();
+  for (Method m : methods) methods_json.push_back(MethodName(m));
+  return {{"pairs", pairs},
+          {"thresholds", thresholds},
+          {"threshold", threshold},
+          {"methods", methods_json},
+          {"step_mode", step_mode},
+          {"mask_noise", mask_noise},
+          {"max_steps", max_steps},
+          {"batch", batch},
+          {"seed", seed},
+          {"cmaes",
+           {{"size", cmaes.size},
+            {"sigma_mm", cmaes.sigma_mm},
+            {"sigma_deg", cmaes.sigma_deg},
+            {"max_renders", cmaes.max_renders},
+            {"population", cmaes.population},
+            {"tol_step", cmaes.tol_step}}},
+          {"refine_scale", refine_scale}};
+}
+
+EvalReport Evaluate(Policy* policy, const Patient& patient, const PoseBank& bank,
+                    const EvalConfig& c) {
+  if (c.pairs < 1) FailInput("--pairs", "must be >= 1");
+  if (c.thresholds.empty()) FailInput("--thresholds", "names no threshold");
+  if (!(c.mask_noise >= 0 && c.mask_noise <= 1)) FailInput("--mask-noise", "must lie in [0, 1]");
+  if (!(c.refine_scale > 0)) FailInput("--refine-scale", "must be > 0");
+  if (NeedsAgent(c.methods) && !policy) FailInput("--agent", "the methods need a trained agent");
+  const std::vector<RegistrationTask> tasks = HeldOutPairs(bank, c.pairs, c.seed);
+  const int n = int(tasks.size());
+  EvalReport report;
+  report.config = c.ToJson();
+  for (const RegistrationTask& t : tasks)
+    report.initial_m.push_back(
+        PoseError(RelativePose(*t.target_pose, t.start), patient.liver_moments));
+  std::optional<PointMoments> tumour;
+  if (patient.tumour) tumour = PointMoments::Of(patient.tumour->vertices);
+  auto fill = [&](MethodResults& r, int k, const Mat4& result) {
+    r.m.push_back(PoseError(RelativePose(*tasks[k].target_pose, result), patient.liver_moments));
+    if (tumour)
+      r.tumour_mm.push_back(
+          std::sqrt(PoseError(RelativePose(*tasks[k].target_pose, result), *tumour)));
+  };
+  auto wants = [&](Method m) {
+    return std::find(c.methods.begin(), c.methods.end(), m) != c.methods.end();
+  };
+
+  // The agent: every pair once to the step limit, `batch` pairs at a time.
+  std::vector<Registration> runs;
+  double seconds_per_state = 0;
+  if (NeedsAgent(c.methods)) {
+    const int S = (*policy)->config.input_size;
+    ObservationSettings os;
+    os.raster.height = os.raster.width = S;
+    const Renderer renderer(patient, os);
+    std::vector<RegistrationTask> agent_tasks = tasks;
+    if (c.mask_noise > 0)
+      for (int k = 0; k < n; ++k)
+        agent_tasks[k].target_observation =
+            TargetObservation(renderer, *tasks[k].target_pose, k, c);
+    EnvConfig env;
+    env.size = S;
+    RegisterConfig rc;
+    rc.max_steps = c.max_steps;
+    rc.threshold = 1.0;  // never exceeded: the run goes on, StopAtThreshold cuts it
+    rc.step_head = c.step_mode;
+    rc.batch = c.batch;
+    Progress progress("eval rl", n, "registrations");
+    const auto t0 = std::chrono::steady_clock::now();
+    int64_t states = 0;
+    for (int first = 0; first < n; first += c.batch) {
+      const std::vector<RegistrationTask> chunk(agent_tasks.begin() + first,
+                                                agent_tasks.begin() + std::min(n, first + c.batch));
+      for (Registration& r : Register(Controller::kAgent, policy, patient, bank, env, chunk, rc)) {
+        states += int64_t(r.p_terminate.size());
+        runs.push_back(std::move(r));
+      }
+      progress.Update(int64_t(runs.size()));
+    }
+    seconds_per_state = SecondsSince(t0) / double(std::max<int64_t>(1, states));
+    progress.Finish();
+    for (double thr : c.thresholds) {
+      MethodResults r;
+      r.method = "rl";
+      r.threshold = thr;
+      for (int k = 0; k < n; ++k) {
+        const Registration s = StopAtThreshold(runs[k], thr);
+        fill(r, k, s.cam_from_model);
+        r.steps.push_back(s.steps);
+        r.renders.push_back(s.steps + 1);
+        r.seconds.push_back((s.steps + 1) * seconds_per_state);
+      }
+      report.by_threshold.push_back(std::move(r));
+    }
+  }
+
+  // CMA-ES, one pair after another, from the same starts (and refining the agent's results).
+  std::optional<Renderer> cmaes_renderer;
+  if (wants(Method::kCmaes) || wants(Method::kRlCmaes))
+    cmaes_renderer.emplace(CmaesRenderer(patient, c.cmaes));
+  const Vec3 pivot = patient.liver_moments.mean;
+  for (Method method : c.methods) {
+    MethodResults r;
+    r.method = MethodName(method);
+    if (method != Method::kCmaes) r.threshold = c.threshold;
+    std::optional<Progress> progress;  // the agent's own run showed its progress above
+    if (method != Method::kRl)
+      progress.emplace(std::string("eval ") + r.method, n, "registrations");
+    for (int k = 0; k < n; ++k) {
+      std::optional<Registration> rl;
+      if (method != Method::kCmaes) rl = StopAtThreshold(runs[k], c.threshold);
+      if (method == Method::kRl) {
+        fill(r, k, rl->cam_from_model);
+        r.steps.push_back(rl->steps);
+        r.renders.push_back(rl->steps + 1);
+        r.seconds.push_back((rl->steps + 1) * seconds_per_state);
+        continue;
+      }
+      const std::vector<float> target =
+          TargetObservation(*cmaes_renderer, *tasks[k].target_pose, k, c);
+      CmaesRegistrationConfig cc = c.cmaes;
+      cc.seed = StreamSeed(c.seed ^ 0xc3a5ull, uint64_t(k));
+      Mat4 start = tasks[k].start;
+      if (rl) {
+        cc.sigma_mm *= c.refine_scale;
+        cc.sigma_deg *= c.refine_scale;
+        start = rl->cam_from_model;
+      }
+      const auto t0 = std::chrono::steady_clock::now();
+      const CmaesRegistration cm = RegisterCmaes(*cmaes_renderer, pivot, start, target, {}, cc);
+      const double secs = SecondsSince(t0);
+      fill(r, k, cm.cam_from_model);
+      r.steps.push_back(rl ? rl->steps : NAN);
+      r.renders.push_back(cm.renders + (rl ? rl->steps + 1 : 0));
+      r.seconds.push_back(secs + (rl ? (rl->steps + 1) * seconds_per_state : 0.0));
+      progress->Update(k + 1);
+    }
+    if (progress) progress->Finish();
+    report.methods.push_back(std::move(r));
+  }
+  return report;
+}
+
+nlohmann::json SummariseMethod(const MethodResults& r) {
+  auto share_below = [&](double x) {
+    int k = 0;
+    for (double m : r.m) k += m < x;
+    return r.m.empty() ? NAN : double(k) / r.m.size();
+  };
+  double mean = 0;
+  for (double m : r.m) mean += m / r.m.size();
+  auto number = [](double x) { return std::isfinite(x) ? nlohmann::json(x) : nlohmann::json(); };
+  nlohmann::json j = {{"method", r.method},
+                      {"threshold", number(r.threshold)},
+                      {"count", r.m.size()},
+                      {"m_mean", number(mean)},
+                      {"m_median", number(Median(r.m))},
+                      {"m_q25", number(Quantile(r.m, 0.25))},
+                      {"m_q75", number(Quantile(r.m, 0.75))},
+                      {"below_50", number(share_below(50))},
+                      {"below_10", number(share_below(10))},
+                      {"steps_median", number(Median(r.steps))},
+                      {"seconds_median", number(Median(r.seconds))},
+                      {"seconds_mean", number([&] {
+                         double s = 0;
+                         for (double x : r.seconds) s += x / r.seconds.size();
+                         return s;
+                       }())},
+                      {"renders_median", number(Median(r.renders))}};
+  if (!r.tumour_mm.empty()) j["tumour_mm_median"] = Median(r.tumour_mm);
+  return j;
+}
+
+void WriteEvalReport(const EvalReport& report, const std::filesystem::path& dir) {
+  StagedPath staged(dir, StagedPath::Kind::kDirectory);
+  const std::filesystem::path out = staged.path();
+  nlohmann::json j = {{"config", report.config}};
+  MethodResults initial;
+  initial.method = "initial";
+  initial.m = report.initial_m;
+  j["initial"] = SummariseMethod(initial);
+  j["by_threshold"] = nlohmann::json::array();
+  j["methods"] = nlohmann::json::array();
+  nlohmann::json per_pair = {{"initial_m", NumbersOrNull(report.initial_m)}};
+  for (const auto* group : {&report.by_threshold, &report.methods})
+    for (const MethodResults& r : *group) {
+      (group == &report.by_threshold ? j["by_threshold"] : j["methods"])
+          .push_back(SummariseMethod(r));
+      per_pair[Label(r) + " m"] = NumbersOrNull(r.m);
+      per_pair[Label(r) + " steps"] = NumbersOrNull(r.steps);
+      per_pair[Label(r) + " seconds"] = NumbersOrNull(r.seconds);
+      if (!r.tumour_mm.empty()) per_pair[Label(r) + " tumour_mm"] = NumbersOrNull(r.tumour_mm);
+    }
+  j["per_pair"] = per_pair;
+  WriteFileAtomic(out / "report.json", j.dump(1) + "\n");
+
+  const bool tumour = !report.methods.empty() && !report.methods.front().tumour_mm.empty();
+  auto row = [&](const MethodResults& r) {
+    const nlohmann::json s = SummariseMethod(r);
+    auto f = [&](const char* key, int digits, double scale = 1) {
+      return s[key].is_null() ? std::string("–") : Fixed(s[key].get<double>() * scale, digits);
+    };
+    return "| " + Label(r) + " | " + f("m_mean", 1) + " | " + f("m_median", 1) + " | " +
+           f("m_q25", 1) + " / " + f("m_q75", 1) + " | " + f("below_50", 1, 100) + " % | " +
+           f("below_10", 1, 100) + " % | " + f("steps_median", 0) + " | " + f("seconds_median", 3) +
+           " | " + f("renders_median", 0) + " |" +
+           (tumour ? " " + (s.contains("tumour_mm_median") ? f("tumour_mm_median", 2) : "–") + " |"
+                   : "") +
+           "\n";
+  };
+  const std::string head =
+      std::string(
+          "| method | mean m | median m | quartiles | m < 50 | m < 10 | median steps | "
+          "median s | median renders |") +
+      (tumour ? " median tumour error (mm) |" : "") + "\n|---|---|---|---|---|---|---|---|---|" +
+      (tumour ? "---|" : "") + "\n";
+  const nlohmann::json& cfg = report.config;
+  std::string md = "# lapreg eval\n\n" + std::to_string(report.initial_m.size()) +
+                   " held-out pose pairs (seed " + cfg["seed"].dump() + "), step mode " +
+                   (cfg["step_mode"].get<bool>() ? "on" : "off") + ", mask noise " +
+                   cfg["mask_noise"].dump() + ", step limit " + cfg["max_steps"].dump() +
+                   ". m: mean squared distance of the liver's points (paper Eq. 2), mm²; "
+                   "initial m median " +
+                   Fixed(Median(report.initial_m), 1) +
+                   ". Seconds of rl: its steps times the measured seconds per batched step.\n\n";
+  if (!report.by_threshold.empty()) {
+    md += "## The agent by terminate threshold\n\n" + head;
+    for (const MethodResults& r : report.by_threshold) md += row(r);
+    md += "\n![m per threshold](violin_m.png)\n\n![steps per threshold](steps.png)\n\n";
+  }
+  md += "## Methods\n\n" + head;
+  for (const MethodResults& r : report.methods) md += row(r);
+  md += "\n";
+  if (!report.by_threshold.empty()) {
+    std::vector<PlotGroup> m_groups, step_groups;
+    for (const MethodResults& r : report.by_threshold) {
+      m_groups.push_back({Fixed(r.threshold, 1), r.m});
+      step_groups.push_back({"threshold " + Fixed(r.threshold, 1), r.steps});
+    }
+    cv::imwrite((out / "violin_m.png").string(),
+                ViolinPlot("final m per terminate threshold", "m (mm^2)", m_groups, true));
+    cv::imwrite((out / "steps.png").string(),
+                HistogramPlot("steps per registration", "steps", step_groups, 0,
+                              cfg["max_steps"].get<double>(), 32));
+  }
+  WriteFileAtomic(out / "report.md", md);
+  staged.Commit();
+}
+
+TargetRegistration RegisterTarget(Method method, Policy* policy, const Patient& patient,
+                                  const PoseBank& bank, const std::vector<Mat4>& starts,
+                                  const TargetViews& target, const RegisterConfig& rl_config,
+                                  const CmaesRegistrationConfig& cmaes_config,
+                                  double refine_scale) {
+  if (starts.empty()) throw std::invalid_argument("RegisterTarget: no start");
+  if (method != Method::kCmaes && !policy) FailInput("--agent", "this method needs an agent");
+  TargetRegistration out;
+  const auto t0 = std::chrono::steady_clock::now();
+  if (method != Method::kCmaes) {
+    std::vector<RegistrationTask> tasks;
+    for (const Mat4& s : starts) tasks.push_back({s, target.target_pose, target.agent_obs});
+    RegisterConfig rc = rl_config;
+    rc.visibility = target.agent_visibility;
+    EnvConfig env;
+    env.size = (*policy)->config.input_size;
+    out.rl = Register(Controller::kAgent, policy, patient, bank, env, tasks, rc);
+    out.rl_best = MostConfident(out.rl);
+    out.cam_from_model = out.rl[out.rl_best].cam_from_model;
+    for (const Registration& r : out.rl) out.renders += int(r.p_terminate.size());
+  }
+  if (method != Method::kRl) {
+    const Renderer renderer = CmaesRenderer(patient, cmaes_config);
+    CmaesRegistrationConfig cc = cmaes_config;
+    std::vector<Mat4> from = starts;
+    if (method == Method::kRlCmaes) {
+      cc.sigma_mm *= refine_scale;
+      cc.sigma_deg *= refine_scale;
+      from = {out.cam_from_model};
+    }
+    for (size_t k = 0; k < from.size(); ++k) {
+      cc.seed = StreamSeed(cmaes_config.seed, k);
+      CmaesRegistration r = RegisterCmaes(renderer, patient.liver_moments.mean, from[k],
+                                          target.cmaes_obs, target.cmaes_visibility, cc);
+      out.renders += r.renders;
+      if (!out.cmaes || r.cost < out.cmaes->cost) out.cmaes = std::move(r);
+    }
+    out.cam_from_model = out.cmaes->cam_from_model;
+  }
+  out.seconds = SecondsSince(t0);
+  return out;
+}
+
+FrameAlignment MeasureFrameAlignment(const Patient& patient, const Mat4& cam_from_model,
+                                     const RealTarget& t) {
+  const int H = t.height, W = t.width;
+  if (H != patient.intrinsics.height || W != patient.intrinsics.width)
+    throw std::invalid_argument("MeasureFrameAlignment: the target is not at full resolution");
+  const size_t plane = size_t(H) * W;
+  std::vector<float> obs(kNumChannels * plane);
+  Renderer(patient, FullResolutionSettings(H, W))
+      .Observe({cam_from_model}, obs.data(), t.visibility.data());
+  const float* tgt = t.obs.data();
+  FrameAlignment a;
+  int64_t both = 0, sum = 0;
+  for (size_t i = 0; i < plane; ++i) {
+    const bool r = obs[kChMask * plane + i] > 0.5f, g = tgt[kChMask * plane + i] > 0.5f;
+    both += r && g;
+    sum += int(r) + int(g);
+  }
+  a.dice = sum ? 2.0 * double(both) / double(sum) : 1.0;
+  auto distance = [&](const float* from, const float* to) {
+    const double d = MeanDistanceBetween(from, to, H, W);
+    return d < 0 ? NAN : d;
+  };
+  a.ligament_px = distance(tgt + kChLigament * plane, obs.data() + kChLigament * plane);
+  a.silhouette_px = distance(tgt + kChSilhouette * plane, obs.data() + kChSilhouette * plane);
+  std::vector<float> ridge_t(plane), ridge_r(plane);
+  for (size_t i = 0; i < plane; ++i) {
+    ridge_t[i] = std::max(tgt[kChRidgeRight * plane + i], tgt[kChRidgeLeft * plane + i]);
+    ridge_r[i] = std::max(obs[kChRidgeRight * plane + i], obs[kChRidgeLeft * plane + i]);
+  }
+  a.ridge_px = distance(ridge_t.data(), ridge_r.data());
+  return a;
+}
+
+}  // namespace lapreg

@@ -1,0 +1,124 @@
+// The paper's evaluation protocols (Synthetic data evaluation, Real-data evaluation, Table 2) and
+// the CMA-ES baseline beside the agent.
+//
+// Methods: "rl" (the agent, paper inference), "cmaes" (optim/cmaes_registration.h from the same
+// start) and "rl+cmaes" (CMA-ES refining the agent's result, its step sizes scaled by
+// refine_scale).
+//
+// Synthetic protocol: pose pairs of the bank's evaluation split (never trained on). The agent runs
+// every pair once to the step limit; the result at each threshold is the state its inference
+// would have stopped at (StopAtThreshold), and its seconds are the steps to that state times the
+// measured seconds per batched step. CMA-ES runs one pair after another and is timed directly.
+#pragma once
+
+#include <filesystem>
+#include <nlohmann/json.hpp>
+#include <optional>
+#include <random>
+#include <string>
+#include <vector>
+
+#include "lapreg/env/pose_bank.h"
+#include "lapreg/env/real_target.h"
+#include "lapreg/net/networks.h"
+#include "lapreg/optim/cmaes_registration.h"
+#include "lapreg/rl/agent.h"
+
+namespace lapreg {
+
+enum class Method { kRl, kCmaes, kRlCmaes };
+const char* MethodName(Method method);
+/// "rl,cmaes,rl+cmaes" (any non-empty subset, no repeats); InputError naming `flag` otherwise.
+std::vector<Method> ParseMethods(const std::string& list, const std::string& flag);
+inline bool NeedsAgent(const std::vector<Method>& methods) {
+  for (Method m : methods)
+    if (m != Method::kCmaes) return true;
+  return false;
+}
+
+/// "0.5:0.9:0.1" (first:last:step, last included) or a comma list; each in (0, 1].
+std::vector<double> ParseThresholds(const std::string& text, const std::string& flag);
+
+/// Paper Table 2's segmentation noise on a target observation ([6, H, W]): each landmark pixel
+/// (ligament, ridges, silhouette) is removed with probability `share`, and as many false positives
+/// per channel are set at random pixels of the liver mask's bounding box.
+void AddMaskNoise(float* obs, int height, int width, double share, std::mt19937_64& rng);
+
+struct EvalConfig {
+  int pairs = 1000;                                            // held-out pose pairs
+  std::vector<double> thresholds = {0.5, 0.6, 0.7, 0.8, 0.9};  // terminate thresholds of rl
+  double threshold = 0.8;  // the threshold of rl+cmaes and of the methods' comparison
+  std::vector<Method> methods = {Method::kRl};
+  bool step_mode = true;  // false: always coarse steps (ablation "w/o st")
+  double mask_noise = 0;  // AddMaskNoise's share on every target (ablation "noise")
+  int max_steps = 256;
+  int batch = 64;     // agent registrations side by side
+  uint64_t seed = 0;  // pairs and noise
+  CmaesRegistrationConfig cmaes;
+  double refine_scale = 0.3;  // rl+cmaes: CMA-ES's step sizes relative to cmaes.sigma_*
+
+  nlohmann::json ToJson() const;
+};
+
+/// One method (at one threshold for rl and rl+cmaes) over all pairs, per pair.
+struct MethodResults {
+  std::string method;
+  double threshold = NAN;  // NaN for cmaes
+  std::vector<double> m, steps, seconds, renders;
+  std::vector<double> tumour_mm;  // RMSE of the tumour's points (mm); empty without a tumour
+};
+
+struct EvalReport {
+  nlohmann::json config;                    // EvalConfig plus patient and agent
+  std::vector<double> initial_m;            // per pair, mm^2
+  std::vector<MethodResults> by_threshold;  // rl at every threshold
+  std::vector<MethodResults> methods;       // each method (rl at config.threshold)
+};
+
+/// Runs the synthetic protocol. `policy` may be null when no method needs the agent.
+EvalReport Evaluate(Policy* policy, const Patient& patient, const PoseBank& bank,
+                    const EvalConfig& config);
+
+/// Mean, median, quartiles and the shares below 50 and 10 mm^2 of m; medians of the rest.
+nlohmann::json SummariseMethod(const MethodResults& r);
+
+/// REPORT_DIR with report.json, report.md, violin_m.png (m per threshold) and steps.png (a
+/// histogram of steps per threshold), written whole or not at all.
+void WriteEvalReport(const EvalReport& report, const std::filesystem::path& dir);
+
+/// One target as each method sees it: at the agent's size and at CMA-ES's, with the real frame's
+/// visibility (empty: all visible), and its pose when known.
+struct TargetViews {
+  std::vector<float> agent_obs, cmaes_obs;  // [6, S, S] each; empty when unused
+  std::vector<uint8_t> agent_visibility, cmaes_visibility;
+  std::optional<Mat4> target_pose;
+};
+
+/// One target registered from K starts by one method: rl keeps its most confident result
+/// (batched), cmaes its lowest-cost one, rl+cmaes refines rl's with CMA-ES's step sizes scaled by
+/// `refine_scale`.
+struct TargetRegistration {
+  Mat4 cam_from_model;
+  double seconds = 0;
+  int renders = 0;                         // observations rendered, the agent's included
+  std::vector<Registration> rl;            // per start; empty for cmaes
+  size_t rl_best = 0;                      // the most confident of them
+  std::optional<CmaesRegistration> cmaes;  // the kept CMA-ES run
+};
+TargetRegistration RegisterTarget(Method method, Policy* policy, const Patient& patient,
+                                  const PoseBank& bank, const std::vector<Mat4>& starts,
+                                  const TargetViews& target, const RegisterConfig& rl_config,
+                                  const CmaesRegistrationConfig& cmaes_config, double refine_scale);
+
+/// Image-space agreement of a registered pose with a real frame's annotation, at the camera's
+/// full resolution: Dice of the liver masks and the mean distance (px) from each annotated
+/// structure's pixels to the rendered ones (ridge: both ridges together); instrument pixels are
+/// left out of both. NaN where the frame lacks the structure.
+struct FrameAlignment {
+  double dice = 0;
+  double ligament_px = NAN, ridge_px = NAN, silhouette_px = NAN;
+};
+FrameAlignment MeasureFrameAlignment(const Patient& patient, const Mat4& cam_from_model,
+                                     const RealTarget& full_resolution_target);
+
+}  // namespace lapreg

@@ -1,0 +1,125 @@
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <random>
+
+#include "lapreg/env/moves.h"
+#include "lapreg/optim/cmaes.h"
+#include "lapreg/optim/cmaes_registration.h"
+#include "lapreg/util/testing.h"
+
+namespace lapreg {
+namespace {
+
+using Eigen::VectorXd;
+
+BatchCost Each(std::function<double(const VectorXd&)> f, int* calls = nullptr,
+               std::vector<int>* batch_sizes = nullptr) {
+  return [=](const std::vector<VectorXd>& xs) {
+    if (calls) ++*calls;
+    if (batch_sizes) batch_sizes->push_back(int(xs.size()));
+    std::vector<double> out;
+    for (const auto& x : xs) out.push_back(f(x));
+    return out;
+  };
+}
+
+double Sphere(const VectorXd& x) { return x.squaredNorm(); }
+
+double Rosenbrock(const VectorXd& x) {
+  double s = 0;
+  for (int i = 0; i + 1 < x.size(); ++i)
+    s += 100 * std::pow(x[i + 1] - x[i] * x[i], 2) + std::pow(1 - x[i], 2);
+  return s;
+}
+
+// An ellipsoid of condition 1e4 in a rotated frame: needs the covariance to adapt.
+double RotatedEllipsoid(const VectorXd& x) {
+  static const Eigen::MatrixXd Q = [] {
+    std::mt19937_64 rng(3);
+    std::normal_distribution<double> n;
+    Eigen::MatrixXd A(6, 6);
+    for (int i = 0; i < 36; ++i) A.data()[i] = n(rng);
+    return Eigen::MatrixXd(Eigen::HouseholderQR<Eigen::MatrixXd>(A).householderQ());
+  }();
+  const VectorXd y = Q * x;
+  double s = 0;
+  for (int i = 0; i < 6; ++i) s += std::pow(1e4, i / 5.0) * y[i] * y[i];
+  return s;
+}
+
+CmaesConfig Strict(uint64_t seed) {
+  CmaesConfig c;
+  c.max_evaluations = 30000;
+  c.tol_sigma = 1e-9;
+  c.tol_cost = 1e-14;
+  c.seed = seed;
+  return c;
+}
+
+TEST(Cmaes, SolvesSphereEllipsoidAndRosenbrock) {
+  const VectorXd x0 = VectorXd::Constant(6, 3.0);
+  const CmaesResult s = MinimiseCmaes(Each(Sphere), x0, Strict(1));
+  EXPECT_LT(s.best_cost, 1e-12);
+  const CmaesResult e = MinimiseCmaes(Each(RotatedEllipsoid), x0, Strict(2));
+  EXPECT_LT(e.best_cost, 1e-10);
+  const CmaesResult r = MinimiseCmaes(Each(Rosenbrock), VectorXd::Zero(4), Strict(3));
+  EXPECT_LT(r.best_cost, 1e-10);
+  EXPECT_LT((r.best - VectorXd::Ones(4)).norm(), 1e-4);
+  EXPECT_LE(r.evaluations, 30000);
+}
+
+TEST(Cmaes, EvaluatesWholeGenerationsAndIsSeeded) {
+  std::vector<int> sizes;
+  CmaesConfig c;
+  c.max_evaluations = 1 + 9 * 20;
+  c.tol_sigma = 0;
+  c.tol_cost = -1;
+  c.seed = 7;
+  const CmaesResult a = MinimiseCmaes(Each(Sphere, nullptr, &sizes), VectorXd::Constant(6, 1), c);
+  ASSERT_EQ(sizes.size(), 21u);
+  EXPECT_EQ(sizes[0], 1);                                            // the start
+  for (size_t i = 1; i < sizes.size(); ++i) EXPECT_EQ(sizes[i], 9);  // 4 + floor(3 ln 6)
+  EXPECT_EQ(a.evaluations, 181);
+  EXPECT_EQ(a.generations, 20);
+  const CmaesResult b = MinimiseCmaes(Each(Sphere), VectorXd::Constant(6, 1), c);
+  EXPECT_EQ(a.best, b.best);
+  c.seed = 8;
+  const CmaesResult d = MinimiseCmaes(Each(Sphere), VectorXd::Constant(6, 1), c);
+  EXPECT_NE(a.best, d.best);
+}
+
+TEST(Cmaes, NeverReturnsWorseThanItsStartAndStopsOnAFlatCost) {
+  // Every point but the start costs more; a flat cost elsewhere ends on the cost rule.
+  const CmaesResult r = MinimiseCmaes(
+      Each([](const VectorXd& x) { return x.isZero() ? 0.0 : 1.0; }), VectorXd::Zero(3), {});
+  EXPECT_EQ(r.best_cost, 0.0);
+  EXPECT_TRUE(r.best.isZero());
+  EXPECT_EQ(r.stop, CmaesResult::Stop::kCost);
+  EXPECT_LT(r.evaluations, 3000);
+}
+
+TEST(CmaesRegistration, RecoversAPerturbedPhantomPose) {
+  const auto& f = testing::SharedPhantom();
+  CmaesRegistrationConfig c;
+  c.size = 64;
+  c.seed = 1;
+  const Renderer renderer = CmaesRenderer(f.patient, c);
+  const Mat4 target_pose = f.bank.poses[10];
+  std::vector<float> target(size_t(kNumChannels) * 64 * 64);
+  renderer.Observe({target_pose}, target.data());
+  const Vec3 pivot = f.patient.liver_moments.mean;
+  Vec6 xi;
+  xi << 15, -10, 20, 0.15, -0.1, 0.12;  // mm; rad (about 9, 6 and 7 degrees)
+  const Mat4 start = MoveAboutPivot(target_pose, xi, pivot);
+  const double m0 = PoseError(RelativePose(target_pose, start), f.patient.liver_moments);
+  const CmaesRegistration r = RegisterCmaes(renderer, pivot, start, target, {}, c);
+  const double m1 = PoseError(RelativePose(target_pose, r.cam_from_model), f.patient.liver_moments);
+  EXPECT_GT(m0, 300);
+  EXPECT_LT(m1, 25) << "from " << m0;
+  EXPECT_LE(r.renders, c.max_renders);
+  EXPECT_LT(r.cost, 0.1);
+}
+
+}  // namespace
+}  // namespace lapreg
