@@ -38,6 +38,13 @@ std::vector<float> TargetObservation(const Renderer& renderer, const Mat4& targe
   return obs;
 }
 
+// rl+cmaes: CMA-ES from the agent's result, with its step sizes scaled by `scale`.
+CmaesRegistrationConfig Refining(CmaesRegistrationConfig c, double scale) {
+  c.sigma_mm *= scale;
+  c.sigma_deg *= scale;
+  return c;
+}
+
 std::string Fixed(double x, int digits) {
   if (!std::isfinite(x)) return "–";
   char buf[48];
@@ -265,14 +272,9 @@ EvalReport Evaluate(Policy* policy, const Patient& patient, const PoseBank& bank
       }
       const std::vector<float> target =
           TargetObservation(*cmaes_renderer, *tasks[k].target_pose, k, c);
-      CmaesRegistrationConfig cc = c.cmaes;
+      CmaesRegistrationConfig cc = rl ? Refining(c.cmaes, c.refine_scale) : c.cmaes;
       cc.seed = StreamSeed(c.seed ^ 0xc3a5ull, uint64_t(k));
-      Mat4 start = tasks[k].start;
-      if (rl) {
-        cc.sigma_mm *= c.refine_scale;
-        cc.sigma_deg *= c.refine_scale;
-        start = rl->cam_from_model;
-      }
+      const Mat4 start = rl ? rl->cam_from_model : tasks[k].start;
       const auto t0 = std::chrono::steady_clock::now();
       const CmaesRegistration cm = RegisterCmaes(*cmaes_renderer, pivot, start, target, {}, cc);
       const double secs = SecondsSince(t0);
@@ -417,13 +419,9 @@ TargetRegistration RegisterTarget(Method method, Policy* policy, const Patient& 
   }
   if (method != Method::kRl) {
     const Renderer renderer = CmaesRenderer(patient, cmaes_config);
-    CmaesRegistrationConfig cc = cmaes_config;
-    std::vector<Mat4> from = starts;
-    if (method == Method::kRlCmaes) {
-      cc.sigma_mm *= refine_scale;
-      cc.sigma_deg *= refine_scale;
-      from = {out.cam_from_model};
-    }
+    const bool refine = method == Method::kRlCmaes;
+    CmaesRegistrationConfig cc = refine ? Refining(cmaes_config, refine_scale) : cmaes_config;
+    const std::vector<Mat4> from = refine ? std::vector<Mat4>{out.cam_from_model} : starts;
     for (size_t k = 0; k < from.size(); ++k) {
       cc.seed = StreamSeed(cmaes_config.seed, k);
       CmaesRegistration r = RegisterCmaes(renderer, patient.liver_moments.mean, from[k],
