@@ -195,13 +195,21 @@ EvalReport Evaluate(Policy* policy, const Patient& patient, const PoseBank& bank
       r.tumour_mm.push_back(
           std::sqrt(PoseError(RelativePose(*tasks[k].target_pose, result), *tumour)));
   };
+  // The agent's result for pair k cut at a threshold: its seconds are its steps at the measured
+  // seconds per batched step.
+  double seconds_per_state = 0;
+  auto add_rl = [&](MethodResults& r, int k, const Registration& s) {
+    fill(r, k, s.cam_from_model);
+    r.steps.push_back(s.steps);
+    r.renders.push_back(s.steps + 1);
+    r.seconds.push_back((s.steps + 1) * seconds_per_state);
+  };
   auto wants = [&](Method m) {
     return std::find(c.methods.begin(), c.methods.end(), m) != c.methods.end();
   };
 
   // The agent: every pair once to the step limit, `batch` pairs at a time.
   std::vector<Registration> runs;
-  double seconds_per_state = 0;
   if (NeedsAgent(c.methods)) {
     const int S = (*policy)->config.input_size;
     ObservationSettings os;
@@ -237,13 +245,7 @@ EvalReport Evaluate(Policy* policy, const Patient& patient, const PoseBank& bank
       MethodResults r;
       r.method = "rl";
       r.threshold = thr;
-      for (int k = 0; k < n; ++k) {
-        const Registration s = StopAtThreshold(runs[k], thr);
-        fill(r, k, s.cam_from_model);
-        r.steps.push_back(s.steps);
-        r.renders.push_back(s.steps + 1);
-        r.seconds.push_back((s.steps + 1) * seconds_per_state);
-      }
+      for (int k = 0; k < n; ++k) add_rl(r, k, StopAtThreshold(runs[k], thr));
       report.by_threshold.push_back(std::move(r));
     }
   }
@@ -264,10 +266,7 @@ EvalReport Evaluate(Policy* policy, const Patient& patient, const PoseBank& bank
       std::optional<Registration> rl;
       if (method != Method::kCmaes) rl = StopAtThreshold(runs[k], c.threshold);
       if (method == Method::kRl) {
-        fill(r, k, rl->cam_from_model);
-        r.steps.push_back(rl->steps);
-        r.renders.push_back(rl->steps + 1);
-        r.seconds.push_back((rl->steps + 1) * seconds_per_state);
+        add_rl(r, k, *rl);
         continue;
       }
       const std::vector<float> target =
@@ -349,10 +348,16 @@ void WriteEvalReport(const EvalReport& report, const std::filesystem::path& dir)
     auto f = [&](const char* key, int digits, double scale = 1) {
       return s[key].is_null() ? std::string("–") : Fixed(s[key].get<double>() * scale, digits);
     };
-    return "| " + Label(r) + " | " + f("m_mean", 1) + " | " + f("m_median", 1) + " | " +
-           f("m_q25", 1) + " / " + f("m_q75", 1) + " | " + f("below_50", 1, 100) + " % | " +
-           f("below_10", 1, 100) + " % | " + f("steps_median", 0) + " | " + f("seconds_median", 3) +
-           " | " + f("renders_median", 0) + " |" +
+    // m spans five decades (CMA-ES ends below 0.1 mm² on rendered targets): three digits below 1.
+    auto fm = [&](const char* key) {
+      if (s[key].is_null()) return std::string("–");
+      const double x = s[key].get<double>();
+      return Fixed(x, x < 1 ? 3 : x < 100 ? 1 : 0);
+    };
+    return "| " + Label(r) + " | " + fm("m_mean") + " | " + fm("m_median") + " | " + fm("m_q25") +
+           " / " + fm("m_q75") + " | " + f("below_50", 1, 100) + " % | " + f("below_10", 1, 100) +
+           " % | " + f("steps_median", 0) + " | " + f("seconds_median", 3) + " | " +
+           f("renders_median", 0) + " |" +
            (tumour ? " " + (s.contains("tumour_mm_median") ? f("tumour_mm_median", 2) : "–") + " |"
                    : "") +
            "\n";
