@@ -207,8 +207,11 @@ void AddEvalCommands(CLI::App& app) {
         md += "| " + fc.frame + " | the starts (median) | " + Px(100 * Median(start_dice)) +
               " % | | | | | |\n";
         const FrameFiles files = FrameFiles::Find(fc.dir, fc.frame);
-        const cv::Mat background = files.contours ? ReadImage(*files.contours)
-                                                  : TargetBackground(l.patient, std::nullopt, fc);
+        // The annotation at half brightness, so that the model's lines (drawn in the same
+        // colours, at full brightness) stand out.
+        cv::Mat background = files.contours ? ReadImage(*files.contours)
+                                            : TargetBackground(l.patient, std::nullopt, fc);
+        background.convertTo(background, -1, 0.5);
         for (Method method : cfg.methods) {
           CmaesRegistrationConfig cc = cfg.cmaes;
           cc.seed = StreamSeed(cfg.seed ^ 0xc3a5ull, fi);
@@ -252,7 +255,7 @@ void AddEvalCommands(CLI::App& app) {
         report["frames"].push_back(fj);
       }
       progress.Finish();
-      md += "\nOverlays (the model at the result over the annotation): ";
+      md += "\nOverlays (the model at the result in full colour over the annotation, dimmed): ";
       for (const std::string& f : frames)
         for (Method m : cfg.methods) {
           const std::string png = f + "_" + MethodName(m) + ".png";
