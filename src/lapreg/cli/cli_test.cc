@@ -239,6 +239,9 @@ TEST_F(Cli, BadInputExitsTwoWithOneLineAndLeavesNoOutput) {
   ExpectBadInput(RunLapreg({"pretrain", "--patient", Phantom().string(), "--poses",
                             (t / "bank").string(), "--device", "tpu", "--out", out}),
                  "--device");
+  ExpectBadInput(RunLapreg({"pretrain", "--patient", Phantom().string(), "--poses",
+                            (t / "bank").string(), "--near-share", "1.5", "--out", out}),
+                 "--near-share");
   ExpectBadInput(RunLapreg({"info"}), "--patient");
   ExpectBadInput(RunLapreg({"no-such-command"}), "no-such-command");
   EXPECT_TRUE(NothingBesides(

@@ -44,6 +44,19 @@ TEST(Moves, AMoveIsTheExponentialOfItsTwist) {
         EXPECT_LT((c_after - c_cam).norm(), 1e-9);
       }
     }
+  // The continuous form: a rotation about the liver's centroid keeps it in place, a translation
+  // moves it by exactly t.
+  Vec6 rot, shift;
+  rot << 0, 0, 0, 0.2, -0.1, 0.3;
+  shift << 12, -5, 7, 0, 0, 0;
+  for (const Vec6& xi : {rot, shift}) {
+    const Mat4 moved = MoveAboutPivot(T, xi, c);
+    const Vec3 c_after = moved.topLeftCorner<3, 3>() * c + moved.topRightCorner<3, 1>();
+    EXPECT_LT((c_after - c_cam - xi.head<3>()).norm(), 1e-9);
+    EXPECT_NEAR(
+        So3Log(Mat3(moved.topLeftCorner<3, 3>() * T.topLeftCorner<3, 3>().transpose())).norm(),
+        xi.tail<3>().norm(), 1e-9);
+  }
   // Opposite moves cancel.
   const Mat4 back = ApplyMove(ApplyMove(T, 6, StepMode::kCoarse, steps, c, Pivot::kLiverCentroid),
                               7, StepMode::kCoarse, steps, c, Pivot::kLiverCentroid);
