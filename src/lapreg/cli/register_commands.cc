@@ -63,10 +63,7 @@ TargetViews LoadTargetViews(const Patient& patient, const std::optional<Mat4>& t
         std::tuple{cmaes_size, &v.cmaes_obs, &v.cmaes_visibility}}) {
     if (size <= 0) continue;
     if (target_pose) {
-      ObservationSettings s;
-      s.raster.height = s.raster.width = size;
-      obs->resize(size_t(kNumChannels) * size * size);
-      Renderer(patient, s).Observe({*target_pose}, obs->data());
+      *obs = ObserveOne(patient, *target_pose, size);
     } else {
       RealTarget t = LoadFrameTarget(patient, frame, size);
       *obs = std::move(t.obs);

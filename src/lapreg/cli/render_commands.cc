@@ -83,12 +83,7 @@ void AddRenderCommands(CLI::App& app) {
     cmd->callback([=] {
       if (a->size < 8 || a->size > 4096) FailInput("--size", "must lie in 8..4096");
       const auto [patient, T] = LoadPatientAndPose(a->patient, a->at);
-      ObservationSettings s;
-      s.raster.height = s.raster.width = a->size;
-      const Renderer renderer(patient, s);
-      std::vector<float> obs(size_t(kNumChannels) * a->size * a->size);
-      renderer.Observe({T}, obs.data());
-      WriteObservation(a->out, obs, a->size, a->size);
+      WriteObservation(a->out, ObserveOne(patient, T, a->size), a->size, a->size);
       std::cout << "wrote " << a->out << ".png and " << a->out << ".npy (float32 [6, " << a->size
                 << ", " << a->size << "])\n";
     });

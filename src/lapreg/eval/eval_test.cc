@@ -17,15 +17,6 @@ namespace {
 namespace fs = std::filesystem;
 const testing::PhantomWithBank& Data() { return testing::SharedPhantom(); }
 
-std::vector<float> Render(const Patient& patient, const Mat4& pose, int H, int W) {
-  ObservationSettings s;
-  s.raster.height = H;
-  s.raster.width = W;
-  std::vector<float> obs(size_t(kNumChannels) * H * W);
-  Renderer(patient, s).Observe({pose}, obs.data());
-  return obs;
-}
-
 TEST(Eval, ParsesThresholdsAndMethods) {
   EXPECT_EQ(ParseThresholds("0.5:0.9:0.1", "--t"), (std::vector<double>{0.5, 0.6, 0.7, 0.8, 0.9}));
   EXPECT_EQ(ParseThresholds("0.8", "--t"), (std::vector<double>{0.8}));
@@ -42,7 +33,7 @@ TEST(Eval, ParsesThresholdsAndMethods) {
 TEST(Eval, MaskNoiseRemovesItsShareAndAddsFalsePositivesInsideTheLiversBox) {
   const auto& d = Data();
   const int S = 128;
-  const std::vector<float> clean = Render(d.patient, *d.patient.reference_pose, S, S);
+  const std::vector<float> clean = ObserveOne(d.patient, *d.patient.reference_pose, S);
   std::vector<float> noisy = clean;
   std::mt19937_64 rng(4);
   AddMaskNoise(noisy.data(), S, S, 0.3, rng);

@@ -109,9 +109,7 @@ TEST(Pretrain, ResumingContinuesExactlyAndCheckpointsAreChecked) {
   PoseRegressor a(meta.config), b(meta.config);
   LoadCheckpoint(tmp / "a.pt", *a, nullptr);
   LoadCheckpoint(tmp / "b.pt", *b, nullptr);
-  const auto pa = a->parameters(), pb = b->parameters();
-  ASSERT_EQ(pa.size(), pb.size());
-  for (size_t i = 0; i < pa.size(); ++i) EXPECT_TRUE(torch::equal(pa[i], pb[i])) << i;
+  EXPECT_TRUE(testing::SameParameters(*a, *b));
   EXPECT_EQ(straight.eval.after, resumed.eval.after);
 
   // Corrupt, foreign and mismatched files are refused with a clear error.

@@ -40,6 +40,14 @@ ObservationSettings FullResolutionSettings(int height, int width) {
   return s;
 }
 
+std::vector<float> ObserveOne(const Patient& patient, const Mat4& cam_from_model, int size) {
+  ObservationSettings s;
+  s.raster.height = s.raster.width = size;
+  std::vector<float> obs(size_t(kNumChannels) * size * size);
+  Renderer(patient, s).Observe({cam_from_model}, obs.data());
+  return obs;
+}
+
 int ObservationSettings::BandRadius() const {
   return band_radius > 0 ? band_radius : ScaledRadius(raster, 1.0);
 }

@@ -99,4 +99,8 @@ class Renderer {
   int num_components_ = 0;
 };
 
+/// One observation ([6, size, size]) of `patient` at `cam_from_model`, square like the agent's:
+/// for a single target or a test, where keeping a Renderer is not worth it.
+std::vector<float> ObserveOne(const Patient& patient, const Mat4& cam_from_model, int size);
+
 }  // namespace lapreg

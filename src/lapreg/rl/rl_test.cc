@@ -165,12 +165,8 @@ TEST(Train, ATinyRunLogsCheckpointsAndEvaluates) {
   // The encoder stayed frozen: its weights are the pre-trained ones.
   Policy trained = LoadPolicy(tmp / "run" / "agent.pt", torch::kCPU);
   Policy start = LoadPolicy(encoder, torch::kCPU);
-  const auto a = trained->encoder->parameters(), b = start->encoder->parameters();
-  for (size_t i = 0; i < a.size(); ++i) EXPECT_TRUE(torch::equal(a[i], b[i]));
-  bool fusion_moved = false;
-  const auto fa = trained->fusion->parameters(), fb = start->fusion->parameters();
-  for (size_t i = 0; i < fa.size(); ++i) fusion_moved |= !torch::equal(fa[i], fb[i]);
-  EXPECT_TRUE(fusion_moved);
+  EXPECT_TRUE(testing::SameParameters(*trained->encoder, *start->encoder));
+  EXPECT_FALSE(testing::SameParameters(*trained->fusion, *start->fusion));  // the fusion moved
 }
 
 TEST(Train, AnInterruptedRunResumesExactly) {
@@ -201,8 +197,7 @@ TEST(Train, AnInterruptedRunResumesExactly) {
   EXPECT_EQ(resumed.updates, 3);
   Policy a = LoadPolicy(tmp / "straight" / "agent.pt", torch::kCPU);
   Policy b = LoadPolicy(tmp / "cut" / "agent.pt", torch::kCPU);
-  const auto pa = a->parameters(), pb = b->parameters();
-  for (size_t i = 0; i < pa.size(); ++i) EXPECT_TRUE(torch::equal(pa[i], pb[i])) << i;
+  EXPECT_TRUE(testing::SameParameters(*a, *b));
   const auto la = ReadJsonLines(tmp / "straight" / "metrics.jsonl");
   const auto lb = ReadJsonLines(tmp / "cut" / "metrics.jsonl");
   ASSERT_EQ(la.size(), lb.size());
@@ -237,18 +232,10 @@ TEST(Train, TheCommandRefusesBadInputWithExitCodeTwo) {
 namespace lapreg {
 namespace {
 
-std::vector<float> RenderAt(const Patient& patient, const Mat4& pose, int size) {
-  ObservationSettings s;
-  s.raster.height = s.raster.width = size;
-  std::vector<float> obs(size_t(kNumChannels) * size * size);
-  Renderer(patient, s).Observe({pose}, obs.data());
-  return obs;
-}
-
 TEST(Alignment, IsZeroForTheSameViewAndGrowsWithMisalignment) {
   const auto& d = Data();
   const Mat4 ref = *d.patient.reference_pose;
-  const std::vector<float> a = RenderAt(d.patient, ref, 64);
+  const std::vector<float> a = ObserveOne(d.patient, ref, 64);
   const Alignment same = CompareObservations(a.data(), a.data(), 64, 64);
   EXPECT_DOUBLE_EQ(same.iou, 1.0);
   EXPECT_DOUBLE_EQ(same.cost, 0.0);
@@ -256,7 +243,7 @@ TEST(Alignment, IsZeroForTheSameViewAndGrowsWithMisalignment) {
   for (double mm : {5.0, 15.0, 30.0}) {
     Mat4 moved = ref;
     moved(0, 3) += mm;
-    const std::vector<float> b = RenderAt(d.patient, moved, 64);
+    const std::vector<float> b = ObserveOne(d.patient, moved, 64);
     const Alignment al = CompareObservations(b.data(), a.data(), 64, 64);
     EXPECT_GT(al.cost, last) << mm;
     EXPECT_LT(al.iou, 1.0);
@@ -276,7 +263,7 @@ TEST(Register, SearchFindsTheTargetsOwnPoseAmongCandidates) {
   std::vector<Mat4> candidates;
   for (int k = 0; k < 50; ++k) candidates.push_back(d.bank.poses[split[k]]);
   const Mat4 target = candidates[37];
-  EXPECT_TRUE(SearchStart(d.patient, candidates, RenderAt(d.patient, target, 64), {}, 64)
+  EXPECT_TRUE(SearchStart(d.patient, candidates, ObserveOne(d.patient, target, 64), {}, 64)
                   .isApprox(target, 1e-12));
 }
 

@@ -78,6 +78,15 @@ inline const PhantomWithBank& SharedPhantom() {
   return *shared;
 }
 
+/// Whether two modules hold as many parameters, each equal to the other's element for element.
+inline bool SameParameters(const torch::nn::Module& a, const torch::nn::Module& b) {
+  const auto pa = a.parameters(), pb = b.parameters();
+  if (pa.size() != pb.size()) return false;
+  for (size_t i = 0; i < pa.size(); ++i)
+    if (!torch::equal(pa[i], pb[i])) return false;
+  return true;
+}
+
 /// An untrained lite pose regressor saved as pre-training would save it (an agent for tests of
 /// the machinery).
 inline std::filesystem::path UntrainedEncoder(const TempDir& tmp) {
