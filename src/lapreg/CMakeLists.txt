@@ -81,6 +81,7 @@ if(LAPREG_BUILD_TESTS)
     render/observation_test.cc
     render/rasterizer_test.cc
     rl/rl_test.cc
+    util/progress_test.cc
   )
   target_link_libraries(lapreg_tests PRIVATE lapreg_cli GTest::gtest GTest::gtest_main)
   # Tests find ../shared/data beside the checkout (or $LAPREG_DATA) and skip when it is absent.

@@ -210,8 +210,14 @@ PretrainResult Pretrain(const Patient& patient, const PoseBank& bank, const Pret
   if (train.size() < 2) FailInput("pose bank", "needs at least two training poses");
 
   PretrainResult result;
-  Progress progress("pretrain", cfg.steps, "steps");
-  double loss_avg = NAN, val_before = NAN, val_after = NAN;
+  Progress progress("pretrain", cfg.steps, "steps", meta.step);
+  // A resumed run shows its checkpoint's last validation until it measures its own.
+  auto saved = [&](const char* key) {
+    const auto it = meta.extra.find(key);
+    return it != meta.extra.end() && it->is_number() ? it->get<double>() : NAN;
+  };
+  double loss_avg = NAN, val_before = saved("val_rmse_median_before"),
+         val_after = saved("val_rmse_median_after");
   auto save = [&](int64_t step) {
     meta.step = step;
     meta.extra["val_rmse_median_before"] = val_before;

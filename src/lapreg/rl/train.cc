@@ -265,7 +265,7 @@ TrainResult Train(const Patient& patient, const PoseBank& bank, const fs::path& 
   };
   snapshot();
 
-  Progress progress("train", cfg.steps, "steps");
+  Progress progress("train", cfg.steps, "steps", run.step);
   TrainResult result;
   std::vector<Action> actions(N);
   double last_update_seconds = 0;

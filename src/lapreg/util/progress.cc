@@ -20,13 +20,22 @@ std::string FormatDuration(double s) {
   return buf;
 }
 
-Progress::Progress(std::string label, int64_t total, std::string unit)
+ProgressRate MeasureRate(int64_t start, int64_t done, int64_t total, double seconds) {
+  ProgressRate r;
+  if (seconds > 0) r.per_second = double(done - start) / seconds;
+  if (r.per_second > 0) r.eta_seconds = double(total - done) / r.per_second;
+  return r;
+}
+
+Progress::Progress(std::string label, int64_t total, std::string unit, int64_t start)
     : label_(std::move(label)),
       unit_(std::move(unit)),
       total_(total),
+      start_done_(start),
       start_(std::chrono::steady_clock::now()),
       last_(start_),
-      tty_(::isatty(2)) {}
+      tty_(::isatty(2)),
+      done_(start) {}
 
 double Progress::Seconds() const {
   return std::chrono::duration<double>(std::chrono::steady_clock::now() - start_).count();
@@ -45,11 +54,13 @@ void Progress::Finish(const std::string& note) { Print(done_, note, true); }
 
 void Progress::Print(int64_t done, const std::string& note, bool final) {
   const double s = Seconds();
-  const double rate = s > 0 ? done / s : 0;
-  const double eta = rate > 0 ? (total_ - done) / rate : NAN;
-  std::fprintf(stderr, "%s%s %lld/%lld %s  %.0f/s  %s %s  %s%s", tty_ ? "\r\033[K" : "",
-               label_.c_str(), (long long)done, (long long)total_, unit_.c_str(), rate,
-               final ? "took" : "ETA", FormatDuration(final ? s : eta).c_str(), note.c_str(),
+  const ProgressRate rate = MeasureRate(start_done_, done, total_, s);
+  // Slow items (registrations, pre-training steps) still show a rate: two significant digits.
+  const int digits = rate.per_second >= 10 ? 0 : rate.per_second >= 1 ? 1 : 2;
+  std::fprintf(stderr, "%s%s %lld/%lld %s  %.*f/s  %s %s  %s%s", tty_ ? "\r\033[K" : "",
+               label_.c_str(), (long long)done, (long long)total_, unit_.c_str(), digits,
+               rate.per_second, final ? "took" : "ETA",
+               FormatDuration(final ? s : rate.eta_seconds).c_str(), note.c_str(),
                (final || !tty_) ? "\n" : "");
   std::fflush(stderr);
 }

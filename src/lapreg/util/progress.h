@@ -3,13 +3,25 @@
 #pragma once
 
 #include <chrono>
+#include <cmath>
+#include <cstdint>
 #include <string>
 
 namespace lapreg {
 
+/// Rate and ETA of `done` of `total` items when `start` of them were done before the clock
+/// started (a resumed run) and `seconds` have passed since.
+struct ProgressRate {
+  double per_second = 0;     // items done since the start, per second
+  double eta_seconds = NAN;  // NaN until a rate is known
+};
+ProgressRate MeasureRate(int64_t start, int64_t done, int64_t total, double seconds);
+
 class Progress {
  public:
-  Progress(std::string label, int64_t total, std::string unit = "");
+  /// `start`: items already done before this run (a resumed one), so that they count towards
+  /// done/total but not towards the rate.
+  Progress(std::string label, int64_t total, std::string unit = "", int64_t start = 0);
   /// Reports `done` items so far (absolute, not an increment).
   void Update(int64_t done, const std::string& note = "");
   /// Prints the final line, with the last count reported.
@@ -19,7 +31,7 @@ class Progress {
  private:
   void Print(int64_t done, const std::string& note, bool final);
   std::string label_, unit_;
-  int64_t total_;
+  int64_t total_, start_done_;
   std::chrono::steady_clock::time_point start_, last_;
   bool tty_;
   int64_t done_ = 0;

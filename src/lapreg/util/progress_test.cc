@@ -1,0 +1,32 @@
+#include "lapreg/util/progress.h"
+
+#include <gtest/gtest.h>
+
+#include <cmath>
+
+namespace lapreg {
+namespace {
+
+TEST(Progress, ARateCountsOnlyTheItemsDoneSinceTheStart) {
+  // A run resumed at 900 of 1000 that did 50 more in 10 s: 5 a second, 10 s left.
+  const ProgressRate r = MeasureRate(900, 950, 1000, 10);
+  EXPECT_DOUBLE_EQ(r.per_second, 5);
+  EXPECT_DOUBLE_EQ(r.eta_seconds, 10);
+  const ProgressRate fresh = MeasureRate(0, 250, 1000, 10);
+  EXPECT_DOUBLE_EQ(fresh.per_second, 25);
+  EXPECT_DOUBLE_EQ(fresh.eta_seconds, 30);
+  // Nothing done yet, or no time passed: no rate, no ETA.
+  EXPECT_TRUE(std::isnan(MeasureRate(900, 900, 1000, 10).eta_seconds));
+  EXPECT_TRUE(std::isnan(MeasureRate(0, 10, 1000, 0).eta_seconds));
+}
+
+TEST(Progress, DurationsReadAsHoursMinutesOrSeconds) {
+  EXPECT_EQ(FormatDuration(12.4), "12s");
+  EXPECT_EQ(FormatDuration(185), "3m05s");
+  EXPECT_EQ(FormatDuration(3720), "1h02m");
+  EXPECT_EQ(FormatDuration(NAN), "?");
+  EXPECT_EQ(FormatDuration(-1), "?");
+}
+
+}  // namespace
+}  // namespace lapreg
