@@ -1,5 +1,6 @@
 add_library(lapreg_core STATIC
   geometry/camera.cc
+  geometry/mean_pose.cc
   geometry/pose_io.cc
   geometry/se3.cc
   model/intrinsics_io.cc

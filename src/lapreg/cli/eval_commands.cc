@@ -117,6 +117,10 @@ void AddEvalCommands(CLI::App& app) {
         ->capture_default_str();
     cmd->add_option("--batch", a->cfg.batch, "Agent registrations side by side")
         ->capture_default_str();
+    cmd->add_option("--tail-mean", a->cfg.tail_mean,
+                    "The diagnostic row \"rl mean of last K\": the mean pose of a run's last K "
+                    "states")
+        ->capture_default_str();
     cmd->callback([=] {
       a->cfg.thresholds = ParseThresholds(a->thresholds, "--thresholds");
       if (a->cfg.pairs < 1) FailInput("--pairs", "must be >= 1");
@@ -128,14 +132,14 @@ void AddEvalCommands(CLI::App& app) {
       report.config["patient"] = a->patient;
       report.config["agent"] = a->agent;
       WriteEvalReport(report, a->out);
-      for (const auto* group : {&report.by_threshold, &report.methods})
+      for (const auto* group : {&report.by_threshold, &report.methods, &report.trajectory})
         for (const MethodResults& r : *group) {
           const nlohmann::json s = SummariseMethod(r);
-          std::printf("%-9s %s  median m %8.1f mm^2  m<50 %5.1f %%  m<10 %5.1f %%  median %.3f s\n",
-                      r.method.c_str(),
-                      std::isnan(r.threshold) ? "     " : ("@" + Px(r.threshold)).c_str(),
-                      s["m_median"].get<double>(), 100 * s["below_50"].get<double>(),
-                      100 * s["below_10"].get<double>(), s["seconds_median"].get<double>());
+          std::printf(
+              "%-15s %s  median m %8.1f mm^2  m<50 %5.1f %%  m<10 %5.1f %%  median %.3f s\n",
+              r.method.c_str(), std::isnan(r.threshold) ? "     " : ("@" + Px(r.threshold)).c_str(),
+              s["m_median"].get<double>(), 100 * s["below_50"].get<double>(),
+              100 * s["below_10"].get<double>(), s["seconds_median"].get<double>());
         }
       std::cout << "wrote " << a->out << "/report.md (with report.json, violin_m.png, steps.png)\n";
     });

@@ -173,6 +173,7 @@ TEST(Eval, TheCommandReportsEveryThresholdAndMethod) {
   EXPECT_EQ(run({"--agent", encoder, "--methods", "rl,sgd"}), 2);
   EXPECT_EQ(run({"--methods", "rl"}), 2);  // no agent
   EXPECT_EQ(run({"--agent", encoder, "--mask-noise", "1.5"}), 2);
+  EXPECT_EQ(run({"--agent", encoder, "--tail-mean", "0"}), 2);
   EXPECT_EQ(run({"--agent", encoder, "--methods", "cmaes"}, "", "4"), 2);
   EXPECT_FALSE(fs::exists(out));
 
@@ -195,6 +196,18 @@ TEST(Eval, TheCommandReportsEveryThresholdAndMethod) {
     EXPECT_LE(pp["cmaes m"][k].get<double>(), 1.5 * pp["initial_m"][k].get<double>());
   }
   EXPECT_GT(j["methods"][1]["renders_median"].get<double>(), 100);
+  // The runs apart from the terminate head: the best visited state is no worse than any
+  // threshold's, and the last state is the step limit's.
+  ASSERT_EQ(j["trajectory"].size(), 3u);
+  EXPECT_EQ(j["trajectory"][1]["method"], "rl mean of last 64");
+  for (int k = 0; k < 3; ++k) {
+    for (const char* thr : {"0.50", "0.70", "0.90"})
+      EXPECT_LE(pp["rl best visited m"][k].get<double>(),
+                pp[std::string("rl @ ") + thr + " m"][k].get<double>());
+    EXPECT_LE(pp["rl best visited m"][k].get<double>(), pp["rl last state m"][k].get<double>());
+    EXPECT_LE(pp["rl best visited steps"][k].get<double>(), 8);
+  }
+  EXPECT_EQ(j["trajectory"][0]["steps_median"], 8);
   // The phantom has a tumour: its error is reported.
   EXPECT_TRUE(j["methods"][0].contains("tumour_mm_median"));
   for (const char* f : {"report.md", "violin_m.png", "steps.png"})

@@ -9,6 +9,7 @@
 #include <sstream>
 
 #include "lapreg/eval/plots.h"
+#include "lapreg/geometry/mean_pose.h"
 #include "lapreg/render/alignment.h"
 #include "lapreg/render/observation.h"
 #include "lapreg/util/atomic_output.h"
@@ -170,7 +171,8 @@ nlohmann::json EvalConfig::ToJson() const {
             {"max_renders", cmaes.max_renders},
             {"population", cmaes.population},
             {"tol_step", cmaes.tol_step}}},
-          {"refine_scale", refine_scale}};
+          {"refine_scale", refine_scale},
+          {"tail_mean", tail_mean}};
 }
 
 EvalReport Evaluate(Policy* policy, const Patient& patient, const PoseBank& bank,
@@ -179,6 +181,7 @@ EvalReport Evaluate(Policy* policy, const Patient& patient, const PoseBank& bank
   if (c.thresholds.empty()) FailInput("--thresholds", "names no threshold");
   if (!(c.mask_noise >= 0 && c.mask_noise <= 1)) FailInput("--mask-noise", "must lie in [0, 1]");
   if (!(c.refine_scale > 0)) FailInput("--refine-scale", "must be > 0");
+  if (c.tail_mean < 1) FailInput("--tail-mean", "must be >= 1");
   if (NeedsAgent(c.methods) && !policy) FailInput("--agent", "the methods need a trained agent");
   const std::vector<RegistrationTask> tasks = HeldOutPairs(bank, c.pairs, c.seed);
   const int n = int(tasks.size());
@@ -248,6 +251,27 @@ EvalReport Evaluate(Policy* policy, const Patient& patient, const PoseBank& bank
       for (int k = 0; k < n; ++k) add_rl(r, k, StopAtThreshold(runs[k], thr));
       report.by_threshold.push_back(std::move(r));
     }
+    MethodResults last, tail, best;
+    last.method = "rl last state";
+    tail.method = "rl mean of last " + std::to_string(c.tail_mean);
+    best.method = "rl best visited";
+    auto at_state = [](const Registration& run, int t) {
+      Registration r = run;
+      r.chosen = r.steps = t;
+      r.cam_from_model = run.poses[t];
+      return r;
+    };
+    for (int k = 0; k < n; ++k) {
+      const std::vector<double>& m = runs[k].m;
+      add_rl(last, k, at_state(runs[k], int(m.size()) - 1));
+      add_rl(best, k, at_state(runs[k], int(std::min_element(m.begin(), m.end()) - m.begin())));
+      const std::vector<Mat4>& p = runs[k].poses;
+      Registration averaged = at_state(runs[k], int(p.size()) - 1);
+      averaged.cam_from_model = MeanPose(
+          {p.end() - std::min<ptrdiff_t>(c.tail_mean, p.size()), p.end()}, patient.liver_moments);
+      add_rl(tail, k, averaged);
+    }
+    report.trajectory = {std::move(last), std::move(tail), std::move(best)};
   }
 
   // CMA-ES, one pair after another, from the same starts (and refining the agent's results).
@@ -330,9 +354,12 @@ void WriteEvalReport(const EvalReport& report, const std::filesystem::path& dir)
   j["by_threshold"] = nlohmann::json::array();
   j["methods"] = nlohmann::json::array();
   nlohmann::json per_pair = {{"initial_m", NumbersOrNull(report.initial_m)}};
-  for (const auto* group : {&report.by_threshold, &report.methods})
+  j["trajectory"] = nlohmann::json::array();
+  for (const auto* group : {&report.by_threshold, &report.methods, &report.trajectory})
     for (const MethodResults& r : *group) {
-      (group == &report.by_threshold ? j["by_threshold"] : j["methods"])
+      (group == &report.by_threshold ? j["by_threshold"]
+       : group == &report.methods    ? j["methods"]
+                                     : j["trajectory"])
           .push_back(SummariseMethod(r));
       per_pair[Label(r) + " m"] = NumbersOrNull(r.m);
       per_pair[Label(r) + " steps"] = NumbersOrNull(r.steps);
@@ -385,6 +412,15 @@ void WriteEvalReport(const EvalReport& report, const std::filesystem::path& dir)
   md += "## Methods\n\n" + head;
   for (const MethodResults& r : report.methods) md += row(r);
   md += "\n";
+  if (!report.trajectory.empty()) {
+    md +=
+        "## The agent's runs apart from its terminate head\n\n"
+        "Each run to the step limit: its last state, and the best state it visited (what a "
+        "perfect terminate head would have returned; steps and seconds to reach it).\n\n" +
+        head;
+    for (const MethodResults& r : report.trajectory) md += row(r);
+    md += "\n";
+  }
   if (!report.by_threshold.empty()) {
     std::vector<PlotGroup> m_groups, step_groups;
     for (const MethodResults& r : report.by_threshold) {

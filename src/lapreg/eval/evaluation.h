@@ -56,6 +56,7 @@ struct EvalConfig {
   uint64_t seed = 0;  // pairs and noise
   CmaesRegistrationConfig cmaes;
   double refine_scale = 0.3;  // rl+cmaes: CMA-ES's step sizes relative to cmaes.sigma_*
+  int tail_mean = 64;         // the "rl mean of last K" row: MeanPose of a run's last K states
 
   nlohmann::json ToJson() const;
 };
@@ -73,6 +74,11 @@ struct EvalReport {
   std::vector<double> initial_m;            // per pair, mm^2
   std::vector<MethodResults> by_threshold;  // rl at every threshold
   std::vector<MethodResults> methods;       // each method (rl at config.threshold)
+  // The agent's runs apart from its terminate head: "rl last state" (the step limit's state),
+  // "rl mean of last K" (MeanPose of the last tail_mean states, which dither about the agent's
+  // optimum) and "rl best visited" (the lowest m visited: what a perfect terminate head would
+  // return).
+  std::vector<MethodResults> trajectory;
 };
 
 /// Runs the synthetic protocol. `policy` may be null when no method needs the agent.

@@ -5,6 +5,8 @@
 #include <cmath>
 #include <random>
 
+#include "lapreg/geometry/mean_pose.h"
+
 namespace lapreg {
 namespace {
 
@@ -129,6 +131,79 @@ TEST(PoseError, MomentsMatchDirectSumAndVanishOnlyAtIdentity) {
     EXPECT_NEAR(PoseError(rel, mom), direct, 1e-6 * (1 + direct));
     if (xi.norm() > 1e-6) EXPECT_GT(direct, 0.0);
   }
+}
+
+// Anisotropic points (a flat, long body, as a liver is) so that the rotation's weighting matters.
+PointMoments FlatBody() {
+  auto pts = RandomPoints(600, 3);
+  for (auto& p : pts) p = Eigen::Vector3f(p.x(), 0.3f * p.y(), 0.05f * p.z() + 20);
+  return PointMoments::Of(pts);
+}
+
+double SumOfErrors(const Mat4& T, const std::vector<Mat4>& poses, const PointMoments& mom) {
+  double s = 0;
+  for (const Mat4& P : poses) s += PoseError(RelativePose(P, T), mom);
+  return s;
+}
+
+std::vector<Mat4> PosesAround(const Mat4& centre, int count, double mm, double rad, int seed) {
+  std::mt19937_64 rng(seed);
+  std::normal_distribution<double> n(0.0, 1.0);
+  std::vector<Mat4> poses;
+  for (int i = 0; i < count; ++i)
+    poses.push_back(Se3Exp((Vec6() << mm * n(rng), mm * n(rng), mm * n(rng), rad * n(rng),
+                            rad * n(rng), rad * n(rng))
+                               .finished()) *
+                    centre);
+  return poses;
+}
+
+TEST(MeanPose, OfOnePoseIsThePoseAndOfTranslationsTheirMean) {
+  const PointMoments mom = FlatBody();
+  for (const Vec6& xi : TestTwists()) {
+    const Mat4 T = Se3Exp(xi);
+    EXPECT_LT((MeanPose({T}, mom) - T).norm(), 1e-9 * (1 + T.norm()));
+  }
+  const Mat4 T = Se3Exp((Vec6() << 10, 20, 300, 0.1, -0.2, 0.3).finished());
+  Mat4 a = T, b = T;
+  a.topRightCorner<3, 1>() += Vec3(4, 0, -2);
+  b.topRightCorner<3, 1>() += Vec3(0, 6, 8);
+  Mat4 expected = T;
+  expected.topRightCorner<3, 1>() += Vec3(2, 3, 3);
+  EXPECT_LT((MeanPose({a, b}, mom) - expected).norm(), 1e-9);
+  EXPECT_THROW(MeanPose({}, mom), std::invalid_argument);
+}
+
+TEST(MeanPose, MinimisesTheSumOfPointErrors) {
+  const PointMoments mom = FlatBody();
+  const Mat4 centre = Se3Exp((Vec6() << 10, 20, 300, 0.1, -0.2, 0.3).finished());
+  for (double rad : {0.02, 0.3}) {
+    const std::vector<Mat4> poses = PosesAround(centre, 16, 5, rad, 4);
+    const Mat4 mean = MeanPose(poses, mom);
+    const double best = SumOfErrors(mean, poses, mom);
+    for (const Mat4& P : poses) EXPECT_LT(best, SumOfErrors(P, poses, mom));
+    // A local minimum: every small move about the mean's points costs more.
+    for (const Mat4& moved : PosesAround(mean, 50, 0.2, 0.002, 5))
+      EXPECT_GT(SumOfErrors(moved, poses, mom), best);
+  }
+}
+
+TEST(MeanPose, DoesNotDependOnTheModelFramesOrigin) {
+  const PointMoments mom = FlatBody();
+  const std::vector<Mat4> poses =
+      PosesAround(Se3Exp((Vec6() << 0, 0, 250, 0.2, 0.1, 0).finished()), 8, 5, 0.2, 6);
+  // The same body with its model coordinates shifted by s: p' = p + s, cam_from_model' = T S^-1.
+  const Vec3 s(300, -200, 80);
+  Mat4 S = Mat4::Identity();
+  S.topRightCorner<3, 1>() = s;
+  PointMoments shifted;
+  shifted.mean = mom.mean + s;
+  shifted.second =
+      mom.second + mom.mean * s.transpose() + s * mom.mean.transpose() + s * s.transpose();
+  std::vector<Mat4> shifted_poses;
+  for (const Mat4& T : poses) shifted_poses.push_back(T * Se3Inverse(S));
+  const Mat4 a = MeanPose(poses, mom), b = MeanPose(shifted_poses, shifted) * S;
+  EXPECT_LT((a - b).norm(), 1e-6);
 }
 
 TEST(LookAt, PutsTargetOnOpticalAxisWithImageUpMatchingUp) {
