@@ -49,6 +49,7 @@ add_library(lapreg_torch STATIC
   env/batch_env.cc
   net/checkpoint.cc
   net/networks.cc
+  net/precision.cc
   net/pretrain.cc
   render/observation_torch.cc
   eval/evaluation.cc

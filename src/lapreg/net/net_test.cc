@@ -5,6 +5,7 @@
 #include "lapreg/cli/commands.h"
 #include "lapreg/net/checkpoint.h"
 #include "lapreg/net/networks.h"
+#include "lapreg/net/precision.h"
 #include "lapreg/net/pretrain.h"
 #include "lapreg/util/errors.h"
 #include "lapreg/util/testing.h"
@@ -137,6 +138,91 @@ TEST(Pretrain, AStopRequestSavesAResumableCheckpoint) {
   EXPECT_EQ(ReadCheckpointMeta(tmp / "c.pt", "pose_regressor").step, 0);
   cfg.steps = 1;
   EXPECT_EQ(Pretrain(d.patient, d.bank, cfg, tmp / "c.pt", true, nullptr).steps, 1);
+}
+
+TEST(Precision, Bf16ScopeCastsInsideRestoresOutsideAndSeesUpdatedWeights) {
+  const torch::Tensor a = torch::rand({8, 8}), b = torch::rand({8, 8});
+  {
+    Bf16Scope off(false, torch::kCPU);
+    EXPECT_EQ(torch::matmul(a, b).scalar_type(), torch::kFloat);
+  }
+  {
+    Bf16Scope outer(true, torch::kCPU);
+    EXPECT_EQ(torch::matmul(a, b).scalar_type(), torch::kBFloat16);
+    {
+      Bf16Scope inner(true, torch::kCPU);
+      EXPECT_EQ(torch::matmul(a, b).scalar_type(), torch::kBFloat16);
+    }
+    EXPECT_EQ(torch::matmul(a, b).scalar_type(), torch::kBFloat16);  // still the outer's
+  }
+  EXPECT_EQ(torch::matmul(a, b).scalar_type(), torch::kFloat);
+  // Autocast caches the bfloat16 copy of a weight within a scope; an update between scopes
+  // (an optimiser step) must reach the next one.
+  torch::nn::Linear lin(8, 8);
+  const torch::Tensor x = torch::rand({4, 8});
+  torch::Tensor before;
+  {
+    Bf16Scope s(true, torch::kCPU);
+    before = lin(x).to(torch::kFloat);
+  }
+  {
+    torch::NoGradGuard no_grad;
+    lin->weight.add_(1.0);
+  }
+  torch::Tensor after;
+  {
+    Bf16Scope s(true, torch::kCPU);
+    after = lin(x).to(torch::kFloat);
+  }
+  const torch::Tensor expected = before + x.sum(1, true);  // each output gains sum(x)
+  EXPECT_LT((after - expected).abs().max().item<double>(), 0.05);
+}
+
+TEST(Precision, Bf16NetworksReturnFloatAndAgreeWithFloat32) {
+  torch::manual_seed(3);
+  PoseRegressor reg(NetConfig::Preset("lite"));
+  Policy policy(NetConfig::Preset("lite"));
+  policy->WarmStart(reg);
+  const torch::Tensor cur = torch::rand({4, 6, 64, 64}), tgt = torch::rand({4, 6, 64, 64});
+  torch::NoGradGuard no_grad;
+  const torch::Tensor p32 = reg->forward(cur, tgt);
+  const PolicyOutput o32 = policy->forward(policy->Encode(cur), policy->Encode(tgt));
+  reg->bf16 = policy->bf16 = true;
+  const torch::Tensor p16 = reg->forward(cur, tgt);
+  const PolicyOutput o16 = policy->forward(policy->Encode(cur), policy->Encode(tgt));
+  EXPECT_EQ(p16.scalar_type(), torch::kFloat);
+  EXPECT_EQ(o16.logits.scalar_type(), torch::kFloat);
+  EXPECT_EQ(o16.value.scalar_type(), torch::kFloat);
+  EXPECT_EQ(policy->Encode(cur).scalar_type(), torch::kFloat);
+  // bfloat16 keeps 8 bits of mantissa: outputs agree to about a percent of their spread.
+  auto close = [](const torch::Tensor& x, const torch::Tensor& y) {
+    return (x - y).abs().max().item<double>() <= 0.03 * (y.abs().max().item<double>() + 1e-3);
+  };
+  EXPECT_TRUE(close(p16, p32));
+  EXPECT_TRUE(close(o16.logits, o32.logits));
+  EXPECT_TRUE(close(o16.value, o32.value));
+  EXPECT_FALSE(torch::equal(p16, p32));  // it did compute in bfloat16
+}
+
+TEST(Pretrain, Bf16TrainsAndRecordsItsPrecision) {
+  const testing::PhantomWithBank& d = testing::SharedPhantom();
+  testing::TempDir tmp;
+  PretrainConfig cfg;
+  cfg.batch = 4;
+  cfg.val_pairs = 8;
+  cfg.val_every = 4;
+  cfg.steps = 4;
+  cfg.bf16 = true;
+  const PretrainResult r = Pretrain(d.patient, d.bank, cfg, tmp / "h.pt", false, nullptr);
+  EXPECT_EQ(r.steps, 4);
+  ASSERT_EQ(r.eval.after.size(), 8u);
+  for (double e : r.eval.after) EXPECT_TRUE(std::isfinite(e));
+  const CheckpointMeta meta = ReadCheckpointMeta(tmp / "h.pt", "pose_regressor");
+  EXPECT_EQ(meta.extra["hyper_parameters"]["bf16"], true);
+  // The weights it saved are float32, loadable by a float32 regressor.
+  PoseRegressor loaded(meta.config);
+  LoadCheckpoint(tmp / "h.pt", *loaded, nullptr);
+  EXPECT_EQ(loaded->out->weight.scalar_type(), torch::kFloat);
 }
 
 TEST(Networks, ConfigFromJsonRoundTripsAndIsValidated) {

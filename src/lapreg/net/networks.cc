@@ -2,11 +2,16 @@
 
 #include <nlohmann/json.hpp>
 
+#include "lapreg/net/precision.h"
 #include "lapreg/util/errors.h"
 
 namespace lapreg {
 
 namespace nn = torch::nn;
+
+namespace {
+torch::Device DeviceOf(nn::Module& m) { return m.parameters().front().device(); }
+}  // namespace
 
 NetConfig NetConfig::Preset(const std::string& name) {
   NetConfig c;
@@ -127,7 +132,11 @@ PoseRegressorImpl::PoseRegressorImpl(const NetConfig& c) : config(c) {
 }
 
 torch::Tensor PoseRegressorImpl::Predict(const torch::Tensor& cur, const torch::Tensor& tgt) {
-  const torch::Tensor y = out(torch::relu(hidden(fusion(cur, tgt))));
+  torch::Tensor y;
+  {
+    Bf16Scope scope(bf16, DeviceOf(*this));
+    y = out(torch::relu(hidden(fusion(cur, tgt)))).to(torch::kFloat);
+  }
   const torch::Tensor t = y.slice(1, 0, 3) * kTranslationScale;
   const torch::Tensor R = RotationFrom6d(y.slice(1, 3, 9));
   return torch::cat({R, t.unsqueeze(2)}, 2);
@@ -135,6 +144,7 @@ torch::Tensor PoseRegressorImpl::Predict(const torch::Tensor& cur, const torch::
 
 torch::Tensor PoseRegressorImpl::forward(const torch::Tensor& current,
                                          const torch::Tensor& target) {
+  Bf16Scope scope(bf16, DeviceOf(*this));
   return Predict(encoder(current), encoder(target));
 }
 
@@ -157,11 +167,13 @@ PolicyImpl::PolicyImpl(const NetConfig& c) : config(c) {
 
 torch::Tensor PolicyImpl::Encode(const torch::Tensor& obs) {
   torch::NoGradGuard no_grad;
-  return encoder(obs);
+  Bf16Scope scope(bf16, DeviceOf(*this));
+  return encoder(obs).to(torch::kFloat);
 }
 
 torch::Tensor PolicyImpl::Embed(const torch::Tensor& cur, const torch::Tensor& tgt) {
-  return fusion(cur, tgt);
+  Bf16Scope scope(bf16, DeviceOf(*this));
+  return fusion(cur, tgt).to(torch::kFloat);
 }
 
 PolicyOutput PolicyImpl::forward(const torch::Tensor& cur, const torch::Tensor& tgt) {
@@ -179,9 +191,11 @@ void PolicyImpl::WarmStart(PoseRegressor& regressor) {
 }
 
 PolicyOutput PolicyImpl::Heads(const torch::Tensor& embedding) {
+  Bf16Scope scope(bf16, DeviceOf(*this));
   const torch::Tensor h = torch::relu(projector(embedding));
-  return {actor->forward(h), critic->forward(h).squeeze(1), step_head->forward(h).squeeze(1),
-          terminate_head->forward(h).squeeze(1)};
+  auto f = [](const torch::Tensor& x) { return x.to(torch::kFloat); };
+  return {f(actor->forward(h)), f(critic->forward(h).squeeze(1)),
+          f(step_head->forward(h).squeeze(1)), f(terminate_head->forward(h).squeeze(1))};
 }
 
 }  // namespace lapreg

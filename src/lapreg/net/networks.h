@@ -69,6 +69,7 @@ struct PoseRegressorImpl : torch::nn::Module {
   torch::Tensor forward(const torch::Tensor& current, const torch::Tensor& target);
   torch::Tensor Predict(const torch::Tensor& current_enc, const torch::Tensor& target_enc);
   NetConfig config;
+  bool bf16 = false;  // compute in bfloat16 (precision.h); outputs float32; not saved
   Encoder encoder{nullptr};
   Fusion fusion{nullptr};
   torch::nn::Linear hidden{nullptr}, out{nullptr};
@@ -97,6 +98,7 @@ struct PolicyImpl : torch::nn::Module {
   /// The warm start: encoder and fusion weights copied from a pre-trained pose regressor.
   void WarmStart(PoseRegressor& regressor);
   NetConfig config;
+  bool bf16 = false;  // compute in bfloat16 (precision.h); outputs float32; not saved
   Encoder encoder{nullptr};
   Fusion fusion{nullptr};
   torch::nn::Linear projector{nullptr};

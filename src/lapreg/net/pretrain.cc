@@ -123,7 +123,8 @@ nlohmann::json PretrainConfig::ToJson() const {
           {"near_share", near_share},
           {"near_deg", near_deg},
           {"near_mm", near_mm},
-          {"augment", augment.enabled}};
+          {"augment", augment.enabled},
+          {"bf16", bf16}};
 }
 
 torch::Device ResolveDevice(const std::string& name, const std::string& flag) {
@@ -191,6 +192,7 @@ PretrainResult Pretrain(const Patient& patient, const PoseBank& bank, const Pret
   const torch::Device device = ResolveDevice(cfg.device, "--device");
   torch::manual_seed(cfg.seed);
   PoseRegressor model(net);
+  model->bf16 = cfg.bf16;
   torch::optim::Adam optimizer(model->parameters(), torch::optim::AdamOptions(cfg.lr));
   if (resume) {
     LoadCheckpoint(out, *model, &optimizer);

@@ -38,6 +38,7 @@ struct PretrainConfig {
   double near_deg = 15;
   double near_mm = 30;
   std::string device = "auto";  // "cpu", "cuda", or "auto" (CUDA when LibTorch has it)
+  bool bf16 = false;            // bfloat16 compute (precision.h): about 2x on CPUs with AVX512-BF16
   AugmentConfig augment = [] {  // augmentation of the targets
     AugmentConfig a;
     a.enabled = true;

@@ -60,6 +60,7 @@ nlohmann::json TrainConfig::ToJson() const {
 #define X(f) j[#f] = f;
   LAPREG_TRAIN_FIELDS(X)
 #undef X
+  j["bf16"] = bf16;  // not read back: a run-time choice, as the device is
   return j;
 }
 
@@ -140,6 +141,7 @@ TrainResult Train(const Patient& patient, const PoseBank& bank, const fs::path& 
     cfg.steps = config_in.steps;  // the budget may be raised; all else is the run's
     cfg.minutes = config_in.minutes;
     cfg.device = config_in.device;
+    cfg.bf16 = config_in.bf16;
   } else {
     meta = ReadCheckpointMeta(encoder, "pose_regressor");
     meta.extra = nlohmann::json::object();
@@ -151,6 +153,7 @@ TrainResult Train(const Patient& patient, const PoseBank& bank, const fs::path& 
   torch::manual_seed(cfg.seed);  // the heads' initialisation
   Policy policy = resume ? Policy(net) : LoadPolicy(encoder, torch::kCPU);
   policy->train();
+  policy->bf16 = cfg.bf16;
   if (cfg.freeze_fusion)
     for (auto& p : policy->fusion->parameters()) p.set_requires_grad(false);
   std::vector<torch::Tensor> params;

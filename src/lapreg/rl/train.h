@@ -31,9 +31,10 @@ struct TrainConfig {
   double minutes = 0;           // wall-clock budget over all sessions of the run; 0 = none
   uint64_t seed = 0;            // heads' initialisation, episodes, actions, minibatches
   std::string device = "auto";  // "cpu", "cuda" or "auto"
-  int num_envs = 64;            // environments stepped together
-  int rollout = 4096;           // environment steps per update (num_envs x rollout length)
-  int max_steps = 256;          // step limit of a training episode
+  bool bf16 = false;    // bfloat16 compute (precision.h); like device, a resumed run takes it anew
+  int num_envs = 64;    // environments stepped together
+  int rollout = 4096;   // environment steps per update (num_envs x rollout length)
+  int max_steps = 256;  // step limit of a training episode
   // PPO (paper, Training)
   int epochs = 4;              // optimisation passes over a rollout
   int minibatch = 128;         // samples per gradient step
