@@ -6,6 +6,7 @@
 #include <iostream>
 #include <thread>
 
+#include "lapreg/net/pretrain.h"
 #include "lapreg/util/errors.h"
 
 namespace lapreg {
@@ -17,6 +18,19 @@ void cli::SetTorchThreads(int threads) {
 
 std::filesystem::path cli::AgentCheckpoint(const std::filesystem::path& agent) {
   return std::filesystem::is_directory(agent) ? agent / "agent.pt" : agent;
+}
+
+void cli::AddComputeOptions(CLI::App* cmd, std::string* device, bool* bf16) {
+  cmd->add_option("--device", *device, "cpu, cuda or auto")->capture_default_str();
+  cmd->add_flag("--bf16", *bf16,
+                "Compute in bfloat16 (weights stay float32): about 2x faster on CPUs with "
+                "AVX512-BF16, slower on others");
+}
+
+Policy cli::LoadAgent(const std::string& agent, const std::string& device, bool bf16) {
+  Policy policy = LoadPolicy(AgentCheckpoint(agent), ResolveDevice(device, "--device"));
+  policy->bf16 = bf16;
+  return policy;
 }
 
 int RunCli(int argc, const char* const* argv) {

@@ -74,6 +74,11 @@ void SetTorchThreads(int threads);
 /// The checkpoint of an agent: RUN_DIR/agent.pt for a run directory, else the file itself.
 std::filesystem::path AgentCheckpoint(const std::filesystem::path& agent);
 
+/// --device (cpu, cuda, auto) and --bf16 (net/precision.h), for every command running networks.
+void AddComputeOptions(CLI::App* cmd, std::string* device, bool* bf16);
+/// The agent of `agent` (AgentCheckpoint) on `device`, computing in bfloat16 when `bf16`.
+Policy LoadAgent(const std::string& agent, const std::string& device, bool bf16);
+
 /// Patient 4's laparoscope (../shared/data/patient4/intrinsics.txt, 1920x1080 frames): the
 /// default camera of imported and phantom patients.
 Intrinsics DefaultIntrinsics();

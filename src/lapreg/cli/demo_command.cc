@@ -126,7 +126,7 @@ void AddDemoCommand(CLI::App& app) {
     Stage(5, n, "evaluation on " + std::to_string(a->pairs) + " held-out pose pairs");
     const Patient patient = LoadPatientWithReference(patient_dir);
     const PoseBank poses = ReadPoseBank(bank, patient);
-    Policy policy = LoadPolicy(fs::path(run) / "agent.pt", ResolveDevice("auto", "--device"));
+    Policy policy = LoadAgent(run, "auto", false);
     const auto tasks = HeldOutPairs(poses, a->pairs, a->seed + 1000);  // not the training seed
     EnvConfig env;
     env.size = policy->config.input_size;

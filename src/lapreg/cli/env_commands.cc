@@ -102,6 +102,7 @@ void AddEnvCommands(CLI::App& app) {
       RegisterConfig rc;
       double success_m = 50;
       int threads = 0;
+      bool bf16 = false;
       bool json = false;
     };
     auto a = std::make_shared<Args>();
@@ -120,7 +121,7 @@ void AddEnvCommands(CLI::App& app) {
         ->capture_default_str();
     cmd->add_option("--success-m", a->success_m, "Success: final m below this, mm^2")
         ->capture_default_str();
-    cmd->add_option("--device", a->device, "cpu, cuda or auto")->capture_default_str();
+    AddComputeOptions(cmd, &a->device, &a->bf16);
     cmd->add_option("--seed", a->rc.seed, "Seed of the pairs and of random moves")
         ->capture_default_str();
     cmd->add_option("--threads", a->threads, "CPU threads (0 = all)")->capture_default_str();
@@ -140,7 +141,7 @@ void AddEnvCommands(CLI::App& app) {
       std::optional<Policy> policy;
       if (controller == Controller::kAgent) {
         if (a->agent.empty()) FailInput("--agent", "--policy agent needs --agent");
-        policy = LoadPolicy(AgentCheckpoint(a->agent), ResolveDevice(a->device, "--device"));
+        policy = LoadAgent(a->agent, a->device, a->bf16);
         config.size = (*policy)->config.input_size;
       }
       a->rc.batch = a->envs;

@@ -27,7 +27,7 @@ namespace {
 struct MethodArgs {
   std::string patient, agent, poses, out, methods = "rl", device = "auto";
   int threads = 0;
-  bool no_step_mode = false;
+  bool no_step_mode = false, bf16 = false;
   EvalConfig cfg;
 };
 
@@ -46,7 +46,7 @@ void AddMethodOptions(CLI::App* cmd, MethodArgs& a) {
                   "rl+cmaes: CMA-ES's initial steps relative to --cmaes-sigma-*")
       ->capture_default_str();
   cmd->add_option("--seed", a.cfg.seed, "Seed")->capture_default_str();
-  cmd->add_option("--device", a.device, "cpu, cuda or auto")->capture_default_str();
+  AddComputeOptions(cmd, &a.device, &a.bf16);
   cmd->add_option("--threads", a.threads, "CPU threads (0 = all)")->capture_default_str();
   cmd->add_option("--out", a.out, "Report folder")->required();
 }
@@ -70,8 +70,7 @@ Loaded LoadMethods(MethodArgs& a) {
   Loaded l;
   l.patient = LoadPatientWithReference(a.patient);
   l.bank = ReadPoseBank(a.poses, l.patient);
-  if (NeedsAgent(a.cfg.methods))
-    l.policy = LoadPolicy(AgentCheckpoint(a.agent), ResolveDevice(a.device, "--device"));
+  if (NeedsAgent(a.cfg.methods)) l.policy = LoadAgent(a.agent, a.device, a.bf16);
   CmaesRenderer(l.patient, a.cfg.cmaes);  // validates --cmaes-size before any work
   return l;
 }

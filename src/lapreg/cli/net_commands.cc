@@ -15,10 +15,6 @@
 namespace lapreg::cli {
 namespace {
 
-constexpr const char* kBf16Help =
-    "Compute in bfloat16 (weights stay float32): about 2x faster on CPUs with AVX512-BF16, "
-    "slower on others";
-
 std::atomic<bool> g_stop{false};
 extern "C" void OnInterrupt(int) { g_stop = true; }
 
@@ -78,8 +74,7 @@ void AddTrainCommand(CLI::App& app) {
       ->capture_default_str();
   cmd->add_option("--eval-pairs", c.eval_pairs, "Held-out pairs evaluated at the end")
       ->capture_default_str();
-  cmd->add_option("--device", c.device, "cpu, cuda or auto")->capture_default_str();
-  cmd->add_flag("--bf16", c.bf16, kBf16Help);
+  AddComputeOptions(cmd, &c.device, &c.bf16);
   cmd->add_option("--threads", a->threads, "CPU threads (0 = all)")->capture_default_str();
   cmd->callback([=] {
     SetTorchThreads(a->threads);
@@ -142,8 +137,7 @@ void AddNetCommands(CLI::App& app) {
       ->capture_default_str();
   cmd->add_option("--seed", a->cfg.seed, "Seed")->capture_default_str();
   cmd->add_option("--threads", a->threads, "CPU threads (0 = all)")->capture_default_str();
-  cmd->add_option("--device", a->cfg.device, "cpu, cuda or auto")->capture_default_str();
-  cmd->add_flag("--bf16", a->cfg.bf16, kBf16Help);
+  AddComputeOptions(cmd, &a->cfg.device, &a->cfg.bf16);
   cmd->add_option("--out", a->out, "Checkpoint file (encoder.pt)")->required();
   cmd->add_flag("--resume", a->resume, "Continue the checkpoint at --out");
   cmd->callback([=] {

@@ -82,7 +82,7 @@ void AddRegisterCommands(CLI::App& app) {
     std::string device = "auto";
     FrameChoice frame;
     int init_random = 0, threads = 0;
-    bool no_step_mode = false;
+    bool no_step_mode = false, bf16 = false;
     RegisterConfig rc;
     CmaesRegistrationConfig cmaes;
     double refine_scale = EvalConfig{}.refine_scale;
@@ -112,7 +112,7 @@ void AddRegisterCommands(CLI::App& app) {
   cmd->add_option("--refine-scale", a->refine_scale,
                   "rl+cmaes: CMA-ES's initial steps relative to --cmaes-sigma-*")
       ->capture_default_str();
-  cmd->add_option("--device", a->device, "cpu, cuda or auto")->capture_default_str();
+  AddComputeOptions(cmd, &a->device, &a->bf16);
   cmd->add_option("--threads", a->threads, "CPU threads (0 = all)")->capture_default_str();
   cmd->add_option("--out", a->out, "Result JSON")->required();
   cmd->add_option("--overlay", a->overlay, "Also draw the result over the target (PNG)");
@@ -145,8 +145,7 @@ void AddRegisterCommands(CLI::App& app) {
 
     const Patient patient = LoadPatient(a->patient);
     std::optional<Policy> policy;
-    if (NeedsAgent(methods))
-      policy = LoadPolicy(AgentCheckpoint(a->agent), ResolveDevice(a->device, "--device"));
+    if (NeedsAgent(methods)) policy = LoadAgent(a->agent, a->device, a->bf16);
     const int S = policy ? (*policy)->config.input_size : 0;
     const PoseBank bank = a->poses.empty() ? PoseBank{} : ReadPoseBank(a->poses, patient);
     RegisterConfig rc = a->rc;

@@ -178,7 +178,7 @@ TEST(Eval, TheCommandReportsEveryThresholdAndMethod) {
   EXPECT_FALSE(fs::exists(out));
 
   ASSERT_EQ(run({"--agent", encoder, "--methods", "rl,cmaes,rl+cmaes", "--mask-noise", "0.2",
-                 "--no-step-mode", "--seed", "3"}),
+                 "--no-step-mode", "--seed", "3", "--bf16"}),
             0);
   const auto j = nlohmann::json::parse(ReadFileOrFail(tmp / "report" / "report.json"));
   ASSERT_EQ(j["by_threshold"].size(), 5u);

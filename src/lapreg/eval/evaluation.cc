@@ -415,8 +415,9 @@ void WriteEvalReport(const EvalReport& report, const std::filesystem::path& dir)
   if (!report.trajectory.empty()) {
     md +=
         "## The agent's runs apart from its terminate head\n\n"
-        "Each run to the step limit: its last state, and the best state it visited (what a "
-        "perfect terminate head would have returned; steps and seconds to reach it).\n\n" +
+        "Each run to the step limit: its last state, the mean pose of its last states (they "
+        "dither about where the agent settles), and the best state it visited (what a perfect "
+        "terminate head would have returned; steps and seconds to reach it).\n\n" +
         head;
     for (const MethodResults& r : report.trajectory) md += row(r);
     md += "\n";
