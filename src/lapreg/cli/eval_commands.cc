@@ -134,11 +134,14 @@ void AddEvalCommands(CLI::App& app) {
       for (const auto* group : {&report.by_threshold, &report.methods, &report.trajectory})
         for (const MethodResults& r : *group) {
           const nlohmann::json s = SummariseMethod(r);
+          char threshold[16] = "";
+          if (!std::isnan(r.threshold))
+            std::snprintf(threshold, sizeof threshold, "@%.2f", r.threshold);
           std::printf(
-              "%-15s %s  median m %8.1f mm^2  m<50 %5.1f %%  m<10 %5.1f %%  median %.3f s\n",
-              r.method.c_str(), std::isnan(r.threshold) ? "     " : ("@" + Px(r.threshold)).c_str(),
-              s["m_median"].get<double>(), 100 * s["below_50"].get<double>(),
-              100 * s["below_10"].get<double>(), s["seconds_median"].get<double>());
+              "%-18s %-5s  median m %8.1f mm^2  m<50 %5.1f %%  m<10 %5.1f %%  median %.3f s\n",
+              r.method.c_str(), threshold, s["m_median"].get<double>(),
+              100 * s["below_50"].get<double>(), 100 * s["below_10"].get<double>(),
+              s["seconds_median"].get<double>());
         }
       std::cout << "wrote " << a->out << "/report.md (with report.json, violin_m.png, steps.png)\n";
     });
