@@ -89,15 +89,21 @@ TEST(Pretrain, PointErrorIsEquationTwo) {
 
 const testing::PhantomWithBank& Data() { return testing::SharedPhantom(); }
 
-TEST(Pretrain, ResumingContinuesExactlyAndCheckpointsAreChecked) {
-  const testing::PhantomWithBank& d = Data();
-  testing::TempDir tmp;
+// A pre-training of a few tiny steps that validates and checkpoints every other step.
+PretrainConfig TinyPretraining(int64_t steps) {
   PretrainConfig cfg;
   cfg.batch = 4;
   cfg.val_pairs = 8;
   cfg.val_every = 2;
   cfg.checkpoint_every = 2;
-  cfg.steps = 4;
+  cfg.steps = steps;
+  return cfg;
+}
+
+TEST(Pretrain, ResumingContinuesExactlyAndCheckpointsAreChecked) {
+  const testing::PhantomWithBank& d = Data();
+  testing::TempDir tmp;
+  PretrainConfig cfg = TinyPretraining(4);
   const PretrainResult straight = Pretrain(d.patient, d.bank, cfg, tmp / "a.pt", false, nullptr);
   EXPECT_EQ(straight.steps, 4);
   cfg.steps = 2;
@@ -205,13 +211,9 @@ TEST(Precision, Bf16NetworksReturnFloatAndAgreeWithFloat32) {
 }
 
 TEST(Pretrain, Bf16TrainsAndRecordsItsPrecision) {
-  const testing::PhantomWithBank& d = testing::SharedPhantom();
+  const testing::PhantomWithBank& d = Data();
   testing::TempDir tmp;
-  PretrainConfig cfg;
-  cfg.batch = 4;
-  cfg.val_pairs = 8;
-  cfg.val_every = 4;
-  cfg.steps = 4;
+  PretrainConfig cfg = TinyPretraining(4);
   cfg.bf16 = true;
   const PretrainResult r = Pretrain(d.patient, d.bank, cfg, tmp / "h.pt", false, nullptr);
   EXPECT_EQ(r.steps, 4);
