@@ -263,10 +263,11 @@ EvalReport Evaluate(Policy* policy, const Patient& patient, const PoseBank& bank
     };
     for (int k = 0; k < n; ++k) {
       const std::vector<double>& m = runs[k].m;
-      add_rl(last, k, at_state(runs[k], int(m.size()) - 1));
+      const Registration last_state = at_state(runs[k], int(m.size()) - 1);
+      add_rl(last, k, last_state);
       add_rl(best, k, at_state(runs[k], int(std::min_element(m.begin(), m.end()) - m.begin())));
       const std::vector<Mat4>& p = runs[k].poses;
-      Registration averaged = at_state(runs[k], int(p.size()) - 1);
+      Registration averaged = last_state;  // reaches the step limit, returns the tail's mean
       averaged.cam_from_model = MeanPose(
           {p.end() - std::min<ptrdiff_t>(c.tail_mean, p.size()), p.end()}, patient.liver_moments);
       add_rl(tail, k, averaged);

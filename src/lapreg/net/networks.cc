@@ -10,7 +10,9 @@ namespace lapreg {
 namespace nn = torch::nn;
 
 namespace {
-torch::Device DeviceOf(nn::Module& m) { return m.parameters().front().device(); }
+// Where a network computes: its modules move together, so its first weight tells (O(1), unlike
+// walking every parameter on each forward call).
+torch::Device DeviceOf(const Encoder& encoder) { return encoder->stem->weight.device(); }
 }  // namespace
 
 NetConfig NetConfig::Preset(const std::string& name) {
@@ -134,7 +136,7 @@ PoseRegressorImpl::PoseRegressorImpl(const NetConfig& c) : config(c) {
 torch::Tensor PoseRegressorImpl::Predict(const torch::Tensor& cur, const torch::Tensor& tgt) {
   torch::Tensor y;
   {
-    Bf16Scope scope(bf16, DeviceOf(*this));
+    Bf16Scope scope(bf16, DeviceOf(encoder));
     y = out(torch::relu(hidden(fusion(cur, tgt)))).to(torch::kFloat);
   }
   const torch::Tensor t = y.slice(1, 0, 3) * kTranslationScale;
@@ -144,7 +146,7 @@ torch::Tensor PoseRegressorImpl::Predict(const torch::Tensor& cur, const torch::
 
 torch::Tensor PoseRegressorImpl::forward(const torch::Tensor& current,
                                          const torch::Tensor& target) {
-  Bf16Scope scope(bf16, DeviceOf(*this));
+  Bf16Scope scope(bf16, DeviceOf(encoder));
   return Predict(encoder(current), encoder(target));
 }
 
@@ -167,12 +169,12 @@ PolicyImpl::PolicyImpl(const NetConfig& c) : config(c) {
 
 torch::Tensor PolicyImpl::Encode(const torch::Tensor& obs) {
   torch::NoGradGuard no_grad;
-  Bf16Scope scope(bf16, DeviceOf(*this));
+  Bf16Scope scope(bf16, DeviceOf(encoder));
   return encoder(obs).to(torch::kFloat);
 }
 
 torch::Tensor PolicyImpl::Embed(const torch::Tensor& cur, const torch::Tensor& tgt) {
-  Bf16Scope scope(bf16, DeviceOf(*this));
+  Bf16Scope scope(bf16, DeviceOf(encoder));
   return fusion(cur, tgt).to(torch::kFloat);
 }
 
@@ -191,7 +193,7 @@ void PolicyImpl::WarmStart(PoseRegressor& regressor) {
 }
 
 PolicyOutput PolicyImpl::Heads(const torch::Tensor& embedding) {
-  Bf16Scope scope(bf16, DeviceOf(*this));
+  Bf16Scope scope(bf16, DeviceOf(encoder));
   const torch::Tensor h = torch::relu(projector(embedding));
   auto f = [](const torch::Tensor& x) { return x.to(torch::kFloat); };
   return {f(actor->forward(h)), f(critic->forward(h).squeeze(1)),
