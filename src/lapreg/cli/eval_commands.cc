@@ -143,6 +143,15 @@ void AddEvalCommands(CLI::App& app) {
               100 * s["below_50"].get<double>(), 100 * s["below_10"].get<double>(),
               s["seconds_median"].get<double>());
         }
+      for (const SpeedComparison& s : report.rl_vs_cmaes) {
+        std::printf("rl@%.2f against cmaes at its median m %.1f mm^2: ", s.threshold,
+                    s.rl_m_median);
+        if (s.cmaes_renders)
+          std::printf("%.3f s against %.3f s (%d renders), rl %.2fx faster\n", s.rl_seconds_median,
+                      s.cmaes_seconds_median, *s.cmaes_renders, s.speedup);
+        else
+          std::printf("cmaes never reaches it\n");
+      }
       std::cout << "wrote " << a->out << "/report.md (with report.json, violin_m.png, steps.png)\n";
     });
   }

@@ -104,6 +104,32 @@ TEST(Eval, StopAtThresholdMatchesARunThatStops) {
   }
 }
 
+TEST(Eval, CmaesCutAtABudgetKeepsItsBestPoseByThen) {
+  MethodResults c;
+  c.method = "cmaes";
+  c.m = {1, 4, 100};
+  c.steps = {NAN, NAN, NAN};
+  c.renders = {100, 50, 10};
+  c.seconds = {1.0, 0.5, 0.1};
+  c.m_by_renders = {{{1, 900}, {10, 400}, {46, 1}}, {{1, 800}, {19, 4}}, {{1, 100}}};
+  const MethodResults cut = CutAtBudget(c, 20);
+  EXPECT_EQ(cut.m, (std::vector<double>{400, 4, 100}));
+  EXPECT_EQ(cut.renders, (std::vector<double>{20, 20, 10}));
+  EXPECT_DOUBLE_EQ(cut.seconds[0], 0.2);
+  EXPECT_DOUBLE_EQ(cut.seconds[2], 0.1);
+  EXPECT_EQ(cut.method, "cmaes <= 20 renders");
+  EXPECT_EQ(CutAtBudget(c, 1000).m, c.m);
+  // Median m by budget: 800 at 1 render, 400 at 10, 100 at 19, 4 at 46.
+  EXPECT_EQ(BudgetToReach(c, 800), 1);
+  EXPECT_EQ(BudgetToReach(c, 400), 10);
+  EXPECT_EQ(BudgetToReach(c, 399), 19);
+  EXPECT_EQ(BudgetToReach(c, 4), 46);
+  EXPECT_FALSE(BudgetToReach(c, 3).has_value());
+  MethodResults rl = c;
+  rl.m_by_renders.clear();
+  EXPECT_THROW(CutAtBudget(rl, 10), std::invalid_argument);
+}
+
 TEST(Eval, FrameAlignmentIsPerfectAtTheTruePoseAndWorseAway) {
   const auto& d = Data();
   const Intrinsics& k = d.patient.intrinsics;
@@ -196,6 +222,18 @@ TEST(Eval, TheCommandReportsEveryThresholdAndMethod) {
     EXPECT_LE(pp["cmaes m"][k].get<double>(), 1.5 * pp["initial_m"][k].get<double>());
   }
   EXPECT_GT(j["methods"][1]["renders_median"].get<double>(), 100);
+  // CMA-ES by budget (below its 200 renders) and against each threshold of the agent.
+  ASSERT_EQ(j["cmaes_budget"].size(), 4u);
+  EXPECT_EQ(j["cmaes_budget"][3]["method"], "cmaes <= 100 renders");
+  EXPECT_LE(j["cmaes_budget"][3]["renders_median"].get<double>(), 100);
+  ASSERT_EQ(j["rl_vs_cmaes"].size(), 5u);
+  for (const auto& s : j["rl_vs_cmaes"]) {
+    if (s["cmaes_renders"].is_null()) continue;
+    EXPECT_LE(s["cmaes_m_median"].get<double>(), s["rl_m_median"].get<double>());
+    EXPECT_NEAR(s["speedup"].get<double>(),
+                s["cmaes_seconds_median"].get<double>() / s["rl_seconds_median"].get<double>(),
+                1e-9);
+  }
   // The runs apart from the terminate head: the best visited state is no worse than any
   // threshold's, and the last state is the step limit's.
   ASSERT_EQ(j["trajectory"].size(), 3u);

@@ -57,9 +57,14 @@ std::string Label(const MethodResults& r) {
   return std::isnan(r.threshold) ? r.method : r.method + " @ " + Fixed(r.threshold, 2);
 }
 
+// JSON has no NaN or infinity: null instead.
+nlohmann::json NumberOrNull(double x) {
+  return std::isfinite(x) ? nlohmann::json(x) : nlohmann::json();
+}
+
 nlohmann::json NumbersOrNull(const std::vector<double>& v) {
   nlohmann::json j = nlohmann::json::array();
-  for (double x : v) j.push_back(std::isfinite(x) ? nlohmann::json(x) : nlohmann::json());
+  for (double x : v) j.push_back(NumberOrNull(x));
   return j;
 }
 
@@ -303,6 +308,12 @@ EvalReport Evaluate(Policy* policy, const Patient& patient, const PoseBank& bank
       const CmaesRegistration cm = RegisterCmaes(*cmaes_renderer, pivot, start, target, {}, cc);
       const double secs = SecondsSince(t0);
       fill(r, k, cm.cam_from_model);
+      if (method == Method::kCmaes) {
+        std::vector<std::pair<int, double>>& trace = r.m_by_renders.emplace_back();
+        for (const auto& [renders, pose] : cm.improvements)
+          trace.push_back({renders, PoseError(RelativePose(*tasks[k].target_pose, pose),
+                                              patient.liver_moments)});
+      }
       r.steps.push_back(rl ? rl->steps : NAN);
       r.renders.push_back(cm.renders + (rl ? rl->steps + 1 : 0));
       r.seconds.push_back(secs + (rl ? (rl->steps + 1) * seconds_per_state : 0.0));
@@ -311,7 +322,60 @@ EvalReport Evaluate(Policy* policy, const Patient& patient, const PoseBank& bank
     if (progress) progress->Finish();
     report.methods.push_back(std::move(r));
   }
+
+  // CMA-ES by budget, and at the agent's accuracy.
+  const auto cmaes = std::find_if(report.methods.begin(), report.methods.end(),
+                                  [](const MethodResults& r) { return r.method == "cmaes"; });
+  if (cmaes != report.methods.end()) {
+    const double longest = *std::max_element(cmaes->renders.begin(), cmaes->renders.end());
+    for (int b : {10, 20, 50, 100, 200, 500, 1000, 2000, 5000, 10000})
+      if (b < longest) report.cmaes_budget.push_back(CutAtBudget(*cmaes, b));
+    for (const MethodResults& rl : report.by_threshold) {
+      SpeedComparison s;
+      s.threshold = rl.threshold;
+      s.rl_m_median = Median(rl.m);
+      s.rl_seconds_median = Median(rl.seconds);
+      s.cmaes_renders = BudgetToReach(*cmaes, s.rl_m_median);
+      if (s.cmaes_renders) {
+        const MethodResults cut = CutAtBudget(*cmaes, *s.cmaes_renders);
+        s.cmaes_m_median = Median(cut.m);
+        s.cmaes_seconds_median = Median(cut.seconds);
+        s.speedup = s.cmaes_seconds_median / s.rl_seconds_median;
+      }
+      report.rl_vs_cmaes.push_back(s);
+    }
+  }
   return report;
+}
+
+MethodResults CutAtBudget(const MethodResults& cmaes, int budget) {
+  if (cmaes.m_by_renders.size() != cmaes.m.size() || cmaes.renders.size() != cmaes.m.size())
+    throw std::invalid_argument("CutAtBudget: the results carry no improvements");
+  if (budget < 1) throw std::invalid_argument("CutAtBudget: budget < 1");
+  MethodResults r;
+  r.method = cmaes.method + " <= " + std::to_string(budget) + " renders";
+  for (size_t k = 0; k < cmaes.m.size(); ++k) {
+    const std::vector<std::pair<int, double>>& trace = cmaes.m_by_renders[k];
+    if (trace.empty()) throw std::invalid_argument("CutAtBudget: a run without its start");
+    double m = trace.front().second;  // the start, whose render every run spends
+    for (const auto& [renders, mk] : trace)
+      if (renders <= budget) m = mk;
+    const double renders = std::min<double>(budget, cmaes.renders[k]);
+    r.m.push_back(m);
+    r.steps.push_back(NAN);
+    r.renders.push_back(renders);
+    r.seconds.push_back(cmaes.seconds[k] * renders / cmaes.renders[k]);
+  }
+  return r;
+}
+
+std::optional<int> BudgetToReach(const MethodResults& cmaes, double median_m) {
+  std::set<int> budgets;  // the median changes only where some run improved
+  for (const auto& trace : cmaes.m_by_renders)
+    for (const auto& [renders, m] : trace) budgets.insert(renders);
+  for (int b : budgets)
+    if (Median(CutAtBudget(cmaes, b).m) <= median_m) return b;
+  return std::nullopt;
 }
 
 nlohmann::json SummariseMethod(const MethodResults& r) {
@@ -322,24 +386,23 @@ nlohmann::json SummariseMethod(const MethodResults& r) {
   };
   double mean = 0;
   for (double m : r.m) mean += m / r.m.size();
-  auto number = [](double x) { return std::isfinite(x) ? nlohmann::json(x) : nlohmann::json(); };
   nlohmann::json j = {{"method", r.method},
-                      {"threshold", number(r.threshold)},
+                      {"threshold", NumberOrNull(r.threshold)},
                       {"count", r.m.size()},
-                      {"m_mean", number(mean)},
-                      {"m_median", number(Median(r.m))},
-                      {"m_q25", number(Quantile(r.m, 0.25))},
-                      {"m_q75", number(Quantile(r.m, 0.75))},
-                      {"below_50", number(share_below(50))},
-                      {"below_10", number(share_below(10))},
-                      {"steps_median", number(Median(r.steps))},
-                      {"seconds_median", number(Median(r.seconds))},
-                      {"seconds_mean", number([&] {
+                      {"m_mean", NumberOrNull(mean)},
+                      {"m_median", NumberOrNull(Median(r.m))},
+                      {"m_q25", NumberOrNull(Quantile(r.m, 0.25))},
+                      {"m_q75", NumberOrNull(Quantile(r.m, 0.75))},
+                      {"below_50", NumberOrNull(share_below(50))},
+                      {"below_10", NumberOrNull(share_below(10))},
+                      {"steps_median", NumberOrNull(Median(r.steps))},
+                      {"seconds_median", NumberOrNull(Median(r.seconds))},
+                      {"seconds_mean", NumberOrNull([&] {
                          double s = 0;
                          for (double x : r.seconds) s += x / r.seconds.size();
                          return s;
                        }())},
-                      {"renders_median", number(Median(r.renders))}};
+                      {"renders_median", NumberOrNull(Median(r.renders))}};
   if (!r.tumour_mm.empty()) j["tumour_mm_median"] = Median(r.tumour_mm);
   return j;
 }
@@ -368,6 +431,19 @@ void WriteEvalReport(const EvalReport& report, const std::filesystem::path& dir)
       if (!r.tumour_mm.empty()) per_pair[Label(r) + " tumour_mm"] = NumbersOrNull(r.tumour_mm);
     }
   j["per_pair"] = per_pair;
+  j["cmaes_budget"] = nlohmann::json::array();
+  for (const MethodResults& r : report.cmaes_budget)
+    j["cmaes_budget"].push_back(SummariseMethod(r));
+  j["rl_vs_cmaes"] = nlohmann::json::array();
+  for (const SpeedComparison& s : report.rl_vs_cmaes)
+    j["rl_vs_cmaes"].push_back(
+        {{"threshold", s.threshold},
+         {"rl_m_median", NumberOrNull(s.rl_m_median)},
+         {"rl_seconds_median", NumberOrNull(s.rl_seconds_median)},
+         {"cmaes_renders", s.cmaes_renders ? nlohmann::json(*s.cmaes_renders) : nlohmann::json()},
+         {"cmaes_m_median", NumberOrNull(s.cmaes_m_median)},
+         {"cmaes_seconds_median", NumberOrNull(s.cmaes_seconds_median)},
+         {"speedup", NumberOrNull(s.speedup)}});
   WriteFileAtomic(out / "report.json", j.dump(1) + "\n");
 
   const bool tumour = !report.methods.empty() && !report.methods.front().tumour_mm.empty();
@@ -413,6 +489,30 @@ void WriteEvalReport(const EvalReport& report, const std::filesystem::path& dir)
   md += "## Methods\n\n" + head;
   for (const MethodResults& r : report.methods) md += row(r);
   md += "\n";
+  if (!report.cmaes_budget.empty()) {
+    md +=
+        "## CMA-ES by render budget\n\n"
+        "Each CMA-ES run cut after at most B renders: what `--cmaes-renders B` returns (the "
+        "search does not depend on its budget; no generation is cut short), its seconds at the "
+        "run's own seconds per render.\n\n" +
+        head;
+    for (const MethodResults& r : report.cmaes_budget) md += row(r);
+    md += "\n";
+  }
+  if (!report.rl_vs_cmaes.empty()) {
+    md +=
+        "## The agent against CMA-ES at equal median m\n\n"
+        "CMA-ES cut at the fewest renders at which its median m is at most the agent's.\n\n"
+        "| rl | rl median m | rl median s | CMA-ES renders | CMA-ES median m | CMA-ES median s | "
+        "rl faster by |\n|---|---|---|---|---|---|---|\n";
+    for (const SpeedComparison& s : report.rl_vs_cmaes)
+      md += "| rl @ " + Fixed(s.threshold, 2) + " | " + Fixed(s.rl_m_median, 1) + " | " +
+            Fixed(s.rl_seconds_median, 3) + " | " +
+            (s.cmaes_renders ? std::to_string(*s.cmaes_renders) : "not reached") + " | " +
+            Fixed(s.cmaes_m_median, 1) + " | " + Fixed(s.cmaes_seconds_median, 3) + " | " +
+            (std::isfinite(s.speedup) ? Fixed(s.speedup, 2) + "×" : "–") + " |\n";
+    md += "\n";
+  }
   if (!report.trajectory.empty()) {
     md +=
         "## The agent's runs apart from its terminate head\n\n"

@@ -16,6 +16,7 @@
 #include <optional>
 #include <random>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "lapreg/env/pose_bank.h"
@@ -67,6 +68,28 @@ struct MethodResults {
   double threshold = NAN;  // NaN for cmaes
   std::vector<double> m, steps, seconds, renders;
   std::vector<double> tumour_mm;  // RMSE of the tumour's points (mm); empty without a tumour
+  // cmaes: per pair, (renders spent, m) each time its best pose improved, the start first
+  // (CmaesRegistration::improvements); empty for the other methods.
+  std::vector<std::vector<std::pair<int, double>>> m_by_renders;
+};
+
+/// `cmaes` (m_by_renders filled) as if every run had been given at most `budget` renders
+/// (--cmaes-renders budget): m of its best pose by then; its renders cut to the budget, its
+/// seconds at the run's own seconds per render.
+MethodResults CutAtBudget(const MethodResults& cmaes, int budget);
+
+/// The smallest budget at which CutAtBudget's median m is at most `median_m`; nullopt when the
+/// whole runs do not reach it.
+std::optional<int> BudgetToReach(const MethodResults& cmaes, double median_m);
+
+/// The agent at one threshold against CMA-ES cut where it first matches the agent's median m
+/// (issue 7's speed goal compares their seconds).
+struct SpeedComparison {
+  double threshold = NAN;  // the agent's terminate threshold
+  double rl_m_median = NAN, rl_seconds_median = NAN;
+  std::optional<int> cmaes_renders;  // BudgetToReach(rl_m_median); nullopt: never reached
+  double cmaes_m_median = NAN, cmaes_seconds_median = NAN;
+  double speedup = NAN;  // cmaes_seconds_median / rl_seconds_median
 };
 
 struct EvalReport {
@@ -79,6 +102,10 @@ struct EvalReport {
   // optimum) and "rl best visited" (the lowest m visited: what a perfect terminate head would
   // return).
   std::vector<MethodResults> trajectory;
+  // When cmaes ran: CMA-ES cut at render budgets 10, 20, 50, 100, ... below its longest run
+  // (CutAtBudget), and each rl threshold against it at equal median m.
+  std::vector<MethodResults> cmaes_budget;
+  std::vector<SpeedComparison> rl_vs_cmaes;
 };
 
 /// Runs the synthetic protocol. `policy` may be null when no method needs the agent.

@@ -9,6 +9,7 @@
 #pragma once
 
 #include <cstdint>
+#include <utility>
 #include <vector>
 
 #include "lapreg/geometry/se3.h"
@@ -33,6 +34,10 @@ struct CmaesRegistration {
   double cost = 0;  // alignment cost at the result
   int renders = 0;
   int generations = 0;
+  // The best pose each time it improved, with the renders spent by then; the start first. The
+  // last entry within a budget B is what the same run given max_renders = B returns: the search
+  // does not depend on its budget and no generation is cut short (optim/cmaes.h).
+  std::vector<std::pair<int, Mat4>> improvements;
 };
 
 /// Registers from `start` to `target` ([6, size, size], observation.h), whose invisible pixels

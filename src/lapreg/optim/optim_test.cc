@@ -119,6 +119,24 @@ TEST(CmaesRegistration, RecoversAPerturbedPhantomPose) {
   EXPECT_LT(m1, 25) << "from " << m0;
   EXPECT_LE(r.renders, c.max_renders);
   EXPECT_LT(r.cost, 0.1);
+
+  // Its improvements: the start first, renders rising, ending at the result; the same run given
+  // a third of the renders returns the improvement it had reached by then.
+  ASSERT_GE(r.improvements.size(), 2u);
+  EXPECT_EQ(r.improvements.front().first, 1);
+  EXPECT_TRUE(r.improvements.front().second.isApprox(start));
+  for (size_t i = 1; i < r.improvements.size(); ++i)
+    EXPECT_GT(r.improvements[i].first, r.improvements[i - 1].first);
+  EXPECT_LE(r.improvements.back().first, r.renders);
+  EXPECT_TRUE(r.improvements.back().second.isApprox(r.cam_from_model));
+  CmaesRegistrationConfig shorter = c;
+  shorter.max_renders = r.renders / 3;
+  const CmaesRegistration s = RegisterCmaes(renderer, pivot, start, target, {}, shorter);
+  Mat4 reached = start;
+  for (const auto& [renders, pose] : r.improvements)
+    if (renders <= shorter.max_renders) reached = pose;
+  EXPECT_TRUE(s.cam_from_model.isApprox(reached));
+  EXPECT_FALSE(s.cam_from_model.isApprox(r.cam_from_model));
 }
 
 }  // namespace
