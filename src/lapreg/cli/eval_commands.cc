@@ -147,8 +147,8 @@ void AddEvalCommands(CLI::App& app) {
         std::printf("rl@%.2f against cmaes at its median m %.1f mm^2: ", s.threshold,
                     s.rl_m_median);
         if (s.cmaes_renders)
-          std::printf("%.3f s against %.3f s (%d renders), rl %.2fx faster\n", s.rl_seconds_median,
-                      s.cmaes_seconds_median, *s.cmaes_renders, s.speedup);
+          std::printf("%.3f s against %.3f s (%d renders): speed-up of rl %.2fx\n",
+                      s.rl_seconds_median, s.cmaes_seconds_median, *s.cmaes_renders, s.speedup);
         else
           std::printf("cmaes never reaches it\n");
       }

@@ -502,9 +502,10 @@ void WriteEvalReport(const EvalReport& report, const std::filesystem::path& dir)
   if (!report.rl_vs_cmaes.empty()) {
     md +=
         "## The agent against CMA-ES at equal median m\n\n"
-        "CMA-ES cut at the fewest renders at which its median m is at most the agent's.\n\n"
+        "CMA-ES cut at the fewest renders at which its median m is at most the agent's; the "
+        "agent's speed-up is CMA-ES's seconds over its own (below 1: slower).\n\n"
         "| rl | rl median m | rl median s | CMA-ES renders | CMA-ES median m | CMA-ES median s | "
-        "rl faster by |\n|---|---|---|---|---|---|---|\n";
+        "speed-up of rl |\n|---|---|---|---|---|---|---|\n";
     for (const SpeedComparison& s : report.rl_vs_cmaes)
       md += "| rl @ " + Fixed(s.threshold, 2) + " | " + Fixed(s.rl_m_median, 1) + " | " +
             Fixed(s.rl_seconds_median, 3) + " | " +
