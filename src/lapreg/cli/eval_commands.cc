@@ -14,6 +14,7 @@
 #include "lapreg/render/picture.h"
 #include "lapreg/util/atomic_output.h"
 #include "lapreg/util/errors.h"
+#include "lapreg/util/json.h"
 #include "lapreg/util/progress.h"
 #include "lapreg/util/seeding.h"
 #include "lapreg/util/stats.h"
@@ -134,18 +135,17 @@ void AddEvalCommands(CLI::App& app) {
       for (const auto* group : {&report.by_threshold, &report.methods, &report.trajectory})
         for (const MethodResults& r : *group) {
           const nlohmann::json s = SummariseMethod(r);
-          char threshold[16] = "";
-          if (!std::isnan(r.threshold))
-            std::snprintf(threshold, sizeof threshold, "@%.2f", r.threshold);
+          const std::string threshold =
+              std::isnan(r.threshold) ? "" : "@" + ThresholdText(r.threshold);
           std::printf(
-              "%-18s %-5s  median m %8.1f mm^2  m<50 %5.1f %%  m<10 %5.1f %%  median %.3f s\n",
-              r.method.c_str(), threshold, s["m_median"].get<double>(),
+              "%-18s %-6s  median m %8.1f mm^2  m<50 %5.1f %%  m<10 %5.1f %%  median %.3f s\n",
+              r.method.c_str(), threshold.c_str(), s["m_median"].get<double>(),
               100 * s["below_50"].get<double>(), 100 * s["below_10"].get<double>(),
               s["seconds_median"].get<double>());
         }
       for (const SpeedComparison& s : report.rl_vs_cmaes) {
-        std::printf("rl@%.2f against cmaes at its median m %.1f mm^2: ", s.threshold,
-                    s.rl_m_median);
+        std::printf("rl@%s against cmaes at its median m %.1f mm^2: ",
+                    ThresholdText(s.threshold).c_str(), s.rl_m_median);
         if (s.cmaes_renders)
           std::printf("%.3f s against %.3f s (%d renders): speed-up of rl %.2fx\n",
                       s.rl_seconds_median, s.cmaes_seconds_median, *s.cmaes_renders, s.speedup);
@@ -237,15 +237,12 @@ void AddEvalCommands(CLI::App& app) {
           const std::string png = fc.frame + "_" + MethodName(method) + ".png";
           WritePng(staged.path() / png,
                    DrawModelOver(l.patient, r.cam_from_model, background, png));
-          auto num = [](double x) {
-            return std::isfinite(x) ? nlohmann::json(x) : nlohmann::json();
-          };
           nlohmann::json mj = {{"method", MethodName(method)},
                                {"cam_from_model", PoseToJson(r.cam_from_model)},
                                {"dice", al.dice},
-                               {"ligament_px", num(al.ligament_px)},
-                               {"ridge_px", num(al.ridge_px)},
-                               {"silhouette_px", num(al.silhouette_px)},
+                               {"ligament_px", NumberOrNull(al.ligament_px)},
+                               {"ridge_px", NumberOrNull(al.ridge_px)},
+                               {"silhouette_px", NumberOrNull(al.silhouette_px)},
                                {"seconds", r.seconds},
                                {"renders", r.renders},
                                {"overlay", png}};

@@ -15,6 +15,7 @@
 #include "lapreg/rl/agent.h"
 #include "lapreg/util/atomic_output.h"
 #include "lapreg/util/errors.h"
+#include "lapreg/util/json.h"
 #include "lapreg/util/seeding.h"
 
 namespace fs = std::filesystem;
@@ -174,9 +175,6 @@ void AddRegisterCommands(CLI::App& app) {
 
     const TargetRegistration result = RegisterTarget(method, policy ? &*policy : nullptr, patient,
                                                      bank, starts, views, rc, cc, a->refine_scale);
-    auto number_or_null = [](double x) {
-      return std::isfinite(x) ? nlohmann::json(x) : nlohmann::json();
-    };
     const double m_final =
         target_pose
             ? PoseError(RelativePose(*target_pose, result.cam_from_model), patient.liver_moments)
@@ -186,7 +184,7 @@ void AddRegisterCommands(CLI::App& app) {
                           {"seconds", result.seconds},
                           {"renders", result.renders},
                           {"init", a->init_random > 0 ? "random" : (search ? "search" : "file")},
-                          {"m_final", number_or_null(m_final)}};
+                          {"m_final", NumberOrNull(m_final)}};
     std::string summary;
     if (!result.rl.empty()) {
       const Registration& r = result.rl[result.rl_best];
@@ -197,9 +195,9 @@ void AddRegisterCommands(CLI::App& app) {
                          {"steps", result.rl[k].steps},
                          {"confident", result.rl[k].confident},
                          {"p_terminate", result.rl[k].p_terminate[result.rl[k].chosen]},
-                         {"m_final", number_or_null(result.rl[k].m_final())}});
+                         {"m_final", NumberOrNull(result.rl[k].m_final())}});
       nlohmann::json m = nlohmann::json::array();
-      for (double x : r.m) m.push_back(number_or_null(x));
+      for (double x : r.m) m.push_back(NumberOrNull(x));
       out["steps"] = r.steps;
       out["chosen_step"] = r.chosen;
       out["confident"] = r.confident;

@@ -26,6 +26,10 @@ TEST(Eval, ParsesThresholdsAndMethods) {
   EXPECT_EQ(ParseMethods("rl,cmaes,rl+cmaes", "--m"),
             (std::vector<Method>{Method::kRl, Method::kCmaes, Method::kRlCmaes}));
   EXPECT_FALSE(NeedsAgent(ParseMethods("cmaes", "--m")));
+  EXPECT_EQ(ThresholdText(0.8), "0.80");
+  EXPECT_EQ(ThresholdText(0.95), "0.95");
+  EXPECT_EQ(ThresholdText(0.995), "0.995");
+  EXPECT_EQ(ThresholdText(1), "1.00");
   EXPECT_TRUE(NeedsAgent(ParseMethods("cmaes,rl+cmaes", "--m")));
   for (const char* bad : {"rl,rl", "sgd", ""}) EXPECT_THROW(ParseMethods(bad, "--m"), InputError);
 }

@@ -14,6 +14,7 @@
 #include "lapreg/render/observation.h"
 #include "lapreg/util/atomic_output.h"
 #include "lapreg/util/errors.h"
+#include "lapreg/util/json.h"
 #include "lapreg/util/progress.h"
 #include "lapreg/util/seeding.h"
 #include "lapreg/util/stats.h"
@@ -54,12 +55,7 @@ std::string Fixed(double x, int digits) {
 }
 
 std::string Label(const MethodResults& r) {
-  return std::isnan(r.threshold) ? r.method : r.method + " @ " + Fixed(r.threshold, 2);
-}
-
-// JSON has no NaN or infinity: null instead.
-nlohmann::json NumberOrNull(double x) {
-  return std::isfinite(x) ? nlohmann::json(x) : nlohmann::json();
+  return std::isnan(r.threshold) ? r.method : r.method + " @ " + ThresholdText(r.threshold);
 }
 
 nlohmann::json NumbersOrNull(const std::vector<double>& v) {
@@ -134,6 +130,15 @@ std::vector<double> ParseThresholds(const std::string& text, const std::string& 
   }
   if (out.empty()) FailInput(flag, "names no threshold");
   return out;
+}
+
+std::string ThresholdText(double threshold) {
+  if (!std::isfinite(threshold)) return "–";
+  for (int digits = 2; digits < 6; ++digits) {
+    const std::string text = Fixed(threshold, digits);
+    if (std::abs(std::stod(text) - threshold) < 1e-9) return text;
+  }
+  return Fixed(threshold, 6);
 }
 
 void AddMaskNoise(float* obs, int H, int W, double share, std::mt19937_64& rng) {
@@ -384,12 +389,10 @@ nlohmann::json SummariseMethod(const MethodResults& r) {
     for (double m : r.m) k += m < x;
     return r.m.empty() ? NAN : double(k) / r.m.size();
   };
-  double mean = 0;
-  for (double m : r.m) mean += m / r.m.size();
   nlohmann::json j = {{"method", r.method},
                       {"threshold", NumberOrNull(r.threshold)},
                       {"count", r.m.size()},
-                      {"m_mean", NumberOrNull(mean)},
+                      {"m_mean", NumberOrNull(Mean(r.m))},
                       {"m_median", NumberOrNull(Median(r.m))},
                       {"m_q25", NumberOrNull(Quantile(r.m, 0.25))},
                       {"m_q75", NumberOrNull(Quantile(r.m, 0.75))},
@@ -397,11 +400,7 @@ nlohmann::json SummariseMethod(const MethodResults& r) {
                       {"below_10", NumberOrNull(share_below(10))},
                       {"steps_median", NumberOrNull(Median(r.steps))},
                       {"seconds_median", NumberOrNull(Median(r.seconds))},
-                      {"seconds_mean", NumberOrNull([&] {
-                         double s = 0;
-                         for (double x : r.seconds) s += x / r.seconds.size();
-                         return s;
-                       }())},
+                      {"seconds_mean", NumberOrNull(Mean(r.seconds))},
                       {"renders_median", NumberOrNull(Median(r.renders))}};
   if (!r.tumour_mm.empty()) j["tumour_mm_median"] = Median(r.tumour_mm);
   return j;
@@ -507,7 +506,7 @@ void WriteEvalReport(const EvalReport& report, const std::filesystem::path& dir)
         "| rl | rl median m | rl median s | CMA-ES renders | CMA-ES median m | CMA-ES median s | "
         "speed-up of rl |\n|---|---|---|---|---|---|---|\n";
     for (const SpeedComparison& s : report.rl_vs_cmaes)
-      md += "| rl @ " + Fixed(s.threshold, 2) + " | " + Fixed(s.rl_m_median, 1) + " | " +
+      md += "| rl @ " + ThresholdText(s.threshold) + " | " + Fixed(s.rl_m_median, 1) + " | " +
             Fixed(s.rl_seconds_median, 3) + " | " +
             (s.cmaes_renders ? std::to_string(*s.cmaes_renders) : "not reached") + " | " +
             Fixed(s.cmaes_m_median, 1) + " | " + Fixed(s.cmaes_seconds_median, 3) + " | " +
@@ -527,8 +526,8 @@ void WriteEvalReport(const EvalReport& report, const std::filesystem::path& dir)
   if (!report.by_threshold.empty()) {
     std::vector<PlotGroup> m_groups, step_groups;
     for (const MethodResults& r : report.by_threshold) {
-      m_groups.push_back({Fixed(r.threshold, 1), r.m});
-      step_groups.push_back({"threshold " + Fixed(r.threshold, 1), r.steps});
+      m_groups.push_back({ThresholdText(r.threshold), r.m});
+      step_groups.push_back({"threshold " + ThresholdText(r.threshold), r.steps});
     }
     cv::imwrite((out / "violin_m.png").string(),
                 ViolinPlot("final m per terminate threshold", "m (mm^2)", m_groups, true));

@@ -39,6 +39,8 @@ inline bool NeedsAgent(const std::vector<Method>& methods) {
 
 /// "0.5:0.9:0.1" (first:last:step, last included) or a comma list; each in (0, 1].
 std::vector<double> ParseThresholds(const std::string& text, const std::string& flag);
+/// A threshold as reports name it: two decimals, more where needed ("0.80", "0.995").
+std::string ThresholdText(double threshold);
 
 /// Paper Table 2's segmentation noise on a target observation ([6, H, W]): each landmark pixel
 /// (ligament, ridges, silhouette) is removed with probability `share`, and as many false positives

@@ -71,9 +71,7 @@ cv::Mat ViolinPlot(const std::string& title, const std::string& axis,
     if (v.empty()) continue;
     // Kernel density on a grid of rows; Silverman's rule for the bandwidth.
     const double n = double(v.size());
-    double mean = 0;
-    for (double x : v) mean += x;
-    mean /= n;
+    const double mean = Mean(v);
     double var = 0;
     for (double x : v) var += (x - mean) * (x - mean);
     const double sd = std::sqrt(var / std::max(1.0, n - 1));

@@ -13,6 +13,7 @@
 #include "lapreg/net/pretrain.h"
 #include "lapreg/util/atomic_output.h"
 #include "lapreg/util/errors.h"
+#include "lapreg/util/json.h"
 #include "lapreg/util/progress.h"
 #include "lapreg/util/seeding.h"
 #include "lapreg/util/stats.h"
@@ -103,16 +104,6 @@ std::vector<Mat4> TensorToPoses(const torch::Tensor& t) {
     std::copy(c.data_ptr<double>() + 16 * i, c.data_ptr<double>() + 16 * (i + 1), poses[i].data());
   return poses;
 }
-
-// Mean of a vector, NaN when empty (JSON null).
-double Mean(const std::vector<double>& v) {
-  if (v.empty()) return NAN;
-  double s = 0;
-  for (double x : v) s += x;
-  return s / v.size();
-}
-
-nlohmann::json Finite(double x) { return std::isfinite(x) ? nlohmann::json(x) : nullptr; }
 
 // Everything of a run that is not weights: the counters, the curriculum and the environments.
 struct RunState {
@@ -524,23 +515,23 @@ TrainResult Train(const Patient& patient, const PoseBank& bank, const fs::path& 
         {"charts/heads_act", heads_act},
         {"charts/ent_coef", ent_coef},
         {"charts/episodes", ep_returns.size()},
-        {"charts/episodic_return", Finite(Mean(ep_returns))},
-        {"charts/episode_length", Finite(Mean(ep_lengths))},
-        {"charts/success50_rate", Finite(Mean(ep_success))},
+        {"charts/episodic_return", NumberOrNull(Mean(ep_returns))},
+        {"charts/episode_length", NumberOrNull(Mean(ep_lengths))},
+        {"charts/success50_rate", NumberOrNull(Mean(ep_success))},
         {"charts/median_final_m",
-         ep_final_m.empty() ? nlohmann::json() : Finite(Median(ep_final_m))},
+         ep_final_m.empty() ? nlohmann::json() : NumberOrNull(Median(ep_final_m))},
         {"charts/stage_success_rate",
-         Finite(Mean(std::vector<double>(run.window.begin(), run.window.end())))},
+         NumberOrNull(Mean(std::vector<double>(run.window.begin(), run.window.end())))},
         {"charts/expert_agreement", double(agree) / B},
-        {"losses/policy", Finite(Mean(l_pg))},
-        {"losses/value", Finite(Mean(l_v))},
-        {"losses/entropy", Finite(Mean(l_ent))},
-        {"losses/step_bce", Finite(Mean(l_step))},
-        {"losses/term_bce", Finite(Mean(l_term))},
-        {"losses/imitation_ce", Finite(Mean(l_ce))},
-        {"losses/approx_kl", Finite(Mean(kls))},
-        {"losses/clipfrac", Finite(Mean(clipfracs))},
-        {"losses/explained_variance", Finite(explained)}};
+        {"losses/policy", NumberOrNull(Mean(l_pg))},
+        {"losses/value", NumberOrNull(Mean(l_v))},
+        {"losses/entropy", NumberOrNull(Mean(l_ent))},
+        {"losses/step_bce", NumberOrNull(Mean(l_step))},
+        {"losses/term_bce", NumberOrNull(Mean(l_term))},
+        {"losses/imitation_ce", NumberOrNull(Mean(l_ce))},
+        {"losses/approx_kl", NumberOrNull(Mean(kls))},
+        {"losses/clipfrac", NumberOrNull(Mean(clipfracs))},
+        {"losses/explained_variance", NumberOrNull(explained)}};
     {
       std::ofstream log(metrics_path, std::ios::app);
       log << metrics.dump() << "\n";

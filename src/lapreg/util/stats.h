@@ -7,6 +7,14 @@
 
 namespace lapreg {
 
+/// The arithmetic mean; NaN when empty.
+inline double Mean(const std::vector<double>& v) {
+  if (v.empty()) return NAN;
+  double s = 0;
+  for (double x : v) s += x;
+  return s / double(v.size());
+}
+
 /// The q-quantile (0 <= q <= 1) with linear interpolation between order statistics; NaN when
 /// empty.
 inline double Quantile(std::vector<double> v, double q) {
