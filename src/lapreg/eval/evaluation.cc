@@ -488,16 +488,19 @@ void WriteEvalReport(const EvalReport& report, const std::filesystem::path& dir)
   md += "## Methods\n\n" + head;
   for (const MethodResults& r : report.methods) md += row(r);
   md += "\n";
-  if (!report.cmaes_budget.empty()) {
-    md +=
-        "## CMA-ES by render budget\n\n"
-        "Each CMA-ES run cut after at most B renders: what `--cmaes-renders B` returns (the "
-        "search does not depend on its budget; no generation is cut short), its seconds at the "
-        "run's own seconds per render.\n\n" +
-        head;
-    for (const MethodResults& r : report.cmaes_budget) md += row(r);
+  // A section of method rows, left out when it has none.
+  auto section = [&](const std::string& intro, const std::vector<MethodResults>& rows) {
+    if (rows.empty()) return;
+    md += intro + head;
+    for (const MethodResults& r : rows) md += row(r);
     md += "\n";
-  }
+  };
+  section(
+      "## CMA-ES by render budget\n\n"
+      "Each CMA-ES run cut after at most B renders: what `--cmaes-renders B` returns (the search "
+      "does not depend on its budget; no generation is cut short), its seconds at the run's own "
+      "seconds per render.\n\n",
+      report.cmaes_budget);
   if (!report.rl_vs_cmaes.empty()) {
     md +=
         "## The agent against CMA-ES at equal median m\n\n"
@@ -513,16 +516,12 @@ void WriteEvalReport(const EvalReport& report, const std::filesystem::path& dir)
             (std::isfinite(s.speedup) ? Fixed(s.speedup, 2) + "×" : "–") + " |\n";
     md += "\n";
   }
-  if (!report.trajectory.empty()) {
-    md +=
-        "## The agent's runs apart from its terminate head\n\n"
-        "Each run to the step limit: its last state, the mean pose of its last states (they "
-        "dither about where the agent settles), and the best state it visited (what a perfect "
-        "terminate head would have returned; steps and seconds to reach it).\n\n" +
-        head;
-    for (const MethodResults& r : report.trajectory) md += row(r);
-    md += "\n";
-  }
+  section(
+      "## The agent's runs apart from its terminate head\n\n"
+      "Each run to the step limit: its last state, the mean pose of its last states (they dither "
+      "about where the agent settles), and the best state it visited (what a perfect terminate "
+      "head would have returned; steps and seconds to reach it).\n\n",
+      report.trajectory);
   if (!report.by_threshold.empty()) {
     std::vector<PlotGroup> m_groups, step_groups;
     for (const MethodResults& r : report.by_threshold) {
