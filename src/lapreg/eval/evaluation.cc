@@ -329,8 +329,9 @@ EvalReport Evaluate(Policy* policy, const Patient& patient, const PoseBank& bank
   }
 
   // CMA-ES by budget, and at the agent's accuracy.
-  const auto cmaes = std::find_if(report.methods.begin(), report.methods.end(),
-                                  [](const MethodResults& r) { return r.method == "cmaes"; });
+  const auto cmaes =
+      std::find_if(report.methods.begin(), report.methods.end(),
+                   [](const MethodResults& r) { return r.method == MethodName(Method::kCmaes); });
   if (cmaes != report.methods.end()) {
     const double longest = *std::max_element(cmaes->renders.begin(), cmaes->renders.end());
     for (int b : {10, 20, 50, 100, 200, 500, 1000, 2000, 5000, 10000})

@@ -48,6 +48,7 @@ CmaesResult MinimiseCmaes(const BatchCost& cost, const Eigen::VectorXd& start,
   if (f0.size() != 1) throw std::logic_error("MinimiseCmaes: cost returned a wrong count");
   r.best_cost = std::isnan(f0[0]) ? INFINITY : f0[0];
   r.evaluations = 1;
+  r.improvements.push_back({r.evaluations, start});
   std::vector<double> recent_best;
   std::vector<VectorXd> x(lambda), y(lambda);
   std::vector<int> order(lambda);
@@ -68,7 +69,10 @@ CmaesResult MinimiseCmaes(const BatchCost& cost, const Eigen::VectorXd& start,
     std::stable_sort(order.begin(), order.end(), [&](int a, int b) {
       return std::isnan(f[b]) ? !std::isnan(f[a]) : f[a] < f[b];
     });
-    if (f[order[0]] < r.best_cost) r.best_cost = f[order[0]], r.best = x[order[0]];
+    if (f[order[0]] < r.best_cost) {
+      r.best_cost = f[order[0]], r.best = x[order[0]];
+      r.improvements.push_back({r.evaluations, r.best});
+    }
 
     VectorXd y_w = VectorXd::Zero(n);
     for (int i = 0; i < mu; ++i) y_w += w[i] * y[order[i]];

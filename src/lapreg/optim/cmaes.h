@@ -10,6 +10,7 @@
 #include <Eigen/Core>
 #include <cstdint>
 #include <functional>
+#include <utility>
 #include <vector>
 
 namespace lapreg {
@@ -27,6 +28,8 @@ struct CmaesConfig {
 struct CmaesResult {
   Eigen::VectorXd best;  // the best point evaluated, the start included
   double best_cost = 0;
+  // Each time the best improved: (evaluations by then, the best point); the start first.
+  std::vector<std::pair<int, Eigen::VectorXd>> improvements;
   int evaluations = 0;
   int generations = 0;
   enum class Stop { kMaxEvaluations, kSigma, kCost } stop = Stop::kMaxEvaluations;

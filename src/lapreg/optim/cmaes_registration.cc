@@ -1,6 +1,5 @@
 #include "lapreg/optim/cmaes_registration.h"
 
-#include <algorithm>
 #include <cmath>
 #include <stdexcept>
 
@@ -45,8 +44,6 @@ CmaesRegistration RegisterCmaes(const Renderer& renderer, const Vec3& pivot_mode
 
   const AlignmentTarget aligned(target.data(), S, S);
   std::vector<float> renders;
-  CmaesRegistration out;
-  double best = INFINITY;
   const BatchCost cost = [&](const std::vector<Eigen::VectorXd>& xs) {
     std::vector<Mat4> poses;
     for (const auto& x : xs) poses.push_back(PoseAt(x, start, pivot_model, config));
@@ -56,17 +53,6 @@ CmaesRegistration RegisterCmaes(const Renderer& renderer, const Vec3& pivot_mode
 #pragma omp parallel for schedule(dynamic)
     for (int k = 0; k < int(xs.size()); ++k)
       f[k] = aligned.Compare(renders.data() + k * obs_size).cost;
-    out.renders += int(xs.size());
-    // The first of equal costs, as MinimiseCmaes keeps it (NaN never improves).
-    const size_t k = std::min_element(f.begin(), f.end(),
-                                      [](double a, double b) {
-                                        return a < b || (!std::isnan(a) && std::isnan(b));
-                                      }) -
-                     f.begin();
-    if (f[k] < best || out.improvements.empty()) {
-      best = std::isnan(f[k]) ? INFINITY : f[k];
-      out.improvements.push_back({out.renders, poses[k]});
-    }
     return f;
   };
   CmaesConfig cc;
@@ -76,10 +62,13 @@ CmaesRegistration RegisterCmaes(const Renderer& renderer, const Vec3& pivot_mode
   cc.tol_sigma = config.tol_step;
   cc.seed = config.seed;
   const CmaesResult r = MinimiseCmaes(cost, Eigen::VectorXd::Zero(6), cc);
+  CmaesRegistration out;
   out.cam_from_model = PoseAt(r.best, start, pivot_model, config);
   out.cost = r.best_cost;
   out.renders = r.evaluations;
   out.generations = r.generations;
+  for (const auto& [evaluations, x] : r.improvements)
+    out.improvements.push_back({evaluations, PoseAt(x, start, pivot_model, config)});
   return out;
 }
 

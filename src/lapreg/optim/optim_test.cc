@@ -84,6 +84,13 @@ TEST(Cmaes, EvaluatesWholeGenerationsAndIsSeeded) {
   EXPECT_EQ(a.generations, 20);
   const CmaesResult b = MinimiseCmaes(Each(Sphere), VectorXd::Constant(6, 1), c);
   EXPECT_EQ(a.best, b.best);
+  // Improvements: the start first, evaluations rising, ending at the best point.
+  ASSERT_GE(a.improvements.size(), 2u);
+  EXPECT_EQ(a.improvements.front().first, 1);
+  EXPECT_EQ(a.improvements.front().second, VectorXd::Constant(6, 1));
+  for (size_t i = 1; i < a.improvements.size(); ++i)
+    EXPECT_GT(a.improvements[i].first, a.improvements[i - 1].first);
+  EXPECT_EQ(a.improvements.back().second, a.best);
   c.seed = 8;
   const CmaesResult d = MinimiseCmaes(Each(Sphere), VectorXd::Constant(6, 1), c);
   EXPECT_NE(a.best, d.best);
