@@ -23,6 +23,7 @@ add_library(lapreg_core STATIC
   env/oracle.cc
   env/pose_bank.cc
   env/real_target.cc
+  util/allocator.cc
   util/atomic_output.cc
   util/npy.cc
   util/progress.cc
@@ -83,6 +84,7 @@ if(LAPREG_BUILD_TESTS)
     render/observation_test.cc
     render/rasterizer_test.cc
     rl/rl_test.cc
+    util/allocator_test.cc
     util/progress_test.cc
   )
   target_link_libraries(lapreg_tests PRIVATE lapreg_cli GTest::gtest GTest::gtest_main)

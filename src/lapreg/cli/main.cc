@@ -1,3 +1,7 @@
 #include "lapreg/cli/commands.h"
+#include "lapreg/util/allocator.h"
 
-int main(int argc, char** argv) { return lapreg::RunCli(argc, argv); }
+int main(int argc, char** argv) {
+  lapreg::KeepFreedMemoryInHeap();
+  return lapreg::RunCli(argc, argv);
+}
