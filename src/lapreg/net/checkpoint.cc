@@ -58,10 +58,10 @@ std::string SerializeCheckpoint(const CheckpointMeta& meta, torch::nn::Module& m
   return bytes.str();
 }
 
-CheckpointMeta ReadCheckpointMeta(const fs::path& path, const std::string& kind) {
-  torch::serialize::InputArchive archive = OpenArchive(path);
+CheckpointReader::CheckpointReader(const fs::path& path, const std::string& kind)
+    : path_(path), archive_(OpenArchive(path)) {
   c10::IValue value;
-  if (!archive.try_read("lapreg_meta", value) || !value.isString())
+  if (!archive_.try_read("lapreg_meta", value) || !value.isString())
     FailInput(path, "not a lapreg checkpoint (no header)");
   const auto j = nlohmann::json::parse(value.toStringRef(), nullptr, false);
   if (j.is_discarded() || j.value("format", "") != "lapreg-checkpoint")
@@ -69,42 +69,60 @@ CheckpointMeta ReadCheckpointMeta(const fs::path& path, const std::string& kind)
   if (j.value("version", 0) != kFormatVersion)
     FailInput(path, "checkpoint format version " + std::to_string(j.value("version", 0)) +
                         ", this lapreg reads " + std::to_string(kFormatVersion));
-  CheckpointMeta meta;
-  meta.kind = j.value("kind", "");
-  if (!kind.empty() && meta.kind != kind)
-    FailInput(path, "is a '" + meta.kind + "' checkpoint, expected '" + kind + "'");
-  meta.config = NetConfig::FromJson(j.at("config"), path.string());
-  meta.step = j.value("step", int64_t{0});
-  meta.extra = j.value("extra", nlohmann::json::object());
-  return meta;
+  meta_.kind = j.value("kind", "");
+  if (!kind.empty() && meta_.kind != kind)
+    FailInput(path, "is a '" + meta_.kind + "' checkpoint, expected '" + kind + "'");
+  meta_.config = NetConfig::FromJson(j.at("config"), path.string());
+  meta_.step = j.value("step", int64_t{0});
+  meta_.extra = j.value("extra", nlohmann::json::object());
 }
 
-void LoadCheckpoint(const fs::path& path, torch::nn::Module& model,
-                    torch::optim::Optimizer* optimizer) {
-  torch::serialize::InputArchive archive = OpenArchive(path);
+CheckpointMeta ReadCheckpointMeta(const fs::path& path, const std::string& kind) {
+  return CheckpointReader(path, kind).meta();
+}
+
+void CheckpointReader::Load(torch::nn::Module& model, torch::optim::Optimizer* optimizer) {
   // Module::load adopts whatever shapes the file holds; compare them with the network's.
   std::vector<std::pair<std::string, std::vector<int64_t>>> expected;
   for (const auto& p : model.named_parameters())
     expected.emplace_back(p.key(), p.value().sizes().vec());
   try {
     torch::serialize::InputArchive weights;
-    archive.read("model", weights);
+    archive_.read("model", weights);
     model.load(weights);
     const auto loaded = model.named_parameters();
     for (const auto& [name, sizes] : expected)
       if (loaded[name].sizes().vec() != sizes)
-        FailInput(path, "weights do not fit the network: '" + name + "' has shape " +
-                            c10::str(loaded[name].sizes()) + ", expected " + c10::str(sizes));
+        FailInput(path_, "weights do not fit the network: '" + name + "' has shape " +
+                             c10::str(loaded[name].sizes()) + ", expected " + c10::str(sizes));
     if (optimizer) {
       torch::serialize::InputArchive state;
-      archive.read("optimizer", state);
+      archive_.read("optimizer", state);
       optimizer->load(state);
     }
   } catch (const c10::Error& e) {
     std::string what = e.what_without_backtrace();
     what = what.substr(0, what.find('\n'));
-    FailInput(path, "weights do not fit the network: " + what);
+    FailInput(path_, "weights do not fit the network: " + what);
   }
+}
+
+TensorMap CheckpointReader::Tensors() {
+  torch::serialize::InputArchive extra;
+  TensorMap out;
+  if (!archive_.try_read("tensors", extra)) return out;
+  c10::IValue names;
+  if (!extra.try_read("names", names) || !names.isString())
+    FailInput(path_, "checkpoint tensors have no index");
+  const auto index = nlohmann::json::parse(names.toStringRef(), nullptr, false);
+  if (!index.is_array()) FailInput(path_, "checkpoint tensors have a bad index");
+  for (const std::string& name : index) {
+    torch::Tensor t;
+    if (!extra.try_read(name, t, /*is_buffer=*/true))
+      FailInput(path_, "checkpoint lacks tensor '" + name + "'");
+    out[name] = t;
+  }
+  return out;
 }
 
 void MoveTraining(torch::nn::Module& model, torch::optim::Adam& optimizer,
@@ -115,25 +133,6 @@ void MoveTraining(torch::nn::Module& model, torch::optim::Adam& optimizer,
     adam.exp_avg(adam.exp_avg().to(device));
     adam.exp_avg_sq(adam.exp_avg_sq().to(device));
   }
-}
-
-TensorMap ReadCheckpointTensors(const fs::path& path) {
-  torch::serialize::InputArchive archive = OpenArchive(path);
-  torch::serialize::InputArchive extra;
-  TensorMap out;
-  if (!archive.try_read("tensors", extra)) return out;
-  c10::IValue names;
-  if (!extra.try_read("names", names) || !names.isString())
-    FailInput(path, "checkpoint tensors have no index");
-  const auto index = nlohmann::json::parse(names.toStringRef(), nullptr, false);
-  if (!index.is_array()) FailInput(path, "checkpoint tensors have a bad index");
-  for (const std::string& name : index) {
-    torch::Tensor t;
-    if (!extra.try_read(name, t, /*is_buffer=*/true))
-      FailInput(path, "checkpoint lacks tensor '" + name + "'");
-    out[name] = t;
-  }
-  return out;
 }
 
 }  // namespace lapreg

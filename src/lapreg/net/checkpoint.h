@@ -31,21 +31,32 @@ void SaveCheckpoint(const std::filesystem::path& path, const CheckpointMeta& met
 std::string SerializeCheckpoint(const CheckpointMeta& meta, torch::nn::Module& model,
                                 torch::optim::Optimizer* optimizer, const TensorMap& tensors = {});
 
-/// The header alone; InputError naming the file when it is not a lapreg checkpoint, of another
-/// format version, or (with a non-empty `kind`) of another kind.
-CheckpointMeta ReadCheckpointMeta(const std::filesystem::path& path, const std::string& kind);
+/// A checkpoint opened once (a resumed run reads its header, weights and tensors; opening the
+/// archive is the costly part): the header is checked on opening, the rest read on demand.
+class CheckpointReader {
+ public:
+  /// InputError naming the file when it is not a lapreg checkpoint, of another format version,
+  /// or (with a non-empty `kind`) of another kind.
+  CheckpointReader(const std::filesystem::path& path, const std::string& kind);
+  const CheckpointMeta& meta() const { return meta_; }
+  /// Loads weights (and the optimiser's state when given) into a model built from
+  /// meta().config; InputError when they do not fit.
+  void Load(torch::nn::Module& model, torch::optim::Optimizer* optimizer);
+  /// The tensors saved with SaveCheckpoint (empty when there are none).
+  TensorMap Tensors();
 
-/// Loads weights (and the optimiser's state when given) into a model built from the file's
-/// config; InputError when they do not fit.
-void LoadCheckpoint(const std::filesystem::path& path, torch::nn::Module& model,
-                    torch::optim::Optimizer* optimizer);
+ private:
+  std::filesystem::path path_;
+  torch::serialize::InputArchive archive_;
+  CheckpointMeta meta_;
+};
+
+/// The header alone: CheckpointReader(path, kind).meta().
+CheckpointMeta ReadCheckpointMeta(const std::filesystem::path& path, const std::string& kind);
 
 /// Moves a model and its Adam state to `device` (parameters move in place, so the optimiser
 /// keeps them; its moment estimates must follow).
 void MoveTraining(torch::nn::Module& model, torch::optim::Adam& optimizer,
                   const torch::Device& device);
-
-/// The tensors saved with SaveCheckpoint (empty when there are none).
-TensorMap ReadCheckpointTensors(const std::filesystem::path& path);
 
 }  // namespace lapreg

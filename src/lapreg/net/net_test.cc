@@ -114,8 +114,8 @@ TEST(Pretrain, ResumingContinuesExactlyAndCheckpointsAreChecked) {
   const CheckpointMeta meta = ReadCheckpointMeta(tmp / "b.pt", "pose_regressor");
   EXPECT_EQ(meta.step, 4);
   PoseRegressor a(meta.config), b(meta.config);
-  LoadCheckpoint(tmp / "a.pt", *a, nullptr);
-  LoadCheckpoint(tmp / "b.pt", *b, nullptr);
+  CheckpointReader(tmp / "a.pt", "").Load(*a, nullptr);
+  CheckpointReader(tmp / "b.pt", "").Load(*b, nullptr);
   EXPECT_TRUE(testing::SameParameters(*a, *b));
   EXPECT_EQ(straight.eval.after, resumed.eval.after);
 
@@ -126,7 +126,7 @@ TEST(Pretrain, ResumingContinuesExactlyAndCheckpointsAreChecked) {
   NetConfig other = meta.config;
   other.c2 = 48;
   PoseRegressor wrong(other);
-  EXPECT_THROW(LoadCheckpoint(tmp / "a.pt", *wrong, nullptr), InputError);
+  EXPECT_THROW(CheckpointReader(tmp / "a.pt", "").Load(*wrong, nullptr), InputError);
   EXPECT_THROW(ReadCheckpointMeta(tmp / "missing.pt", ""), InputError);
 }
 
@@ -223,7 +223,7 @@ TEST(Pretrain, Bf16TrainsAndRecordsItsPrecision) {
   EXPECT_EQ(meta.extra["hyper_parameters"]["bf16"], true);
   // The weights it saved are float32, loadable by a float32 regressor.
   PoseRegressor loaded(meta.config);
-  LoadCheckpoint(tmp / "h.pt", *loaded, nullptr);
+  CheckpointReader(tmp / "h.pt", "").Load(*loaded, nullptr);
   EXPECT_EQ(loaded->out->weight.scalar_type(), torch::kFloat);
 }
 

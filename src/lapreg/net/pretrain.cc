@@ -2,6 +2,7 @@
 
 #include <cstdio>
 #include <nlohmann/json.hpp>
+#include <optional>
 #include <random>
 
 #include "lapreg/env/moves.h"
@@ -185,8 +186,10 @@ PretrainResult Pretrain(const Patient& patient, const PoseBank& bank, const Pret
     net = NetConfig::FromJson(j, cfg.net_config);
   }
   CheckpointMeta meta;
+  std::optional<CheckpointReader> resumed;
   if (resume) {
-    meta = ReadCheckpointMeta(out, "pose_regressor");
+    resumed.emplace(out, "pose_regressor");
+    meta = resumed->meta();
     net = meta.config;
   }
   const torch::Device device = ResolveDevice(cfg.device, "--device");
@@ -195,7 +198,8 @@ PretrainResult Pretrain(const Patient& patient, const PoseBank& bank, const Pret
   model->bf16 = cfg.bf16;
   torch::optim::Adam optimizer(model->parameters(), torch::optim::AdamOptions(cfg.lr));
   if (resume) {
-    LoadCheckpoint(out, *model, &optimizer);
+    resumed->Load(*model, &optimizer);
+    resumed.reset();  // its archive holds the whole file
     std::fprintf(stderr, "resuming %s at step %lld\n", out.c_str(), (long long)meta.step);
   }
   MoveTraining(*model, optimizer, device);

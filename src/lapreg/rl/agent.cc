@@ -22,14 +22,15 @@ Controller ParseController(const std::string& name, const std::string& flag) {
 }
 
 Policy LoadPolicy(const std::filesystem::path& checkpoint, const torch::Device& device) {
-  const CheckpointMeta meta = ReadCheckpointMeta(checkpoint, "");
+  CheckpointReader file(checkpoint, "");
+  const CheckpointMeta& meta = file.meta();
   Policy policy(meta.config);
   if (meta.kind == "pose_regressor") {
     PoseRegressor regressor(meta.config);
-    LoadCheckpoint(checkpoint, *regressor, nullptr);
+    file.Load(*regressor, nullptr);
     policy->WarmStart(regressor);
   } else if (meta.kind == "policy") {
-    LoadCheckpoint(checkpoint, *policy, nullptr);
+    file.Load(*policy, nullptr);
   } else {
     FailInput(checkpoint, "is a '" + meta.kind + "' checkpoint, expected a policy or an encoder");
   }

@@ -6,6 +6,7 @@
 #include <fstream>
 #include <nlohmann/json.hpp>
 #include <numeric>
+#include <optional>
 #include <random>
 
 #include "lapreg/env/oracle.h"
@@ -125,9 +126,11 @@ TrainResult Train(const Patient& patient, const PoseBank& bank, const fs::path& 
   CheckpointMeta meta;
   TensorMap saved;  // the resumed run's environment state and target encodings
   RunState run;
+  std::optional<CheckpointReader> resumed;
   if (resume) {
     if (!fs::exists(ckpt)) FailInput("--resume", "no checkpoint at " + ckpt.string());
-    meta = ReadCheckpointMeta(ckpt, "policy");
+    resumed.emplace(ckpt, "policy");
+    meta = resumed->meta();
     cfg = TrainConfig::FromJson(meta.extra.at("config"), ckpt.string());
     cfg.steps = config_in.steps;  // the budget may be raised; all else is the run's
     cfg.minutes = config_in.minutes;
@@ -151,7 +154,7 @@ TrainResult Train(const Patient& patient, const PoseBank& bank, const fs::path& 
   for (auto& p : policy->parameters())
     if (p.requires_grad()) params.push_back(p);
   torch::optim::Adam optimizer(params, torch::optim::AdamOptions(cfg.lr));
-  if (resume) LoadCheckpoint(ckpt, *policy, &optimizer);
+  if (resume) resumed->Load(*policy, &optimizer);
   MoveTraining(*policy, optimizer, device);
 
   EnvConfig ec;
@@ -173,7 +176,8 @@ TrainResult Train(const Patient& patient, const PoseBank& bank, const fs::path& 
     run.seconds = x.at("seconds");
     for (int s : x.at("window")) run.window.push_back(s);
     run.returns = x.at("returns").get<std::vector<double>>();
-    saved = ReadCheckpointTensors(ckpt);
+    saved = resumed->Tensors();
+    resumed.reset();  // its archive holds the whole file
     const TensorMap& t = saved;
     EnvState s;
     s.cur = TensorToPoses(t.at("env/cur"));
