@@ -20,9 +20,7 @@ void EnvConfig::Validate() const {
 namespace {
 ObservationSettings RenderSettings(const EnvConfig& c) {
   c.Validate();
-  ObservationSettings s;
-  s.raster.height = s.raster.width = c.size;
-  return s;
+  return ObservationSettings::Square(c.size);
 }
 }  // namespace
 

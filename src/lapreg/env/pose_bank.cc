@@ -71,9 +71,7 @@ PoseBank GeneratePoseBank(const Patient& patient, const PoseBankParams& params,
                           const std::function<void(int64_t, int64_t)>& on_progress) {
   params.Validate();
   if (!patient.reference_pose) throw std::logic_error("GeneratePoseBank needs a reference pose");
-  ObservationSettings os;
-  os.raster.height = os.raster.width = params.size;
-  const Renderer renderer(patient, os);
+  const Renderer renderer(patient, ObservationSettings::Square(params.size));
   PoseBank bank;
   bank.params = params;
   bank.patient_hash = PatientHash(patient);

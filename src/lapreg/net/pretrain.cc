@@ -145,9 +145,7 @@ RegressionEval EvaluateRegressor(PoseRegressor& model, const Patient& patient, c
                                  int pairs, uint64_t seed) {
   torch::NoGradGuard no_grad;
   model->eval();
-  ObservationSettings os;
-  os.raster.height = os.raster.width = model->config.input_size;
-  const Renderer renderer(patient, os);
+  const Renderer renderer(patient, ObservationSettings::Square(model->config.input_size));
   const std::vector<int> split = bank.Indices(Split::kEval);
   if (split.size() < 2) FailInput("pose bank", "needs at least two evaluation poses");
   std::mt19937_64 rng(SplitMix64(seed ^ 0xe7a1ull));  // apart from training's streams
@@ -209,9 +207,7 @@ PretrainResult Pretrain(const Patient& patient, const PoseBank& bank, const Pret
   std::fprintf(stderr, "pretrain hyper-parameters: %s\nnetwork: %s\n", cfg.ToJson().dump().c_str(),
                net.ToJson().dump().c_str());
 
-  ObservationSettings os;
-  os.raster.height = os.raster.width = net.input_size;
-  const Renderer renderer(patient, os);
+  const Renderer renderer(patient, ObservationSettings::Square(net.input_size));
   const std::vector<int> train = bank.Indices(Split::kTrain);
   if (train.size() < 2) FailInput("pose bank", "needs at least two training poses");
 

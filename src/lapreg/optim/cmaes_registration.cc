@@ -22,9 +22,7 @@ Mat4 PoseAt(const Eigen::VectorXd& x, const Mat4& start, const Vec3& pivot_model
 
 Renderer CmaesRenderer(const Patient& patient, const CmaesRegistrationConfig& config) {
   if (config.size < 8 || config.size > 1024) FailInput("--cmaes-size", "must lie in 8..1024");
-  ObservationSettings s;
-  s.raster.height = s.raster.width = config.size;
-  return Renderer(patient, s);
+  return Renderer(patient, ObservationSettings::Square(config.size));
 }
 
 CmaesRegistration RegisterCmaes(const Renderer& renderer, const Vec3& pivot_model,

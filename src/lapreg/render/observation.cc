@@ -41,10 +41,8 @@ ObservationSettings FullResolutionSettings(int height, int width) {
 }
 
 std::vector<float> ObserveOne(const Patient& patient, const Mat4& cam_from_model, int size) {
-  ObservationSettings s;
-  s.raster.height = s.raster.width = size;
   std::vector<float> obs(size_t(kNumChannels) * size * size);
-  Renderer(patient, s).Observe({cam_from_model}, obs.data());
+  Renderer(patient, ObservationSettings::Square(size)).Observe({cam_from_model}, obs.data());
   return obs;
 }
 

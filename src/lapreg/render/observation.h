@@ -43,6 +43,12 @@ struct ObservationSettings {
   int band_radius = 0;             // silhouette band half-width, px; 0 = scaled from 1 px at 128 px
   int exclusion_radius = 0;  // landmark exclusion half-width, px; 0 = scaled from 7 px at 128 px
 
+  /// Defaults for square size x size renders, as the agent and the baselines see them.
+  static ObservationSettings Square(int size) {
+    ObservationSettings s;
+    s.raster.height = s.raster.width = size;
+    return s;
+  }
   void Validate() const;
   /// Half-widths of the silhouette band and of the landmark exclusion at this resolution:
   /// 1 and 7 px at 128 px (3x3 and 15x15 kernels), scaled by sqrt(H W) / 128, at least 1.
