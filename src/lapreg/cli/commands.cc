@@ -27,6 +27,19 @@ void cli::AddComputeOptions(CLI::App* cmd, std::string* device, bool* bf16) {
                 "AVX512-BF16, slower on others");
 }
 
+void cli::AddFallbackOption(CLI::App* cmd, std::string* value) {
+  cmd->add_option("--fallback", *value,
+                  "When no start passes the threshold: confidence (the paper: the most confident "
+                  "state) or alignment (the visited state whose render best matches the target)")
+      ->capture_default_str();
+}
+
+bool cli::AlignFallback(const std::string& value) {
+  if (value != "confidence" && value != "alignment")
+    FailInput("--fallback", "expected confidence or alignment, got '" + value + "'");
+  return value == "alignment";
+}
+
 Policy cli::LoadAgent(const std::string& agent, const std::string& device, bool bf16) {
   Policy policy = LoadPolicy(AgentCheckpoint(agent), ResolveDevice(device, "--device"));
   policy->bf16 = bf16;

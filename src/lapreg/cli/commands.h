@@ -76,6 +76,10 @@ std::filesystem::path AgentCheckpoint(const std::filesystem::path& agent);
 
 /// --device (cpu, cuda, auto) and --bf16 (net/precision.h), for every command running networks.
 void AddComputeOptions(CLI::App* cmd, std::string* device, bool* bf16);
+/// --fallback confidence|alignment (RegisterConfig::align_fallback) into `value`, which
+/// AlignFallback reads (InputError unless one of the two).
+void AddFallbackOption(CLI::App* cmd, std::string* value);
+bool AlignFallback(const std::string& value);
 /// The agent of `agent` (AgentCheckpoint) on `device`, computing in bfloat16 when `bf16`.
 Policy LoadAgent(const std::string& agent, const std::string& device, bool bf16);
 

@@ -26,7 +26,7 @@ namespace {
 
 // Options both commands take: the agent and how the methods run.
 struct MethodArgs {
-  std::string patient, agent, poses, out, methods = "rl", device = "auto";
+  std::string patient, agent, poses, out, methods = "rl", device = "auto", fallback = "confidence";
   int threads = 0;
   bool no_step_mode = false, bf16 = false;
   EvalConfig cfg;
@@ -42,6 +42,7 @@ void AddMethodOptions(CLI::App* cmd, MethodArgs& a) {
       ->capture_default_str();
   cmd->add_option("--max-steps", a.cfg.max_steps, "Step limit of the agent")->capture_default_str();
   cmd->add_flag("--no-step-mode", a.no_step_mode, "Always coarse steps (ablation)");
+  AddFallbackOption(cmd, &a.fallback);
   AddCmaesOptions(cmd, a.cfg.cmaes);
   cmd->add_option("--refine-scale", a.cfg.refine_scale,
                   "rl+cmaes: CMA-ES's initial steps relative to --cmaes-sigma-*")
@@ -62,6 +63,7 @@ Loaded LoadMethods(MethodArgs& a) {
   SetTorchThreads(a.threads);
   a.cfg.methods = ParseMethods(a.methods, "--methods");
   a.cfg.step_mode = !a.no_step_mode;
+  a.cfg.align_fallback = AlignFallback(a.fallback);
   if (!(a.cfg.threshold > 0 && a.cfg.threshold <= 1))
     FailInput("--threshold", "must lie in (0, 1]");
   if (a.cfg.max_steps < 0) FailInput("--max-steps", "must be >= 0");
@@ -187,6 +189,7 @@ void AddEvalCommands(CLI::App& app) {
       rc.threshold = cfg.threshold;
       rc.max_steps = cfg.max_steps;
       rc.step_head = cfg.step_mode;
+      rc.align_fallback = cfg.align_fallback;
       const int S = l.policy ? (*l.policy)->config.input_size : 0;
 
       StagedPath staged(a->out, StagedPath::Kind::kDirectory);

@@ -11,6 +11,7 @@
 #include "lapreg/eval/evaluation.h"
 #include "lapreg/geometry/pose_io.h"
 #include "lapreg/net/pretrain.h"
+#include "lapreg/render/alignment.h"
 #include "lapreg/render/picture.h"
 #include "lapreg/rl/agent.h"
 #include "lapreg/util/atomic_output.h"
@@ -78,8 +79,8 @@ void AddRegisterCommands(CLI::App& app) {
   auto* cmd = app.add_subcommand(
       "register", "Register the model to a target (a pose or a real frame): agent or CMA-ES");
   struct Args {
-    std::string patient, agent, target_pose, init, poses, out, overlay, image, method = "rl",
-                                                                               refine;
+    std::string patient, agent, target_pose, init, poses, out, overlay, image,
+        method = "rl", refine, fallback = "confidence";
     std::string device = "auto";
     FrameChoice frame;
     int init_random = 0, threads = 0;
@@ -109,6 +110,7 @@ void AddRegisterCommands(CLI::App& app) {
       ->capture_default_str();
   cmd->add_option("--max-steps", a->rc.max_steps, "Step limit")->capture_default_str();
   cmd->add_flag("--no-step-mode", a->no_step_mode, "Always coarse steps (ablation)");
+  AddFallbackOption(cmd, &a->fallback);
   AddCmaesOptions(cmd, a->cmaes);
   cmd->add_option("--refine-scale", a->refine_scale,
                   "rl+cmaes: CMA-ES's initial steps relative to --cmaes-sigma-*")
@@ -151,6 +153,7 @@ void AddRegisterCommands(CLI::App& app) {
     const PoseBank bank = a->poses.empty() ? PoseBank{} : ReadPoseBank(a->poses, patient);
     RegisterConfig rc = a->rc;
     rc.step_head = !a->no_step_mode;
+    rc.align_fallback = AlignFallback(a->fallback);
     CmaesRegistrationConfig cc = a->cmaes;
     cc.seed = StreamSeed(rc.seed, 0xc3a5ull);
 
@@ -166,9 +169,10 @@ void AddRegisterCommands(CLI::App& app) {
       starts = RandomStarts(bank, a->init_random, rc.seed);
     } else if (search) {
       // Matched at the agent's size, or at CMA-ES's without an agent.
-      starts.push_back(SearchStart(patient, bank.poses, S ? views.agent_obs : views.cmaes_obs,
-                                   S ? views.agent_visibility : views.cmaes_visibility,
-                                   S ? S : cc.size));
+      const Renderer renderer(patient, ObservationSettings::Square(S ? S : cc.size));
+      starts.push_back(
+          bank.poses[BestAligned(renderer, bank.poses, S ? views.agent_obs : views.cmaes_obs,
+                                 S ? views.agent_visibility : views.cmaes_visibility)]);
     } else {
       starts.push_back(ReadPoseFile(a->init));
     }
@@ -204,12 +208,15 @@ void AddRegisterCommands(CLI::App& app) {
       out["threshold"] = rc.threshold;
       out["max_steps"] = rc.max_steps;
       out["step_mode"] = rc.step_head;
+      out["fallback"] = a->fallback;
       out["p_terminate"] = r.p_terminate;
       out["m"] = target_pose ? m : nlohmann::json();
       out["inits"] = inits;
       char buf[160];
       std::snprintf(buf, sizeof buf, "the agent in %d steps (%s, p_terminate %.2f)", r.steps,
-                    r.confident ? "confident" : "most confident step of the limit",
+                    r.confident         ? "confident"
+                    : rc.align_fallback ? "best-aligned visited state, none confident"
+                                        : "most confident step of the limit",
                     r.p_terminate[r.chosen]);
       summary = buf;
     }

@@ -7,6 +7,7 @@
 #include "lapreg/eval/evaluation.h"
 #include "lapreg/eval/plots.h"
 #include "lapreg/geometry/pose_io.h"
+#include "lapreg/render/alignment.h"
 #include "lapreg/util/atomic_output.h"
 #include "lapreg/util/errors.h"
 #include "lapreg/util/testing.h"
@@ -240,13 +241,15 @@ TEST(Eval, TheCommandReportsEveryThresholdAndMethod) {
   }
   // The runs apart from the terminate head: the best visited state is no worse than any
   // threshold's, and the last state is the step limit's.
-  ASSERT_EQ(j["trajectory"].size(), 3u);
+  ASSERT_EQ(j["trajectory"].size(), 4u);
   EXPECT_EQ(j["trajectory"][1]["method"], "rl mean of last 64");
+  EXPECT_EQ(j["trajectory"][3]["method"], "rl best aligned");
   for (int k = 0; k < 3; ++k) {
     for (const char* thr : {"0.50", "0.70", "0.90"})
       EXPECT_LE(pp["rl best visited m"][k].get<double>(),
                 pp[std::string("rl @ ") + thr + " m"][k].get<double>());
     EXPECT_LE(pp["rl best visited m"][k].get<double>(), pp["rl last state m"][k].get<double>());
+    EXPECT_LE(pp["rl best visited m"][k].get<double>(), pp["rl best aligned m"][k].get<double>());
     EXPECT_LE(pp["rl best visited steps"][k].get<double>(), 8);
   }
   EXPECT_EQ(j["trajectory"][0]["steps_median"], 8);
@@ -260,6 +263,24 @@ TEST(Eval, TheCommandReportsEveryThresholdAndMethod) {
   ASSERT_EQ(run({"--methods", "cmaes"}, (tmp / "c").string()), 0);
   EXPECT_TRUE(
       nlohmann::json::parse(ReadFileOrFail(tmp / "c" / "report.json"))["by_threshold"].empty());
+
+  // The alignment fallback: a threshold never passed returns the best-aligned state, after the
+  // whole run and its comparison; one passed at the start keeps the paper's result.
+  EXPECT_EQ(run({"--agent", encoder, "--fallback", "best"}, (tmp / "f").string()), 2);
+  ASSERT_EQ(run({"--agent", encoder, "--methods", "rl", "--thresholds", "0.01,1", "--fallback",
+                 "alignment"},
+                (tmp / "f").string()),
+            0);
+  const auto f = nlohmann::json::parse(ReadFileOrFail(tmp / "f" / "report.json"));
+  EXPECT_EQ(f["config"]["fallback"], "alignment");
+  const auto& fp = f["per_pair"];
+  for (int k = 0; k < 3; ++k) {
+    EXPECT_EQ(fp["rl @ 1.00 m"][k], fp["rl best aligned m"][k]);
+    EXPECT_EQ(fp["rl @ 1.00 steps"][k], 8);
+    EXPECT_GT(fp["rl @ 1.00 seconds"][k].get<double>(),
+              fp["rl last state seconds"][k].get<double>());
+    EXPECT_EQ(fp["rl @ 0.01 steps"][k], 0);
+  }
 }
 
 TEST(Eval, RegisterByCmaesNeedsNoAgentAndRefinesTheAgent) {
@@ -301,6 +322,54 @@ TEST(Eval, RegisterByCmaesNeedsNoAgentAndRefinesTheAgent) {
   EXPECT_EQ(rr["steps"], 4);
   EXPECT_TRUE(rr.contains("cmaes"));
   EXPECT_EQ(rr["renders"].get<int>(), 5 + rr["cmaes"]["renders"].get<int>());
+}
+
+TEST(Eval, TheAlignmentFallbackReturnsTheVisitedStateThatBestMatchesTheTarget) {
+  const auto& d = Data();
+  testing::TempDir tmp;
+  Policy policy = LoadPolicy(testing::UntrainedEncoder(tmp), torch::kCPU);
+  const auto tasks = HeldOutPairs(d.bank, 2, 11);
+  TargetViews views;
+  views.target_pose = tasks[0].target_pose;
+  views.agent_obs = ObserveOne(d.patient, *tasks[0].target_pose, 64);
+  const std::vector<Mat4> starts = {tasks[0].start, tasks[1].start};
+  RegisterConfig rc;
+  rc.max_steps = 5;
+  rc.threshold = 1.0;  // never passed: the fallback decides
+  const CmaesRegistrationConfig cc;
+  const TargetRegistration paper =
+      RegisterTarget(Method::kRl, &policy, d.patient, d.bank, starts, views, rc, cc, 0.3);
+  rc.align_fallback = true;
+  const TargetRegistration aligned =
+      RegisterTarget(Method::kRl, &policy, d.patient, d.bank, starts, views, rc, cc, 0.3);
+  ASSERT_EQ(aligned.rl.size(), 2u);
+  EXPECT_EQ(paper.rl_best, MostConfident(paper.rl));
+  // The same runs; every visited state rendered once more to be compared.
+  EXPECT_EQ(aligned.renders, 2 * paper.renders);
+  double best_cost = INFINITY;
+  for (size_t k = 0; k < 2; ++k) {
+    ASSERT_EQ(aligned.rl[k].poses.size(), 6u);
+    for (size_t t = 0; t < 6; ++t) {
+      EXPECT_TRUE(aligned.rl[k].poses[t].isApprox(paper.rl[k].poses[t], 1e-12));
+      best_cost = std::min(
+          best_cost, CompareObservations(ObserveOne(d.patient, aligned.rl[k].poses[t], 64).data(),
+                                         views.agent_obs.data(), 64, 64)
+                         .cost);
+    }
+  }
+  const Registration& chosen = aligned.rl[aligned.rl_best];
+  EXPECT_TRUE(aligned.cam_from_model.isApprox(chosen.poses[chosen.chosen], 1e-12));
+  EXPECT_DOUBLE_EQ(CompareObservations(ObserveOne(d.patient, aligned.cam_from_model, 64).data(),
+                                       views.agent_obs.data(), 64, 64)
+                       .cost,
+                   best_cost);
+  // A confident run is the paper's result, fallback or not.
+  rc.threshold = 0.01;  // passed at the start
+  const TargetRegistration confident =
+      RegisterTarget(Method::kRl, &policy, d.patient, d.bank, starts, views, rc, cc, 0.3);
+  EXPECT_TRUE(confident.rl[confident.rl_best].confident);
+  EXPECT_EQ(confident.rl[confident.rl_best].chosen, 0);
+  EXPECT_EQ(confident.renders, 2);
 }
 
 TEST(Eval, FramesOfPatientFourAreRegisteredAndMeasured) {

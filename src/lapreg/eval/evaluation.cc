@@ -4,6 +4,7 @@
 #include <chrono>
 #include <cmath>
 #include <cstdio>
+#include <functional>
 #include <opencv2/imgcodecs.hpp>
 #include <set>
 #include <sstream>
@@ -174,6 +175,7 @@ nlohmann::json EvalConfig::ToJson() const {
           {"max_steps", max_steps},
           {"batch", batch},
           {"seed", seed},
+          {"fallback", align_fallback ? "alignment" : "confidence"},
           {"cmaes",
            {{"size", cmaes.size},
             {"sigma_mm", cmaes.sigma_mm},
@@ -208,14 +210,22 @@ EvalReport Evaluate(Policy* policy, const Patient& patient, const PoseBank& bank
       r.tumour_mm.push_back(
           std::sqrt(PoseError(RelativePose(*tasks[k].target_pose, result), *tumour)));
   };
-  // The agent's result for pair k cut at a threshold: its seconds are its steps at the measured
-  // seconds per batched step.
+  // The agent's result for pair k: its seconds are its states at the measured seconds per
+  // batched step, plus the comparisons when it was picked by alignment.
+  struct AgentResult {
+    Registration reg;
+    int renders = 0;
+    double seconds = 0;
+  };
   double seconds_per_state = 0;
-  auto add_rl = [&](MethodResults& r, int k, const Registration& s) {
-    fill(r, k, s.cam_from_model);
-    r.steps.push_back(s.steps);
-    r.renders.push_back(s.steps + 1);
-    r.seconds.push_back((s.steps + 1) * seconds_per_state);
+  auto add_rl = [&](MethodResults& r, int k, const AgentResult& a) {
+    fill(r, k, a.reg.cam_from_model);
+    r.steps.push_back(a.reg.steps);
+    r.renders.push_back(a.renders);
+    r.seconds.push_back(a.seconds);
+  };
+  auto as_run = [&](const Registration& s) {
+    return AgentResult{s, s.steps + 1, (s.steps + 1) * seconds_per_state};
   };
   auto wants = [&](Method m) {
     return std::find(c.methods.begin(), c.methods.end(), m) != c.methods.end();
@@ -223,11 +233,11 @@ EvalReport Evaluate(Policy* policy, const Patient& patient, const PoseBank& bank
 
   // The agent: every pair once to the step limit, `batch` pairs at a time.
   std::vector<Registration> runs;
+  std::vector<AgentResult> aligned_runs;             // per pair: the state that aligns best
+  std::function<AgentResult(int, double)> agent_at;  // pair k as registered at a threshold
   if (NeedsAgent(c.methods)) {
     const int S = (*policy)->config.input_size;
-    ObservationSettings os;
-    os.raster.height = os.raster.width = S;
-    const Renderer renderer(patient, os);
+    const Renderer renderer(patient, ObservationSettings::Square(S));
     std::vector<RegistrationTask> agent_tasks = tasks;
     if (c.mask_noise > 0)
       for (int k = 0; k < n; ++k)
@@ -254,35 +264,56 @@ EvalReport Evaluate(Policy* policy, const Patient& patient, const PoseBank& bank
     }
     seconds_per_state = SecondsSince(t0) / double(std::max<int64_t>(1, states));
     progress.Finish();
-    for (double thr : c.thresholds) {
-      MethodResults r;
-      r.method = "rl";
-      r.threshold = thr;
-      for (int k = 0; k < n; ++k) add_rl(r, k, StopAtThreshold(runs[k], thr));
-      report.by_threshold.push_back(std::move(r));
-    }
-    MethodResults last, tail, best;
-    last.method = "rl last state";
-    tail.method = "rl mean of last " + std::to_string(c.tail_mean);
-    best.method = "rl best visited";
     auto at_state = [](const Registration& run, int t) {
       Registration r = run;
       r.chosen = r.steps = t;
       r.cam_from_model = run.poses[t];
       return r;
     };
+    // Each run's visited state that best aligns with its target: the run to the step limit,
+    // then every state rendered again and compared (RegisterConfig::align_fallback).
+    for (int k = 0; k < n; ++k) {
+      const auto t1 = std::chrono::steady_clock::now();
+      std::vector<float> target = agent_tasks[k].target_observation;
+      if (target.empty()) {
+        target.resize(size_t(kNumChannels) * S * S);
+        renderer.Observe({*tasks[k].target_pose}, target.data());
+      }
+      Registration a = at_state(runs[k], int(BestAligned(renderer, runs[k].poses, target, {})));
+      a.steps = int(runs[k].poses.size()) - 1;
+      const int visited = int(runs[k].poses.size());
+      aligned_runs.push_back({a, 2 * visited, visited * seconds_per_state + SecondsSince(t1)});
+    }
+    agent_at = [&](int k, double thr) {
+      const Registration s = StopAtThreshold(runs[k], thr);
+      return c.align_fallback && !s.confident ? aligned_runs[k] : as_run(s);
+    };
+    for (double thr : c.thresholds) {
+      MethodResults r;
+      r.method = "rl";
+      r.threshold = thr;
+      for (int k = 0; k < n; ++k) add_rl(r, k, agent_at(k, thr));
+      report.by_threshold.push_back(std::move(r));
+    }
+    MethodResults last, tail, best, aligned;
+    last.method = "rl last state";
+    tail.method = "rl mean of last " + std::to_string(c.tail_mean);
+    best.method = "rl best visited";
+    aligned.method = "rl best aligned";
     for (int k = 0; k < n; ++k) {
       const std::vector<double>& m = runs[k].m;
       const Registration last_state = at_state(runs[k], int(m.size()) - 1);
-      add_rl(last, k, last_state);
-      add_rl(best, k, at_state(runs[k], int(std::min_element(m.begin(), m.end()) - m.begin())));
+      add_rl(last, k, as_run(last_state));
+      add_rl(best, k,
+             as_run(at_state(runs[k], int(std::min_element(m.begin(), m.end()) - m.begin()))));
       const std::vector<Mat4>& p = runs[k].poses;
       Registration averaged = last_state;  // reaches the step limit, returns the tail's mean
       averaged.cam_from_model = MeanPose(
           {p.end() - std::min<ptrdiff_t>(c.tail_mean, p.size()), p.end()}, patient.liver_moments);
-      add_rl(tail, k, averaged);
+      add_rl(tail, k, as_run(averaged));
+      add_rl(aligned, k, aligned_runs[k]);
     }
-    report.trajectory = {std::move(last), std::move(tail), std::move(best)};
+    report.trajectory = {std::move(last), std::move(tail), std::move(best), std::move(aligned)};
   }
 
   // CMA-ES, one pair after another, from the same starts (and refining the agent's results).
@@ -298,8 +329,8 @@ EvalReport Evaluate(Policy* policy, const Patient& patient, const PoseBank& bank
     if (method != Method::kRl)
       progress.emplace(std::string("eval ") + r.method, n, "registrations");
     for (int k = 0; k < n; ++k) {
-      std::optional<Registration> rl;
-      if (method != Method::kCmaes) rl = StopAtThreshold(runs[k], c.threshold);
+      std::optional<AgentResult> rl;
+      if (method != Method::kCmaes) rl = agent_at(k, c.threshold);
       if (method == Method::kRl) {
         add_rl(r, k, *rl);
         continue;
@@ -308,7 +339,7 @@ EvalReport Evaluate(Policy* policy, const Patient& patient, const PoseBank& bank
           TargetObservation(*cmaes_renderer, *tasks[k].target_pose, k, c);
       CmaesRegistrationConfig cc = rl ? Refining(c.cmaes, c.refine_scale) : c.cmaes;
       cc.seed = StreamSeed(c.seed ^ 0xc3a5ull, uint64_t(k));
-      const Mat4 start = rl ? rl->cam_from_model : tasks[k].start;
+      const Mat4 start = rl ? rl->reg.cam_from_model : tasks[k].start;
       const auto t0 = std::chrono::steady_clock::now();
       const CmaesRegistration cm = RegisterCmaes(*cmaes_renderer, pivot, start, target, {}, cc);
       const double secs = SecondsSince(t0);
@@ -319,9 +350,9 @@ EvalReport Evaluate(Policy* policy, const Patient& patient, const PoseBank& bank
           trace.push_back({renders, PoseError(RelativePose(*tasks[k].target_pose, pose),
                                               patient.liver_moments)});
       }
-      r.steps.push_back(rl ? rl->steps : NAN);
-      r.renders.push_back(cm.renders + (rl ? rl->steps + 1 : 0));
-      r.seconds.push_back(secs + (rl ? (rl->steps + 1) * seconds_per_state : 0.0));
+      r.steps.push_back(rl ? rl->reg.steps : NAN);
+      r.renders.push_back(cm.renders + (rl ? rl->renders : 0));
+      r.seconds.push_back(secs + (rl ? rl->seconds : 0.0));
       progress->Update(k + 1);
     }
     if (progress) progress->Finish();
@@ -520,8 +551,11 @@ void WriteEvalReport(const EvalReport& report, const std::filesystem::path& dir)
   section(
       "## The agent's runs apart from its terminate head\n\n"
       "Each run to the step limit: its last state, the mean pose of its last states (they dither "
-      "about where the agent settles), and the best state it visited (what a perfect terminate "
-      "head would have returned; steps and seconds to reach it).\n\n",
+      "about where the agent settles), the best state it visited (what a perfect terminate "
+      "head would have returned; steps and seconds to reach it), and the visited state whose "
+      "render best aligns with the target (what `--fallback alignment` returns when no start "
+      "passes the threshold; the seconds of the run to the step limit, the comparison "
+      "besides).\n\n",
       report.trajectory);
   if (!report.by_threshold.empty()) {
     std::vector<PlotGroup> m_groups, step_groups;
@@ -557,8 +591,26 @@ TargetRegistration RegisterTarget(Method method, Policy* policy, const Patient& 
     env.size = (*policy)->config.input_size;
     out.rl = Register(Controller::kAgent, policy, patient, bank, env, tasks, rc);
     out.rl_best = MostConfident(out.rl);
-    out.cam_from_model = out.rl[out.rl_best].cam_from_model;
     for (const Registration& r : out.rl) out.renders += int(r.p_terminate.size());
+    if (rc.align_fallback && !out.rl[out.rl_best].confident) {
+      // The head recognised no state as the target (on real frames it may never): let the
+      // renders of every visited state be compared with the target instead.
+      std::vector<Mat4> visited;
+      std::vector<std::pair<size_t, int>> where;  // (start, state)
+      for (size_t k = 0; k < out.rl.size(); ++k)
+        for (size_t t = 0; t < out.rl[k].poses.size(); ++t) {
+          visited.push_back(out.rl[k].poses[t]);
+          where.emplace_back(k, int(t));
+        }
+      const Renderer renderer(patient, ObservationSettings::Square(env.size));
+      const auto [k, t] =
+          where[BestAligned(renderer, visited, target.agent_obs, target.agent_visibility)];
+      out.rl_best = k;
+      out.rl[k].chosen = t;
+      out.rl[k].cam_from_model = out.rl[k].poses[t];
+      out.renders += int(visited.size());
+    }
+    out.cam_from_model = out.rl[out.rl_best].cam_from_model;
   }
   if (method != Method::kRl) {
     const Renderer renderer = CmaesRenderer(patient, cmaes_config);

@@ -58,8 +58,9 @@ struct EvalConfig {
   int batch = 64;     // agent registrations side by side
   uint64_t seed = 0;  // pairs and noise
   CmaesRegistrationConfig cmaes;
-  double refine_scale = 0.3;  // rl+cmaes: CMA-ES's step sizes relative to cmaes.sigma_*
-  int tail_mean = 64;         // the "rl mean of last K" row: MeanPose of a run's last K states
+  double refine_scale = 0.3;    // rl+cmaes: CMA-ES's step sizes relative to cmaes.sigma_*
+  int tail_mean = 64;           // the "rl mean of last K" row: MeanPose of a run's last K states
+  bool align_fallback = false;  // rl and rl+cmaes: RegisterConfig::align_fallback (--fallback)
 
   nlohmann::json ToJson() const;
 };
@@ -101,8 +102,9 @@ struct EvalReport {
   std::vector<MethodResults> methods;       // each method (rl at config.threshold)
   // The agent's runs apart from its terminate head: "rl last state" (the step limit's state),
   // "rl mean of last K" (MeanPose of the last tail_mean states, which dither about the agent's
-  // optimum) and "rl best visited" (the lowest m visited: what a perfect terminate head would
-  // return).
+  // optimum), "rl best visited" (the lowest m visited: what a perfect terminate head would
+  // return) and "rl best aligned" (the visited state whose render best aligns with the target:
+  // RegisterConfig::align_fallback's pick).
   std::vector<MethodResults> trajectory;
   // When cmaes ran: CMA-ES cut at render budgets 10, 20, 50, 100, ... below its longest run
   // (CutAtBudget), and each rl threshold against it at equal median m.

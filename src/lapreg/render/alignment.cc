@@ -1,6 +1,7 @@
 #include "lapreg/render/alignment.h"
 
 #include <opencv2/imgproc.hpp>
+#include <stdexcept>
 
 #include "lapreg/render/observation.h"
 
@@ -80,6 +81,32 @@ double MeanDistanceBetween(const float* from, const float* to, int H, int W) {
 
 Alignment CompareObservations(const float* render, const float* target, int H, int W) {
   return AlignmentTarget(target, H, W).Compare(render);
+}
+
+size_t BestAligned(const Renderer& renderer, const std::vector<Mat4>& candidates,
+                   const std::vector<float>& target, const std::vector<uint8_t>& visibility) {
+  const int H = renderer.height(), W = renderer.width();
+  const size_t obs_size = size_t(kNumChannels) * H * W;
+  if (candidates.empty()) throw std::invalid_argument("BestAligned: no candidates");
+  if (target.size() != obs_size) throw std::invalid_argument("BestAligned: target size");
+  if (!visibility.empty() && visibility.size() != size_t(H) * W)
+    throw std::invalid_argument("BestAligned: visibility size");
+  const AlignmentTarget aligned(target.data(), H, W);
+  constexpr size_t kChunk = 256;  // bounds memory: 256 observations at a time
+  std::vector<float> renders;
+  double best_cost = INFINITY;
+  size_t best = 0;
+  for (size_t start = 0; start < candidates.size(); start += kChunk) {
+    const std::vector<Mat4> chunk(candidates.begin() + start,
+                                  candidates.begin() + std::min(candidates.size(), start + kChunk));
+    renders.resize(chunk.size() * obs_size);
+    renderer.Observe(chunk, renders.data(), visibility.empty() ? nullptr : visibility.data());
+    for (size_t k = 0; k < chunk.size(); ++k) {
+      const double cost = aligned.Compare(renders.data() + k * obs_size).cost;
+      if (cost < best_cost) best_cost = cost, best = start + k;
+    }
+  }
+  return best;
 }
 
 }  // namespace lapreg

@@ -8,7 +8,11 @@
 #pragma once
 
 #include <array>
+#include <cstdint>
 #include <opencv2/core.hpp>
+#include <vector>
+
+#include "lapreg/geometry/se3.h"
 
 namespace lapreg {
 
@@ -37,5 +41,14 @@ double MeanDistanceBetween(const float* from, const float* to, int height, int w
 
 /// Compares [6, H, W] observations `render` and `target`.
 Alignment CompareObservations(const float* render, const float* target, int height, int width);
+
+class Renderer;
+
+/// Index of the pose among `candidates` (not empty) whose render by `renderer` best matches
+/// `target` ([6, H, W] at the renderer's size) by the cost above; `visibility` (H*W bytes, or
+/// empty) hides the same pixels of every render. --init search's start among the pose bank, and
+/// the agent's fallback among the states it visited.
+size_t BestAligned(const Renderer& renderer, const std::vector<Mat4>& candidates,
+                   const std::vector<float>& target, const std::vector<uint8_t>& visibility);
 
 }  // namespace lapreg

@@ -7,7 +7,6 @@
 
 #include "lapreg/env/oracle.h"
 #include "lapreg/net/checkpoint.h"
-#include "lapreg/render/alignment.h"
 #include "lapreg/util/errors.h"
 #include "lapreg/util/seeding.h"
 #include "lapreg/util/stats.h"
@@ -225,32 +224,6 @@ size_t MostConfident(const std::vector<Registration>& regs) {
   size_t best = 0;
   for (size_t k = 1; k < regs.size(); ++k)
     if (regs[k].p_terminate[regs[k].chosen] > regs[best].p_terminate[regs[best].chosen]) best = k;
-  return best;
-}
-
-Mat4 SearchStart(const Patient& patient, const std::vector<Mat4>& candidates,
-                 const std::vector<float>& target, const std::vector<uint8_t>& visibility,
-                 int size) {
-  if (candidates.empty()) FailInput("--poses", "no candidate poses to search");
-  ObservationSettings s;
-  s.raster.height = s.raster.width = size;
-  const Renderer renderer(patient, s);
-  const size_t obs_size = size_t(kNumChannels) * size * size;
-  const AlignmentTarget aligned(target.data(), size, size);
-  std::vector<float> renders;
-  double best_cost = INFINITY;
-  Mat4 best = candidates.front();
-  constexpr size_t kChunk = 256;
-  for (size_t start = 0; start < candidates.size(); start += kChunk) {
-    const std::vector<Mat4> chunk(candidates.begin() + start,
-                                  candidates.begin() + std::min(candidates.size(), start + kChunk));
-    renders.resize(chunk.size() * obs_size);
-    renderer.Observe(chunk, renders.data(), visibility.empty() ? nullptr : visibility.data());
-    for (size_t k = 0; k < chunk.size(); ++k) {
-      const double cost = aligned.Compare(renders.data() + k * obs_size).cost;
-      if (cost < best_cost) best_cost = cost, best = chunk[k];
-    }
-  }
   return best;
 }
 

@@ -43,6 +43,10 @@ struct RegisterConfig {
   int batch = 64;          // registrations run side by side
   uint64_t seed = 0;       // the random controller's moves
   std::vector<uint8_t> visibility;  // a real frame's visible pixels (S*S bytes); empty = all
+  // When no start passes the threshold: false (the paper) returns the most confident visited
+  // state; true (beyond the paper) the visited state, of any start, whose render best aligns
+  // with the target (render/alignment.h). Where the K starts of a target meet (RegisterTarget).
+  bool align_fallback = false;
 };
 
 /// One registration: a start pose and a target, given by its pose (rendered, so m is known) or
@@ -85,13 +89,6 @@ std::vector<Registration> Register(Controller controller, Policy* policy, const 
                                    const PoseBank& bank, EnvConfig env,
                                    const std::vector<RegistrationTask>& tasks,
                                    const RegisterConfig& config);
-
-/// --init search (beyond the paper): the pose among `candidates` whose render ([6, size, size],
-/// with `visibility` when not empty) best matches `target` by the alignment cost
-/// (render/alignment.h).
-Mat4 SearchStart(const Patient& patient, const std::vector<Mat4>& candidates,
-                 const std::vector<float>& target, const std::vector<uint8_t>& visibility,
-                 int size);
 
 /// `k` poses drawn from the whole bank, fixed by `seed`: random initialisations (paper, Inference).
 std::vector<Mat4> RandomStarts(const PoseBank& bank, int k, uint64_t seed);

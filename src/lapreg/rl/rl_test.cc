@@ -259,12 +259,11 @@ TEST(Alignment, IsZeroForTheSameViewAndGrowsWithMisalignment) {
 
 TEST(Register, SearchFindsTheTargetsOwnPoseAmongCandidates) {
   const auto& d = Data();
-  const auto split = d.bank.Indices(Split::kEval);
-  std::vector<Mat4> candidates;
-  for (int k = 0; k < 50; ++k) candidates.push_back(d.bank.poses[split[k]]);
-  const Mat4 target = candidates[37];
-  EXPECT_TRUE(SearchStart(d.patient, candidates, ObserveOne(d.patient, target, 64), {}, 64)
-                  .isApprox(target, 1e-12));
+  const std::vector<Mat4> candidates(d.bank.poses.begin(), d.bank.poses.begin() + 300);
+  const Renderer renderer(d.patient, ObservationSettings::Square(64));
+  for (size_t truth : {37, 290})
+    EXPECT_EQ(BestAligned(renderer, candidates, ObserveOne(d.patient, candidates[truth], 64), {}),
+              truth);
 }
 
 TEST(Register, TheCommandWritesResultAndOverlayOrRefusesBadInput) {
