@@ -1,5 +1,7 @@
 #include "lapreg/render/alignment.h"
 
+#include <algorithm>
+#include <cmath>
 #include <opencv2/imgproc.hpp>
 #include <stdexcept>
 

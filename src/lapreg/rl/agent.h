@@ -45,7 +45,7 @@ struct RegisterConfig {
   std::vector<uint8_t> visibility;  // a real frame's visible pixels (S*S bytes); empty = all
   // When no start passes the threshold: false (the paper) returns the most confident visited
   // state; true (beyond the paper) the visited state, of any start, whose render best aligns
-  // with the target (render/alignment.h). Where the K starts of a target meet (RegisterTarget).
+  // with the target (render/alignment.h). Applied by RegisterTarget, where the K starts meet.
   bool align_fallback = false;
 };
 
