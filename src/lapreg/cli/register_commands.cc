@@ -145,6 +145,7 @@ void AddRegisterCommands(CLI::App& app) {
       FailInput("--poses", "--init search and --init-random need the pose bank");
     if (!a->image.empty() && a->overlay.empty())
       FailInput("--image", "is the background of --overlay; give --overlay too");
+    const bool align_fallback = AlignFallback(a->fallback);
 
     const Patient patient = LoadPatient(a->patient);
     std::optional<Policy> policy;
@@ -153,7 +154,7 @@ void AddRegisterCommands(CLI::App& app) {
     const PoseBank bank = a->poses.empty() ? PoseBank{} : ReadPoseBank(a->poses, patient);
     RegisterConfig rc = a->rc;
     rc.step_head = !a->no_step_mode;
-    rc.align_fallback = AlignFallback(a->fallback);
+    rc.align_fallback = align_fallback;
     CmaesRegistrationConfig cc = a->cmaes;
     cc.seed = StreamSeed(rc.seed, 0xc3a5ull);
 

@@ -4,7 +4,6 @@
 #include <chrono>
 #include <cmath>
 #include <cstdio>
-#include <functional>
 #include <opencv2/imgcodecs.hpp>
 #include <set>
 #include <sstream>
@@ -233,8 +232,12 @@ EvalReport Evaluate(Policy* policy, const Patient& patient, const PoseBank& bank
 
   // The agent: every pair once to the step limit, `batch` pairs at a time.
   std::vector<Registration> runs;
-  std::vector<AgentResult> aligned_runs;             // per pair: the state that aligns best
-  std::function<AgentResult(int, double)> agent_at;  // pair k as registered at a threshold
+  std::vector<AgentResult> aligned_runs;  // per pair: the visited state that aligns best
+  // Pair k as registered at a threshold: the paper's stop, or the fallback when never passed.
+  auto agent_at = [&](int k, double thr) {
+    const Registration s = StopAtThreshold(runs[k], thr);
+    return c.align_fallback && !s.confident ? aligned_runs[k] : as_run(s);
+  };
   if (NeedsAgent(c.methods)) {
     const int S = (*policy)->config.input_size;
     const Renderer renderer(patient, ObservationSettings::Square(S));
@@ -284,10 +287,6 @@ EvalReport Evaluate(Policy* policy, const Patient& patient, const PoseBank& bank
       const int visited = int(runs[k].poses.size());
       aligned_runs.push_back({a, 2 * visited, visited * seconds_per_state + SecondsSince(t1)});
     }
-    agent_at = [&](int k, double thr) {
-      const Registration s = StopAtThreshold(runs[k], thr);
-      return c.align_fallback && !s.confident ? aligned_runs[k] : as_run(s);
-    };
     for (double thr : c.thresholds) {
       MethodResults r;
       r.method = "rl";
