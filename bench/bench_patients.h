@@ -11,6 +11,7 @@
 #include <memory>
 
 #include "lapreg/cli/commands.h"
+#include "lapreg/util/allocator.h"
 #include "lapreg/util/testing.h"
 
 namespace lapreg {
@@ -54,9 +55,11 @@ inline const Patient* GetPatient(const std::string& name) {
 
 }  // namespace lapreg
 
-// main() that removes the scratch patients afterwards.
+// main() that sets up memory as the lapreg command does and removes the scratch patients
+// afterwards.
 #define LAPREG_BENCH_MAIN()                             \
   int main(int argc, char** argv) {                     \
+    lapreg::KeepFreedMemoryInHeap();                    \
     benchmark::Initialize(&argc, argv);                 \
     benchmark::RunSpecifiedBenchmarks();                \
     benchmark::Shutdown();                              \

@@ -55,11 +55,15 @@ int ObservationSettings::ExclusionRadius() const {
 
 void NormaliseDepth(float* depth, int npix, const uint8_t* visible,
                     const ObservationSettings& settings) {
-  std::vector<float> values;
-  values.reserve(npix);
-  for (int i = 0; i < npix; ++i)
-    if (depth[i] > 0.0f && (!visible || visible[i])) values.push_back(depth[i]);
-  if (values.empty()) return;
+  // Compacted without branches: which pixels are liver is unpredictable along a row.
+  std::vector<float> values(npix);
+  size_t n = 0;
+  for (int i = 0; i < npix; ++i) {
+    values[n] = depth[i];
+    n += depth[i] > 0.0f && (!visible || visible[i]);
+  }
+  if (n == 0) return;
+  values.resize(n);
   if (settings.depth == DepthNormalization::kPercentile) {
     const size_t k = std::min(values.size() - 1,
                               size_t(std::floor(settings.depth_percentile * (values.size() - 1))));
@@ -79,12 +83,18 @@ Renderer::Renderer(const Patient& patient, const ObservationSettings& settings)
     : settings_(settings), face_component_(patient.face_component) {
   settings_.Validate();
   camera_ = RenderIntrinsics(patient.intrinsics, settings_.raster);
-  num_components_ = int(patient.components.size());
+  if (patient.components.size() >= kExcludedBit)
+    FailInput("patient", "more than 127 parts cannot be rendered");
   std::vector<uint8_t> priority(patient.face_component.size());
   for (size_t f = 0; f < priority.size(); ++f)
     priority[f] = uint8_t(patient.components[patient.face_component[f]].priority);
   mesh_ = RasterMesh::From(patient.mesh, std::move(priority), patient.face_component);
-  for (const auto& c : patient.components) component_is_landmark_.push_back(c.is_landmark);
+  pixel_code_.assign(patient.face_component.size() + 1, 0);
+  for (size_t f = 0; f < patient.face_component.size(); ++f) {
+    const int c = patient.face_component[f];
+    const bool excluded = patient.components[c].is_landmark || c >= kFirstExtraPart;
+    pixel_code_[f + 1] = uint8_t(c + 1) | (excluded ? kExcludedBit : 0);
+  }
 }
 
 Fragments Renderer::Rasterize(const std::vector<Mat4>& poses) const {
@@ -100,12 +110,10 @@ void Renderer::Observe(const std::vector<Mat4>& poses, float* out,
   {
     std::vector<int32_t> pix_to_face(npix);
     std::vector<float> zbuf(npix);
-    std::vector<uint64_t> keys(npix);
-    std::vector<float> vscratch;
+    RasterScratch scratch;
 #pragma omp for schedule(dynamic)
     for (int b = 0; b < int(poses.size()); ++b) {
-      RasterizeOne(mesh_, camera_, poses[b], r, pix_to_face.data(), zbuf.data(), keys.data(),
-                   &vscratch);
+      RasterizeOne(mesh_, camera_, poses[b], r, pix_to_face.data(), zbuf.data(), &scratch);
       FromBuffers(pix_to_face.data(), zbuf.data(), out + size_t(b) * kNumChannels * npix,
                   visibility);
     }
@@ -116,22 +124,30 @@ void Renderer::FromBuffers(const int32_t* pix_to_face, const float* zbuf, float*
                            const uint8_t* visibility) const {
   const int H = height(), W = width();
   const int npix = H * W;
-  // One pass over the pixels: per-structure masks as 0/255 bytes for OpenCV's morphology.
+  // The one gather, of each pixel's code; everything after it is a byte loop the compiler
+  // vectorises.
+  cv::Mat code(H, W, CV_8U);
+  uint8_t* cd = code.ptr<uint8_t>();
+  const uint8_t* pixel_code = pixel_code_.data() + 1;  // [-1] is the background's
+  for (int i = 0; i < npix; ++i) cd[i] = pixel_code[pix_to_face[i]];
+  // Masks as 0/255 bytes for OpenCV's morphology.
   cv::Mat liver(H, W, CV_8U), exclude(H, W, CV_8U);
   uint8_t* lv = liver.ptr<uint8_t>();
   uint8_t* ex = exclude.ptr<uint8_t>();
-  float* ch_lm[3] = {out + kChLigament * npix, out + kChRidgeRight * npix,
-                     out + kChRidgeLeft * npix};
+  for (int i = 0; i < npix; ++i) {
+    lv[i] = cd[i] ? 255 : 0;
+    ex[i] = cd[i] & kExcludedBit ? 255 : 0;
+  }
+  for (int k = 0; k < 3; ++k) {
+    float* ch = out + (kChLigament + k) * npix;
+    const uint8_t landmark = uint8_t(kLigament + k + 1);
+    for (int i = 0; i < npix; ++i) ch[i] = (cd[i] & ~kExcludedBit) == landmark ? 1.0f : 0.0f;
+  }
   float* depth = out + kChDepth * npix;
   float* mask = out + kChMask * npix;
   for (int i = 0; i < npix; ++i) {
-    const int f = pix_to_face[i];
-    const int c = f >= 0 ? face_component_[f] : -1;
-    for (int k = 0; k < 3; ++k) ch_lm[k][i] = c == kLigament + k ? 1.0f : 0.0f;
-    lv[i] = c >= 0 ? 255 : 0;
-    ex[i] = (c >= 0 && (component_is_landmark_[c] || c >= kFirstExtraPart)) ? 255 : 0;
-    mask[i] = c >= 0 ? 1.0f : 0.0f;
-    depth[i] = c >= 0 ? 1.0f / zbuf[i] : 0.0f;
+    mask[i] = cd[i] ? 1.0f : 0.0f;
+    depth[i] = cd[i] ? 1.0f / zbuf[i] : 0.0f;
   }
 
   const int rb = settings_.BandRadius(), re = settings_.ExclusionRadius();
@@ -142,7 +158,7 @@ void Renderer::FromBuffers(const int32_t* pix_to_face, const float* zbuf, float*
   const uint8_t* bd = band.ptr<uint8_t>();
   const uint8_t* xd = excl_dilated.ptr<uint8_t>();
   float* sil = out + kChSilhouette * npix;
-  for (int i = 0; i < npix; ++i) sil[i] = (bd[i] && !lv[i] && !xd[i]) ? 1.0f : 0.0f;
+  for (int i = 0; i < npix; ++i) sil[i] = (bd[i] & ~(lv[i] | xd[i])) ? 1.0f : 0.0f;
 
   NormaliseDepth(depth, npix, visibility, settings_);
   if (visibility)

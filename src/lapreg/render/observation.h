@@ -101,8 +101,10 @@ class Renderer {
   Intrinsics camera_;
   RasterMesh mesh_;
   std::vector<uint8_t> face_component_;
-  std::vector<uint8_t> component_is_landmark_;
-  int num_components_ = 0;
+  // Per face + 1 (0: background): component + 1, with kExcludedBit for the landmarks and extra
+  // parts that the silhouette keeps clear of.
+  std::vector<uint8_t> pixel_code_;
+  static constexpr uint8_t kExcludedBit = 0x80;
 };
 
 /// One observation ([6, size, size]) of `patient` at `cam_from_model`, square like the agent's:

@@ -3,6 +3,8 @@
 #include <omp.h>
 
 #include <cmath>
+#include <cstring>
+#include <limits>
 #include <map>
 
 #include "lapreg/render/raster_geometry.h"
@@ -66,76 +68,100 @@ Intrinsics RenderIntrinsics(const Intrinsics& full, const RasterSettings& settin
 
 namespace {
 
-inline void DrawCovered(raster::Triangle& t, bool& depth_ready, int x, int y, float z_lo,
-                        float zfar, float bias, int face, uint64_t* key, float* zbuf) {
-  if (!depth_ready) {
-    if (!raster::SetupDepth(&t)) return;
-    depth_ready = true;
-  }
-  const float iz = raster::InverseDepth(t, float(x), float(y));
-  if (!(iz > 0.0f)) return;
-  const float z = 1.0f / iz;
-  if (!(z >= z_lo && z <= zfar)) return;
-  const uint64_t k = raster::FragmentKey(z, bias, face);
-  if (k < *key) {
-    *key = k;
-    *zbuf = z;
-  }
+// Eight pixels of a row at a time, in GCC's generic vectors: the compiler emits AVX2 or pairs
+// of SSE2 instructions, per clone of DrawFaces below.
+constexpr int kLanes = 8;
+typedef float Floats __attribute__((vector_size(4 * kLanes)));
+typedef int32_t Ints __attribute__((vector_size(4 * kLanes)));
+
+// Always inlined, so that each clone of DrawFaces compiles them for its own instruction set
+// (and GCC's note that 32-byte vector returns change the ABI without AVX does not apply).
+#define LAPREG_LANES_INLINE inline __attribute__((always_inline))
+#pragma GCC diagnostic ignored "-Wpsabi"
+
+template <class V, class T>
+LAPREG_LANES_INLINE V Load(const T* p) {
+  V v;
+  std::memcpy(&v, p, sizeof v);
+  return v;
+}
+template <class V, class T>
+LAPREG_LANES_INLINE void Store(T* p, const V& v) {
+  std::memcpy(p, &v, sizeof v);
 }
 
-// Every pixel centre of the bounding box gets the exact test of raster_geometry.h. A row's
-// coverage is gathered branch-free into a bit mask first (rows of up to 64 pixels), and only
-// covered pixels are visited: for pixel-sized triangles the outcome is unpredictable.
-inline void DrawTriangle(raster::Triangle& t, float z_lo, float zfar, float bias, int face,
-                         int width, uint64_t* keys, float* zbuf) {
-  bool depth_ready = false;
+// Per-image pixel buffers of the scratch, H*W plus one tile: the last tile of the last row
+// reaches past the image.
+struct PixelBuffers {
+  float* best;
+  float* depth;
+  int32_t* face;
+  int width;
+};
+
+// Every pixel centre of the bounding box gets the exact test of raster_geometry.h, eight
+// consecutive pixels of a row at a time, with the same operations in the same order as the
+// scalar functions: the result is bit-identical to raster::Sample, and shared edges keep their
+// no-gap, no-overlap guarantee. Branch-free within a row: at 128 px a face covers about nine
+// pixels of a 5x5 box, so whether a pixel is covered is a coin toss for the branch predictor.
+//
+// The winner of a pixel is the fragment of least biased depth, then of lowest face. Faces are
+// drawn in increasing order, so a strict comparison gives raster::FragmentKey's order.
+LAPREG_LANES_INLINE void DrawTriangle(const raster::Triangle& t, float z_lo, float zfar, float bias,
+                                      int face, const PixelBuffers& buf) {
+  const Floats lane = {0, 1, 2, 3, 4, 5, 6, 7};
+  const Floats zero = {};
+  Ints own[3];
+  for (int k = 0; k < 3; ++k) own[k] = Ints{} - int32_t(t.own[k]);  // all ones or zeros
+  const float x_last = float(t.x1);
   for (int y = t.y0; y <= t.y1; ++y) {
     const float py = float(y);
-    const float r0 = t.e[0].Row(py), r1 = t.e[1].Row(py), r2 = t.e[2].Row(py);
-    const size_t base = size_t(y) * width;
-    for (int x_start = t.x0; x_start <= t.x1; x_start += 64) {
-      const int n = std::min(64, t.x1 - x_start + 1);
-      uint64_t mask = 0;
-      for (int i = 0; i < n; ++i) {
-        const float px = float(x_start + i);
-        mask |= uint64_t(raster::Covers(t, t.e[0].At(px, r0), t.e[1].At(px, r1), t.e[2].At(px, r2)))
-                << i;
-      }
-      while (mask) {
-        const int x = x_start + __builtin_ctzll(mask);
-        mask &= mask - 1;
-        DrawCovered(t, depth_ready, x, y, z_lo, zfar, bias, face, keys + base + x, zbuf + base + x);
-      }
+    const float row0 = t.e[0].Row(py), row1 = t.e[1].Row(py), row2 = t.e[2].Row(py);
+    const float q_row = t.Q * (py - t.v[0].y);
+    const size_t base = size_t(y) * buf.width;
+    for (int xs = t.x0; xs <= t.x1; xs += kLanes) {
+      const Floats px = float(xs) + lane;
+      const Floats w0 = t.e[0].A * (px - t.e[0].ox) + row0;  // raster::EdgeFn::At
+      const Floats w1 = t.e[1].A * (px - t.e[1].ox) + row1;
+      const Floats w2 = t.e[2].A * (px - t.e[2].ox) + row2;
+      const Ints cover = (px <= x_last) & ((w0 > zero) | ((w0 == zero) & own[0])) &
+                         ((w1 > zero) | ((w1 == zero) & own[1])) &
+                         ((w2 > zero) | ((w2 == zero) & own[2]));     // raster::Covers
+      const Floats iz = t.v[0].iz + (t.P * (px - t.v[0].x) + q_row);  // raster::InverseDepth
+      const Floats z = 1.0f / iz;
+      const Floats shifted = z - bias;
+      const Floats biased = shifted > zero ? shifted : zero;
+      float* best = buf.best + base + xs;
+      const Floats old = Load<Floats>(best);
+      const Ints win = cover & (iz > zero) & (z >= z_lo) & (z <= zfar) & (biased < old);
+      Store(best, win ? biased : old);
+      float* depth = buf.depth + base + xs;
+      Store(depth, win ? z : Load<Floats>(depth));
+      int32_t* f = buf.face + base + xs;
+      Store(f, win ? Ints{} + face : Load<Ints>(f));
     }
   }
 }
 
-}  // namespace
+struct FaceLoop {
+  const RasterMesh* mesh;
+  const float* vertices;  // RasterScratch::vertices
+  raster::Pinhole camera;
+  const RasterSettings* settings;
+  PixelBuffers buffers;
+};
 
-void RasterizeOne(const RasterMesh& mesh, const Intrinsics& cam, const Mat4& pose,
-                  const RasterSettings& s, int32_t* pix_to_face, float* zbuf, uint64_t* keys,
-                  std::vector<float>* vertex_scratch) {
-  const int W = s.width, H = s.height, npix = W * H;
-  std::fill(keys, keys + npix, raster::kEmptyKey);
-  float m[12];
-  for (int r = 0; r < 3; ++r)
-    for (int c = 0; c < 4; ++c) m[r * 4 + c] = float(pose(r, c));
-  const raster::Pinhole k{float(cam.fx), float(cam.fy), float(cam.cx), float(cam.cy)};
-
-  // Per vertex once: camera coordinates (x, y, z) and projection (sx, sy, iz).
-  const int nv = mesh.num_vertices();
-  vertex_scratch->resize(size_t(nv) * 6);
-  float* vs = vertex_scratch->data();
-  const float* mv = mesh.vertices.data();
-  for (int i = 0; i < nv; ++i) {
-    const CamVert c = raster::Transform(m, mv[3 * i], mv[3 * i + 1], mv[3 * i + 2]);
-    const ScreenVert p = raster::Project(c, k);
-    float* o = vs + 6 * i;
-    o[0] = c.x, o[1] = c.y, o[2] = c.z, o[3] = p.x, o[4] = p.y, o[5] = p.iz;
-  }
+// The face loop, compiled twice on x86-64: for CPUs with AVX2 and for any other; the loader
+// picks one.
+#if defined(__x86_64__) && defined(__GNUC__)
+__attribute__((target_clones("avx2", "default")))
+#endif
+void DrawFaces(const FaceLoop& loop) {
+  const RasterMesh& mesh = *loop.mesh;
+  const RasterSettings& s = *loop.settings;
+  const float* vs = loop.vertices;
   auto cam_vert = [&](int i) { return CamVert{vs[6 * i], vs[6 * i + 1], vs[6 * i + 2]}; };
   auto scr_vert = [&](int i) { return ScreenVert{vs[6 * i + 3], vs[6 * i + 4], vs[6 * i + 5]}; };
-
   const int nf = mesh.num_faces();
   const int32_t* fi = mesh.faces.data();
   // Fragments at exactly znear come only from clipping; keep them, reject rounding below.
@@ -143,34 +169,67 @@ void RasterizeOne(const RasterMesh& mesh, const Intrinsics& cam, const Mat4& pos
   for (int f = 0; f < nf; ++f) {
     const int a = fi[3 * f], b = fi[3 * f + 1], c = fi[3 * f + 2];
     const float za = vs[6 * a + 2], zb = vs[6 * b + 2], zc = vs[6 * c + 2];
-    const float bias = s.coincident_tolerance_mm * float(mesh.face_priority[f]);
-    raster::Triangle t;
+    ScreenVert tri[2][3];  // the face, or the one or two triangles of its part beyond znear
+    int num_tri = 0;
     if (za >= s.znear && zb >= s.znear && zc >= s.znear) {
       const int8_t cull = mesh.face_cull[f];
       if (s.backface_culling && cull != 0 &&
           raster::FacesAway(cam_vert(a), cam_vert(b), cam_vert(c)) == (cull > 0))
         continue;
-      if (raster::SetupEdges(scr_vert(a), scr_vert(b), scr_vert(c), W, H, &t))
-        DrawTriangle(t, z_lo, s.zfar, bias, f, W, keys, zbuf);
-      continue;
-    }
-    if (za < s.znear && zb < s.znear && zc < s.znear) continue;  // wholly behind the near plane
-    const CamVert in[3] = {cam_vert(a), cam_vert(b), cam_vert(c)};
-    CamVert poly[4];
-    const int n = raster::ClipNear(in, s.znear, poly);
-    ScreenVert sp[4];
-    for (int i = 0; i < n; ++i) sp[i] = raster::Project(poly[i], k);
-    for (int i = 1; i + 1 < n; ++i)
-      if (raster::SetupEdges(sp[0], sp[i], sp[i + 1], W, H, &t))
-        DrawTriangle(t, z_lo, s.zfar, bias, f, W, keys, zbuf);
-  }
-  for (int i = 0; i < npix; ++i) {
-    if (keys[i] == raster::kEmptyKey) {
-      pix_to_face[i] = -1;
-      zbuf[i] = -1.0f;
+      tri[0][0] = scr_vert(a), tri[0][1] = scr_vert(b), tri[0][2] = scr_vert(c);
+      num_tri = 1;
     } else {
-      pix_to_face[i] = int32_t(keys[i] & 0xffffffffu);
+      if (za < s.znear && zb < s.znear && zc < s.znear) continue;  // wholly behind znear
+      const CamVert in[3] = {cam_vert(a), cam_vert(b), cam_vert(c)};
+      CamVert poly[4];
+      const int n = raster::ClipNear(in, s.znear, poly);
+      ScreenVert sp[4];
+      for (int i = 0; i < n; ++i) sp[i] = raster::Project(poly[i], loop.camera);
+      for (int i = 1; i + 1 < n; ++i, ++num_tri)
+        tri[num_tri][0] = sp[0], tri[num_tri][1] = sp[i], tri[num_tri][2] = sp[i + 1];
     }
+    const float bias = s.coincident_tolerance_mm * float(mesh.face_priority[f]);
+    for (int i = 0; i < num_tri; ++i) {
+      raster::Triangle t;
+      if (raster::Setup(tri[i][0], tri[i][1], tri[i][2], s.width, s.height, &t))
+        DrawTriangle(t, z_lo, s.zfar, bias, f, loop.buffers);
+    }
+  }
+}
+
+}  // namespace
+
+void RasterizeOne(const RasterMesh& mesh, const Intrinsics& cam, const Mat4& pose,
+                  const RasterSettings& s, int32_t* pix_to_face, float* zbuf,
+                  RasterScratch* scratch) {
+  const int npix = s.width * s.height;
+  const float none = std::numeric_limits<float>::infinity();
+  scratch->best.assign(size_t(npix) + kLanes, none);
+  scratch->depth.resize(size_t(npix) + kLanes);
+  scratch->face.resize(size_t(npix) + kLanes);
+  const PixelBuffers buf{scratch->best.data(), scratch->depth.data(), scratch->face.data(),
+                         s.width};
+  float m[12];
+  for (int r = 0; r < 3; ++r)
+    for (int c = 0; c < 4; ++c) m[r * 4 + c] = float(pose(r, c));
+  const raster::Pinhole k{float(cam.fx), float(cam.fy), float(cam.cx), float(cam.cy)};
+
+  // Per vertex once: camera coordinates (x, y, z) and projection (sx, sy, iz).
+  const int nv = mesh.num_vertices();
+  scratch->vertices.resize(size_t(nv) * 6);
+  float* vs = scratch->vertices.data();
+  const float* mv = mesh.vertices.data();
+  for (int i = 0; i < nv; ++i) {
+    const CamVert c = raster::Transform(m, mv[3 * i], mv[3 * i + 1], mv[3 * i + 2]);
+    const ScreenVert p = raster::Project(c, k);
+    float* o = vs + 6 * i;
+    o[0] = c.x, o[1] = c.y, o[2] = c.z, o[3] = p.x, o[4] = p.y, o[5] = p.iz;
+  }
+  DrawFaces({&mesh, vs, k, &s, buf});
+  for (int i = 0; i < npix; ++i) {
+    const bool hit = buf.best[i] < none;
+    pix_to_face[i] = hit ? buf.face[i] : -1;
+    zbuf[i] = hit ? buf.depth[i] : -1.0f;
   }
 }
 
@@ -187,12 +246,11 @@ Fragments Rasterize(const RasterMesh& mesh, const Intrinsics& cam,
   const int threads = s.num_threads > 0 ? s.num_threads : omp_get_max_threads();
 #pragma omp parallel num_threads(threads)
   {
-    std::vector<uint64_t> keys(npix);
-    std::vector<float> vscratch;
+    RasterScratch scratch;
 #pragma omp for schedule(dynamic)
     for (int b = 0; b < out.batch; ++b)
       RasterizeOne(mesh, cam, cam_from_model[b], s, out.pix_to_face.data() + b * npix,
-                   out.zbuf.data() + b * npix, keys.data(), &vscratch);
+                   out.zbuf.data() + b * npix, &scratch);
   }
   return out;
 }

@@ -63,10 +63,19 @@ Intrinsics RenderIntrinsics(const Intrinsics& full, const RasterSettings& settin
 Fragments Rasterize(const RasterMesh& mesh, const Intrinsics& render_camera,
                     const std::vector<Mat4>& cam_from_model, const RasterSettings& settings);
 
-/// One image into caller buffers of H*W entries each (no allocation: the inner loop of
-/// environments). `key_scratch` holds H*W uint64.
+/// Working memory of RasterizeOne, kept by the caller between images so that the inner loop of
+/// environments allocates nothing.
+struct RasterScratch {
+  std::vector<float> vertices;  // [V, 6]: camera x, y, z and screen x, y, 1/z
+  // Per pixel, H*W plus one SIMD tile:
+  std::vector<float> best;    // biased depth of the winning fragment; +inf = none yet
+  std::vector<float> depth;   // its camera z
+  std::vector<int32_t> face;  // its face
+};
+
+/// One image into caller buffers of H*W entries each.
 void RasterizeOne(const RasterMesh& mesh, const Intrinsics& render_camera, const Mat4& pose,
                   const RasterSettings& settings, int32_t* pix_to_face, float* zbuf,
-                  uint64_t* key_scratch, std::vector<float>* vertex_scratch);
+                  RasterScratch* scratch);
 
 }  // namespace lapreg
