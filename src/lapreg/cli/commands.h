@@ -45,14 +45,18 @@ struct FrameChoice {
 void AddFrameOptions(CLI::App* cmd, FrameChoice& frame);  // --frame-dir, --frame, ...
 /// The frame as a size x size target, or at the camera's full resolution for size 0.
 RealTarget LoadFrameTarget(const Patient& patient, const FrameChoice& frame, int size);
+/// The frame's files read once, for targets of several sizes.
+FrameImages ReadFrame(const Patient& patient, const FrameChoice& frame);
+RealTarget LoadFrameTarget(const FrameImages& images, const FrameChoice& frame, int size);
 
 /// --cmaes-size, --cmaes-renders, --cmaes-sigma-mm, --cmaes-sigma-deg.
 void AddCmaesOptions(CLI::App* cmd, CmaesRegistrationConfig& config);
 
-/// A target (`target_pose` rendered, or else the real `frame`) at the agent's and at CMA-ES's
-/// size; a size <= 0 leaves that view empty.
+/// A target (`target_pose` rendered, or else the real `frame`, read from `images` when given)
+/// at the agent's and at CMA-ES's size; a size <= 0 leaves that view empty.
 TargetViews LoadTargetViews(const Patient& patient, const std::optional<Mat4>& target_pose,
-                            const FrameChoice& frame, int agent_size, int cmaes_size);
+                            const FrameChoice& frame, int agent_size, int cmaes_size,
+                            const FrameImages* images = nullptr);
 
 /// A grey picture of the target's liver (rendered at `target_pose`, or the frame's mask) at full
 /// resolution, for overlays without an RGB frame.

@@ -35,7 +35,8 @@ void AddFrameOptions(CLI::App* cmd, FrameChoice& f) {
   cmd->add_flag("--depth-is-distance", f.depth_is_distance, "The depth file holds distances");
 }
 
-RealTarget LoadFrameTarget(const Patient& patient, const FrameChoice& f, int size) {
+namespace {
+TargetOptions FrameTargetOptions(const FrameChoice& f, int size) {
   TargetOptions opt;
   opt.size = size;
   opt.full_resolution = size == 0;
@@ -47,7 +48,21 @@ RealTarget LoadFrameTarget(const Patient& patient, const FrameChoice& f, int siz
     opt.right_lobe = RightLobe::kImageRight;
   else if (f.right_lobe != "auto")
     FailInput("--right-lobe", "expected auto, left or right");
-  return BuildRealTarget(FrameFiles::Find(f.dir, f.frame), patient.intrinsics, opt);
+  return opt;
+}
+}  // namespace
+
+FrameImages ReadFrame(const Patient& patient, const FrameChoice& f) {
+  const TargetOptions opt = FrameTargetOptions(f, 0);  // validates the flags first
+  return FrameImages::Read(FrameFiles::Find(f.dir, f.frame), patient.intrinsics, opt);
+}
+
+RealTarget LoadFrameTarget(const FrameImages& images, const FrameChoice& f, int size) {
+  return BuildRealTarget(images, FrameTargetOptions(f, size));
+}
+
+RealTarget LoadFrameTarget(const Patient& patient, const FrameChoice& f, int size) {
+  return LoadFrameTarget(ReadFrame(patient, f), f, size);
 }
 
 void AddEnvCommands(CLI::App& app) {

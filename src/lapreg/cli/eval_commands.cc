@@ -212,8 +212,10 @@ void AddEvalCommands(CLI::App& app) {
       for (size_t fi = 0; fi < frames.size(); ++fi) {
         FrameChoice fc = a->frame;
         fc.frame = frames[fi];
-        const TargetViews views = LoadTargetViews(l.patient, std::nullopt, fc, S, cfg.cmaes.size);
-        const RealTarget full_target = LoadFrameTarget(l.patient, fc, 0);
+        const FrameImages images = ReadFrame(l.patient, fc);
+        const TargetViews views =
+            LoadTargetViews(l.patient, std::nullopt, fc, S, cfg.cmaes.size, &images);
+        const RealTarget full_target = LoadFrameTarget(images, fc, 0);
         const std::vector<Mat4> starts = RandomStarts(l.bank, a->inits, StreamSeed(cfg.seed, fi));
         // The starts themselves, as a reference row.
         std::vector<double> start_dice;

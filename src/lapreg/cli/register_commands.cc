@@ -57,9 +57,12 @@ void AddCmaesOptions(CLI::App* cmd, CmaesRegistrationConfig& c) {
 }
 
 TargetViews LoadTargetViews(const Patient& patient, const std::optional<Mat4>& target_pose,
-                            const FrameChoice& frame, int agent_size, int cmaes_size) {
+                            const FrameChoice& frame, int agent_size, int cmaes_size,
+                            const FrameImages* images) {
   TargetViews v;
   v.target_pose = target_pose;
+  std::optional<FrameImages> read;
+  if (!target_pose && !images) images = &read.emplace(ReadFrame(patient, frame));
   for (const auto& [size, obs, visibility] :
        {std::tuple{agent_size, &v.agent_obs, &v.agent_visibility},
         std::tuple{cmaes_size, &v.cmaes_obs, &v.cmaes_visibility}}) {
@@ -67,7 +70,7 @@ TargetViews LoadTargetViews(const Patient& patient, const std::optional<Mat4>& t
     if (target_pose) {
       *obs = ObserveOne(patient, *target_pose, size);
     } else {
-      RealTarget t = LoadFrameTarget(patient, frame, size);
+      RealTarget t = LoadFrameTarget(*images, frame, size);
       *obs = std::move(t.obs);
       *visibility = std::move(t.visibility);
     }

@@ -321,5 +321,38 @@ TEST(RealTarget, SplitsARidgeThatCrossesTheLigament) {
   EXPECT_THROW(BuildRealTarget(FrameFiles::Find(tmp.path(), "09"), k, opt), InputError);
 }
 
+TEST(RealTarget, AFrameReadOnceGivesTheTargetsOfReadingItAgainAtEverySize) {
+  testing::TempDir tmp;
+  Intrinsics k;
+  k.width = 320, k.height = 240, k.fx = k.fy = 250, k.cx = 159.5, k.cy = 119.5;
+  cv::Mat mask(240, 320, CV_8U, cv::Scalar(0)), depth(240, 320, CV_8U, cv::Scalar(0));
+  cv::circle(mask, {150, 120}, 90, cv::Scalar(255), cv::FILLED);
+  for (int y = 0; y < 240; ++y) depth.row(y).setTo(cv::Scalar(40 + y / 2));
+  cv::Mat without_tool = mask.clone();
+  cv::rectangle(without_tool, cv::Rect(195, 0, 15, 240), cv::Scalar(0), cv::FILLED);
+  cv::Mat contours(240, 320, CV_8UC3, cv::Scalar(0, 0, 0));
+  cv::line(contours, {150, 40}, {150, 200}, cv::Scalar(0, 0, 255), 4);  // ligament
+  cv::line(contours, {70, 170}, {230, 170}, cv::Scalar(255, 0, 0), 4);  // ridge
+  cv::circle(contours, {150, 120}, 90, cv::Scalar(255, 255, 255), 4);   // silhouette
+  cv::imwrite((tmp / "01_liver_mask.png").string(), mask);
+  cv::imwrite((tmp / "01_depth.png").string(), depth);
+  cv::imwrite((tmp / "01_liver_mask_without_tool.png").string(), without_tool);
+  cv::imwrite((tmp / "01_contours.png").string(), contours);
+  const FrameFiles files = FrameFiles::Find(tmp.path(), "01");
+  TargetOptions opt;
+  const FrameImages images = FrameImages::Read(files, k, opt);
+  for (int size : {0, 32, 64}) {
+    opt.size = size;
+    opt.full_resolution = size == 0;
+    const RealTarget once = BuildRealTarget(images, opt), again = BuildRealTarget(files, k, opt);
+    EXPECT_EQ(once.height, size ? size : 240);
+    EXPECT_EQ(once.obs, again.obs) << size;
+    EXPECT_EQ(once.visibility, again.visibility) << size;
+    const int n = once.height * once.width;
+    for (int c : {kChLigament, kChRidgeRight, kChRidgeLeft, kChSilhouette, kChDepth, kChMask})
+      EXPECT_GT(ChannelPixels(once.obs.data(), c, n), 0) << c;
+  }
+}
+
 }  // namespace
 }  // namespace lapreg

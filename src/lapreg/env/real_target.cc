@@ -107,21 +107,25 @@ cv::Mat ReadDepth(const fs::path& path, const Intrinsics& camera) {
 
 }  // namespace
 
-RealTarget BuildRealTarget(const FrameFiles& files, const Intrinsics& camera,
-                           const TargetOptions& opt) {
-  if (!opt.full_resolution && (opt.size < 8 || opt.size > 1024))
-    FailInput("--size", "must lie in 8..1024");
-  const int H = opt.full_resolution ? camera.height : opt.size;
-  const int W = opt.full_resolution ? camera.width : opt.size;
-  const cv::Size size(W, H);
-  const cv::Mat liver_full = BinaryFile(files.liver_mask, camera);
-  const cv::Mat liver = Shrink(liver_full, size, 0.5);
+struct FrameImages::Data {
+  int height = 0, width = 0;        // the camera's
+  cv::Mat liver;                    // 0/1 bytes
+  std::vector<cv::Mat> structures;  // [kNumChannels]: 0/1 bytes for the landmarks and silhouette
+  bool single_ridge = false;        // both ridges in kChRidgeRight, to be split
+  cv::Mat depth;                    // float, larger = nearer; empty without a depth file
+  cv::Mat tool;                     // 0/1 bytes: liver pixels under instruments; or empty
+};
 
-  // Structure masks at full resolution.
-  std::vector<cv::Mat> full(kNumChannels);
+FrameImages FrameImages::Read(const FrameFiles& files, const Intrinsics& camera,
+                              const TargetOptions& opt) {
+  auto d = std::make_shared<Data>();
+  d->height = camera.height;
+  d->width = camera.width;
+  d->liver = BinaryFile(files.liver_mask, camera);
+  std::vector<cv::Mat>& full = d->structures;
+  full.resize(kNumChannels);
   for (int c : {kChLigament, kChRidgeRight, kChRidgeLeft, kChSilhouette})
     full[c] = cv::Mat::zeros(camera.height, camera.width, CV_8U);
-  bool single_ridge = false;
   if (files.contours) {
     const cv::Mat bgr = ReadImage(*files.contours, cv::IMREAD_COLOR, camera);
     const int tol2 = opt.colours.tolerance * opt.colours.tolerance;
@@ -131,13 +135,13 @@ RealTarget BuildRealTarget(const FrameFiles& files, const Intrinsics& camera,
         if (p[0] < 40 && p[1] < 40 && p[2] < 40) continue;  // background, fast
         int best = -1, best_d = tol2 + 1;
         for (const auto& e : opt.colours.entries) {
-          const int d = (p[2] - e.r) * (p[2] - e.r) + (p[1] - e.g) * (p[1] - e.g) +
-                        (p[0] - e.b) * (p[0] - e.b);
-          if (d < best_d) best_d = d, best = e.channel;
+          const int dist = (p[2] - e.r) * (p[2] - e.r) + (p[1] - e.g) * (p[1] - e.g) +
+                           (p[0] - e.b) * (p[0] - e.b);
+          if (dist < best_d) best_d = dist, best = e.channel;
         }
         if (best >= 0) full[best].at<uint8_t>(y, x) = 1;
       }
-    single_ridge = true;
+    d->single_ridge = true;
   } else {
     if (files.ligament) full[kChLigament] = BinaryFile(*files.ligament, camera);
     if (files.silhouette) full[kChSilhouette] = BinaryFile(*files.silhouette, camera);
@@ -145,9 +149,51 @@ RealTarget BuildRealTarget(const FrameFiles& files, const Intrinsics& camera,
     if (files.ridge_left) full[kChRidgeLeft] = BinaryFile(*files.ridge_left, camera);
     if (files.ridge) {
       full[kChRidgeRight] = BinaryFile(*files.ridge, camera);
-      single_ridge = true;
+      d->single_ridge = true;
     }
   }
+  if (files.visibility) {
+    const cv::Mat without_tool = BinaryFile(*files.visibility, camera);
+    d->tool = d->liver & (without_tool == 0) / 255;
+  }
+  if (files.depth) {
+    d->depth = ReadDepth(*files.depth, camera);
+    if (opt.depth_is_distance) {
+      cv::Mat inv;
+      cv::divide(1.0, d->depth, inv);
+      d->depth = inv;
+      cv::patchNaNs(d->depth, 0.0);
+    }
+  }
+  FrameImages images;
+  images.data_ = std::move(d);
+  return images;
+}
+
+namespace {
+void CheckSize(const TargetOptions& opt) {
+  if (!opt.full_resolution && (opt.size < 8 || opt.size > 1024))
+    FailInput("--size", "must lie in 8..1024");
+}
+}  // namespace
+
+RealTarget BuildRealTarget(const FrameFiles& files, const Intrinsics& camera,
+                           const TargetOptions& options) {
+  CheckSize(options);  // before the files are read
+  return BuildRealTarget(FrameImages::Read(files, camera, options), options);
+}
+
+RealTarget BuildRealTarget(const FrameImages& frame, const TargetOptions& opt) {
+  CheckSize(opt);
+  const FrameImages::Data& fd = *frame.data_;
+  const int H = opt.full_resolution ? fd.height : opt.size;
+  const int W = opt.full_resolution ? fd.width : opt.size;
+  const cv::Size size(W, H);
+  const cv::Mat& liver_full = fd.liver;
+  const cv::Mat liver = Shrink(liver_full, size, 0.5);
+  const std::vector<cv::Mat>& full = fd.structures;
+  const bool single_ridge = fd.single_ridge;
+
   std::vector<cv::Mat> small(kNumChannels);
   for (int c : {kChLigament, kChRidgeRight, kChRidgeLeft, kChSilhouette})
     small[c] = Shrink(full[c], size, 0.0);
@@ -197,9 +243,8 @@ RealTarget BuildRealTarget(const FrameFiles& files, const Intrinsics& camera,
   t.width = W;
   const size_t npix = size_t(H) * W;
   t.visibility.assign(npix, 1);
-  if (files.visibility) {
-    const cv::Mat without_tool = BinaryFile(*files.visibility, camera);
-    const cv::Mat tool = Shrink(liver_full & (without_tool == 0) / 255, size, 0.5);
+  if (!fd.tool.empty()) {
+    const cv::Mat tool = Shrink(fd.tool, size, 0.5);
     for (size_t i = 0; i < npix; ++i) t.visibility[i] = tool.data[i] ? 0 : 1;
   }
   t.obs.assign(kNumChannels * npix, 0.0f);
@@ -207,14 +252,8 @@ RealTarget BuildRealTarget(const FrameFiles& files, const Intrinsics& camera,
     for (size_t i = 0; i < npix; ++i) t.obs[c * npix + i] = small[c].data[i] ? 1.0f : 0.0f;
   for (size_t i = 0; i < npix; ++i) t.obs[kChMask * npix + i] = liver.data[i] ? 1.0f : 0.0f;
 
-  if (files.depth) {
-    cv::Mat d = ReadDepth(*files.depth, camera);
-    if (opt.depth_is_distance) {
-      cv::Mat inv;
-      cv::divide(1.0, d, inv);
-      d = inv;
-      cv::patchNaNs(d, 0.0);
-    }
+  if (!fd.depth.empty()) {
+    const cv::Mat& d = fd.depth;
     cv::Mat valid = (d > 0) & (liver_full * 255);
     cv::Mat dm;
     d.copyTo(dm, valid);

@@ -27,6 +27,7 @@
 #pragma once
 
 #include <filesystem>
+#include <memory>
 #include <optional>
 #include <string>
 #include <vector>
@@ -77,7 +78,25 @@ struct RealTarget {
   std::vector<uint8_t> visibility;  // [height, width], 1 = visible
 };
 
-/// InputError naming the file when one is unreadable or its size differs from `camera`'s.
+/// A frame's files read and decoded once, at full resolution: register and eval-frames make
+/// targets of two or three sizes from one frame.
+class FrameImages {
+ public:
+  /// Reads with `options.colours` and `options.depth_is_distance`. InputError naming the file
+  /// when one is unreadable or its size differs from `camera`'s.
+  static FrameImages Read(const FrameFiles& files, const Intrinsics& camera,
+                          const TargetOptions& options);
+  struct Data;  // real_target.cc
+
+ private:
+  friend RealTarget BuildRealTarget(const FrameImages&, const TargetOptions&);
+  std::shared_ptr<const Data> data_;
+};
+
+/// The target at `options.size` (or the camera's resolution) from frame images read earlier.
+RealTarget BuildRealTarget(const FrameImages& frame, const TargetOptions& options);
+
+/// Read and build in one: InputError as FrameImages::Read.
 RealTarget BuildRealTarget(const FrameFiles& files, const Intrinsics& camera,
                            const TargetOptions& options);
 
