@@ -124,8 +124,7 @@ void Renderer::FromBuffers(const int32_t* pix_to_face, const float* zbuf, float*
                            const uint8_t* visibility) const {
   const int H = height(), W = width();
   const int npix = H * W;
-  // The one gather, of each pixel's code; everything after it is a byte loop the compiler
-  // vectorises.
+  // The one gather, of each pixel's code; everything after it is a branch-free loop over bytes.
   cv::Mat code(H, W, CV_8U);
   uint8_t* cd = code.ptr<uint8_t>();
   const uint8_t* pixel_code = pixel_code_.data() + 1;  // [-1] is the background's
