@@ -36,6 +36,9 @@ target_link_libraries(lapreg_core
 vtk_module_autoinit(TARGETS lapreg_core MODULES ${VTK_LIBRARIES})
 target_compile_options(lapreg_core PRIVATE -Wall -Wextra)
 
+if(NOT LAPREG_SIMD_CLONES)
+  target_compile_definitions(lapreg_core PRIVATE LAPREG_NO_SIMD_CLONES=1)
+endif()
 if(LAPREG_HAVE_CUDA)
   target_sources(lapreg_core PRIVATE render/rasterizer_cuda.cu)
   target_compile_definitions(lapreg_core PUBLIC LAPREG_HAVE_CUDA=1)

@@ -153,7 +153,7 @@ struct FaceLoop {
 
 // The face loop, compiled twice on x86-64: for CPUs with AVX2 and for any other; the loader
 // picks one.
-#if defined(__x86_64__) && defined(__GNUC__)
+#if defined(__x86_64__) && defined(__GNUC__) && !defined(LAPREG_NO_SIMD_CLONES)
 __attribute__((target_clones("avx2", "default")))
 #endif
 void DrawFaces(const FaceLoop& loop) {
