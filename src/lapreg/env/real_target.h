@@ -89,6 +89,7 @@ class FrameImages {
   struct Data;  // real_target.cc
 
  private:
+  FrameImages() = default;  // only Read makes one, so data_ is never null
   friend RealTarget BuildRealTarget(const FrameImages&, const TargetOptions&);
   std::shared_ptr<const Data> data_;
 };
