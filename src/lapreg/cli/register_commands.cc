@@ -172,6 +172,7 @@ void AddRegisterCommands(CLI::App& app) {
     if (a->init_random > 0) {
       starts = RandomStarts(bank, a->init_random, rc.seed);
     } else if (search) {
+      if (bank.poses.empty()) FailInput("--poses", "the pose bank holds no poses");
       // Matched at the agent's size, or at CMA-ES's without an agent.
       const Renderer renderer(patient, ObservationSettings::Square(S ? S : cc.size));
       starts.push_back(

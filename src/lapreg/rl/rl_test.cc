@@ -289,6 +289,16 @@ TEST(Register, TheCommandWritesResultAndOverlayOrRefusesBadInput) {
   EXPECT_EQ(run({"--target-pose", (tmp / "target.json").string(), "--init",
                  (tmp / "missing.json").string()}),
             2);
+  PoseBank empty = d.bank;
+  empty.poses.clear();
+  WritePoseBank(tmp / "empty.bank", empty);
+  for (const std::vector<std::string>& init :
+       {std::vector<std::string>{"--init", "search"}, {"--init-random", "2"}}) {
+    std::vector<std::string> args = {"--target-pose", (tmp / "target.json").string(), "--poses",
+                                     (tmp / "empty.bank").string()};
+    args.insert(args.end(), init.begin(), init.end());
+    EXPECT_EQ(run(args), 2) << init[0];  // no poses to start from
+  }
   EXPECT_FALSE(std::filesystem::exists(tmp / "r.json"));
 
   ASSERT_EQ(
