@@ -15,12 +15,18 @@ option(LAPREG_SIMD_CLONES "Compile the rasteriser's face loop for AVX2 too, chos
 # AUTO: build the CUDA kernels when a CUDA compiler is found; OFF: never.
 set(LAPREG_CUDA AUTO CACHE STRING "Build CUDA kernels: AUTO, ON or OFF")
 
+# ON: only the rasteriser and the networks with their tests (lapreg_device_tests), for a GPU
+# machine that has CUDA and LibTorch but not VTK or OpenCV (scripts/device-check).
+option(LAPREG_DEVICE_KIT "Build only the rasteriser and the networks, with their tests" OFF)
+
 find_package(Eigen3 3.3 REQUIRED NO_MODULE)
-find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs)
-find_package(VTK REQUIRED COMPONENTS CommonCore CommonDataModel FiltersCore FiltersGeneral
-             FiltersGeometry IOLegacy IOXML IOPLY IOGeometry)
+if(NOT LAPREG_DEVICE_KIT)
+  find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs)
+  find_package(VTK REQUIRED COMPONENTS CommonCore CommonDataModel FiltersCore FiltersGeneral
+               FiltersGeometry IOLegacy IOXML IOPLY IOGeometry)
+  find_package(CLI11 QUIET CONFIG)
+endif()
 find_package(nlohmann_json REQUIRED)
-find_package(CLI11 QUIET CONFIG)
 find_package(Torch REQUIRED)
 find_package(OpenMP REQUIRED)
 find_package(Threads REQUIRED)
@@ -44,7 +50,7 @@ message(STATUS "lapreg: CUDA kernels ${LAPREG_HAVE_CUDA}")
 
 enable_testing()
 add_subdirectory(src/lapreg)
-if(LAPREG_BUILD_BENCH AND EXISTS ${PROJECT_SOURCE_DIR}/bench/CMakeLists.txt)
+if(LAPREG_BUILD_BENCH AND NOT LAPREG_DEVICE_KIT AND EXISTS ${PROJECT_SOURCE_DIR}/bench/CMakeLists.txt)
   find_package(benchmark REQUIRED)
   add_subdirectory(bench)
 endif()

@@ -1,23 +1,72 @@
-add_library(lapreg_core STATIC
+# The rasteriser and the geometry it needs: Eigen, OpenMP and CUDA only, so that it also builds
+# where VTK and OpenCV are missing (LAPREG_DEVICE_KIT).
+add_library(lapreg_render STATIC
   geometry/camera.cc
+  geometry/se3.cc
+  model/mesh.cc
+  model/shapes.cc
+  render/raster_reference.cc
+  render/rasterizer.cc
+)
+target_include_directories(lapreg_render PUBLIC ${PROJECT_SOURCE_DIR}/src)
+target_link_libraries(lapreg_render PUBLIC Eigen3::Eigen OpenMP::OpenMP_CXX Threads::Threads)
+target_compile_options(lapreg_render PRIVATE -Wall -Wextra)
+if(NOT LAPREG_SIMD_CLONES)
+  target_compile_definitions(lapreg_render PRIVATE LAPREG_NO_SIMD_CLONES=1)
+endif()
+if(LAPREG_HAVE_CUDA)
+  target_sources(lapreg_render PRIVATE render/rasterizer_cuda.cu)
+  target_compile_definitions(lapreg_render PUBLIC LAPREG_HAVE_CUDA=1)
+  target_link_libraries(lapreg_render PUBLIC CUDA::cudart)
+  # Float results must round as on the CPU: no fused multiply-add contraction.
+  set_source_files_properties(render/rasterizer_cuda.cu PROPERTIES COMPILE_OPTIONS "-fmad=false;--expt-relaxed-constexpr")
+endif()
+
+# The networks, LibTorch and nlohmann-json only, for the same reason.
+add_library(lapreg_nets STATIC net/networks.cc net/precision.cc)
+target_include_directories(lapreg_nets PUBLIC ${PROJECT_SOURCE_DIR}/src)
+target_link_libraries(lapreg_nets PUBLIC nlohmann_json::nlohmann_json ${TORCH_LIBRARIES})
+target_compile_options(lapreg_nets PRIVATE -Wall -Wextra)
+
+if(LAPREG_DEVICE_KIT)
+  if(LAPREG_BUILD_TESTS)
+    find_package(GTest QUIET)
+    if(NOT GTest_FOUND)
+      # scripts/device-check carries GoogleTest's sources where it is not installed.
+      set(LAPREG_GTEST_SOURCE "" CACHE PATH "GoogleTest's source tree, when it is not installed")
+      if(NOT LAPREG_GTEST_SOURCE)
+        message(FATAL_ERROR "GoogleTest not found: install it or set LAPREG_GTEST_SOURCE")
+      endif()
+      set(INSTALL_GTEST OFF CACHE BOOL "" FORCE)
+      add_subdirectory(${LAPREG_GTEST_SOURCE} ${CMAKE_BINARY_DIR}/googletest EXCLUDE_FROM_ALL)
+      if(NOT TARGET GTest::gtest)  # googletest 1.11 and later define them
+        add_library(GTest::gtest ALIAS gtest)
+        add_library(GTest::gtest_main ALIAS gtest_main)
+      endif()
+    endif()
+    add_executable(lapreg_device_tests render/rasterizer_test.cc net/networks_device_test.cc)
+    target_link_libraries(lapreg_device_tests PRIVATE lapreg_render lapreg_nets GTest::gtest
+                                                      GTest::gtest_main)
+    include(GoogleTest)
+    gtest_discover_tests(lapreg_device_tests DISCOVERY_TIMEOUT 60)
+  endif()
+  return()
+endif()
+
+add_library(lapreg_core STATIC
   geometry/mean_pose.cc
   geometry/pose_io.cc
-  geometry/se3.cc
   model/intrinsics_io.cc
   model/labelled.cc
-  model/mesh.cc
   model/mesh_io.cc
   model/patient.cc
   model/phantom.cc
-  model/shapes.cc
   eval/plots.cc
   optim/cmaes.cc
   optim/cmaes_registration.cc
   render/alignment.cc
   render/observation.cc
   render/picture.cc
-  render/raster_reference.cc
-  render/rasterizer.cc
   render/view_search.cc
   env/moves.cc
   env/oracle.cc
@@ -28,39 +77,24 @@ add_library(lapreg_core STATIC
   util/npy.cc
   util/progress.cc
 )
-target_include_directories(lapreg_core PUBLIC ${PROJECT_SOURCE_DIR}/src)
 target_link_libraries(lapreg_core
-  PUBLIC Eigen3::Eigen nlohmann_json::nlohmann_json ${OpenCV_LIBS} OpenMP::OpenMP_CXX
-         Threads::Threads
+  PUBLIC lapreg_render nlohmann_json::nlohmann_json ${OpenCV_LIBS}
   PRIVATE ${VTK_LIBRARIES})
 vtk_module_autoinit(TARGETS lapreg_core MODULES ${VTK_LIBRARIES})
 target_compile_options(lapreg_core PRIVATE -Wall -Wextra)
-
-if(NOT LAPREG_SIMD_CLONES)
-  target_compile_definitions(lapreg_core PRIVATE LAPREG_NO_SIMD_CLONES=1)
-endif()
-if(LAPREG_HAVE_CUDA)
-  target_sources(lapreg_core PRIVATE render/rasterizer_cuda.cu)
-  target_compile_definitions(lapreg_core PUBLIC LAPREG_HAVE_CUDA=1)
-  target_link_libraries(lapreg_core PUBLIC CUDA::cudart)
-  # Float results must round as on the CPU: no fused multiply-add contraction.
-  set_source_files_properties(render/rasterizer_cuda.cu PROPERTIES COMPILE_OPTIONS "-fmad=false;--expt-relaxed-constexpr")
-endif()
 
 # LibTorch stays out of lapreg_core so that the renderer builds fast and alone.
 add_library(lapreg_torch STATIC
   env/augment.cc
   env/batch_env.cc
   net/checkpoint.cc
-  net/networks.cc
-  net/precision.cc
   net/pretrain.cc
   render/observation_torch.cc
   eval/evaluation.cc
   rl/agent.cc
   rl/train.cc
 )
-target_link_libraries(lapreg_torch PUBLIC lapreg_core ${TORCH_LIBRARIES})
+target_link_libraries(lapreg_torch PUBLIC lapreg_core lapreg_nets)
 
 add_library(lapreg_cli STATIC cli/commands.cc cli/demo_command.cc cli/env_commands.cc cli/eval_commands.cc cli/net_commands.cc
             cli/patient_commands.cc cli/register_commands.cc cli/render_commands.cc)
@@ -83,6 +117,7 @@ if(LAPREG_BUILD_TESTS)
     geometry/se3_test.cc
     model/patient_test.cc
     net/net_test.cc
+    net/networks_device_test.cc
     optim/optim_test.cc
     render/observation_test.cc
     render/rasterizer_test.cc
