@@ -50,7 +50,7 @@ message(STATUS "lapreg: CUDA kernels ${LAPREG_HAVE_CUDA}")
 
 enable_testing()
 add_subdirectory(src/lapreg)
-if(LAPREG_BUILD_BENCH AND NOT LAPREG_DEVICE_KIT AND EXISTS ${PROJECT_SOURCE_DIR}/bench/CMakeLists.txt)
+if(LAPREG_BUILD_BENCH)
   find_package(benchmark REQUIRED)
   add_subdirectory(bench)
 endif()

@@ -10,8 +10,8 @@
 #include <map>
 #include <memory>
 
+#include "bench/bench_main.h"
 #include "lapreg/cli/commands.h"
-#include "lapreg/util/allocator.h"
 #include "lapreg/util/testing.h"
 
 namespace lapreg {
@@ -55,14 +55,11 @@ inline const Patient* GetPatient(const std::string& name) {
 
 }  // namespace lapreg
 
-// main() that sets up memory as the lapreg command does and removes the scratch patients
-// afterwards.
-#define LAPREG_BENCH_MAIN()                             \
-  int main(int argc, char** argv) {                     \
-    lapreg::KeepFreedMemoryInHeap();                    \
-    benchmark::Initialize(&argc, argv);                 \
-    benchmark::RunSpecifiedBenchmarks();                \
-    benchmark::Shutdown();                              \
-    std::error_code ec;                                 \
-    std::filesystem::remove_all(lapreg::Scratch(), ec); \
+// main() that removes the scratch patients afterwards.
+#define LAPREG_BENCH_MAIN()                               \
+  int main(int argc, char** argv) {                       \
+    const int status = lapreg::RunBenchmarks(argc, argv); \
+    std::error_code ec;                                   \
+    std::filesystem::remove_all(lapreg::Scratch(), ec);   \
+    return status;                                        \
   }

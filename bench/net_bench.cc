@@ -1,4 +1,6 @@
-// Network forward cost per preset, precision, batch and thread count (CPU, no gradient):
+// Network forward cost per preset, precision, batch and thread count (no gradient), on the CPU
+// and, where LibTorch and the machine have one, on a CUDA device (its rows wait for the device
+// at the end of each iteration; threads do not apply):
 //   Encoder      one view through the shared encoder
 //   PolicyStep   one agent step with the target's encoding cached: encode the current view,
 //                fuse, heads
@@ -6,9 +8,10 @@
 //   build/bench/net_bench --benchmark_counters_tabular=true
 #include <ATen/Parallel.h>
 #include <benchmark/benchmark.h>
+#include <torch/cuda.h>
 
+#include "bench/bench_main.h"
 #include "lapreg/net/networks.h"
-#include "lapreg/util/allocator.h"
 
 namespace lapreg {
 namespace {
@@ -22,42 +25,72 @@ void SetSampleCounters(benchmark::State& state) {
 }
 
 // LibTorch's thread count is process-wide (and 1 by default in this build): set it per case.
-torch::Tensor Observations(benchmark::State& state, const NetConfig& c) {
+// False (the row skipped) when the device is CUDA and there is none.
+bool Prepare(benchmark::State& state, const torch::Device& device) {
   at::set_num_threads(int(state.range(1)));
-  return torch::rand({state.range(0), 6, c.input_size, c.input_size});
+  if (device.is_cuda() && !torch::cuda::is_available()) {
+    state.SkipWithError("no CUDA device (or LibTorch without CUDA)");
+    return false;
+  }
+  return true;
 }
 
-void BM_Encoder(benchmark::State& state, const std::string& preset, bool bf16) {
+torch::Tensor Observations(benchmark::State& state, const NetConfig& c,
+                           const torch::Device& device) {
+  return torch::rand({state.range(0), 6, c.input_size, c.input_size}).to(device);
+}
+
+// The device's queued work done, so that an iteration times its kernels and not their launch.
+void Wait(const torch::Device& device) {
+  if (device.is_cuda()) torch::cuda::synchronize();
+}
+
+void BM_Encoder(benchmark::State& state, const std::string& preset, bool bf16,
+                const torch::Device& device) {
+  if (!Prepare(state, device)) return;
   torch::NoGradGuard no_grad;
   const NetConfig c = NetConfig::Preset(preset);
   Policy policy(c);  // its encoder, with the bfloat16 switch of the agent
   policy->eval();
   policy->bf16 = bf16;
-  const torch::Tensor obs = Observations(state, c);
-  for (auto _ : state) benchmark::DoNotOptimize(policy->Encode(obs).data_ptr());
+  policy->to(device);
+  const torch::Tensor obs = Observations(state, c, device);
+  for (auto _ : state) {
+    benchmark::DoNotOptimize(policy->Encode(obs).data_ptr());
+    Wait(device);
+  }
   SetSampleCounters(state);
 }
 
-void BM_PolicyStep(benchmark::State& state, const std::string& preset, bool bf16) {
+void BM_PolicyStep(benchmark::State& state, const std::string& preset, bool bf16,
+                   const torch::Device& device) {
+  if (!Prepare(state, device)) return;
   torch::NoGradGuard no_grad;
   const NetConfig c = NetConfig::Preset(preset);
   Policy policy(c);
   policy->eval();
   policy->bf16 = bf16;
-  const torch::Tensor obs = Observations(state, c);
+  policy->to(device);
+  const torch::Tensor obs = Observations(state, c, device);
   const torch::Tensor target_enc = policy->Encode(obs);  // once per episode
   for (auto _ : state) {
     const PolicyOutput out = policy(policy->Encode(obs), target_enc);
     benchmark::DoNotOptimize(out.logits.data_ptr());
+    Wait(device);
   }
   SetSampleCounters(state);
 }
 
-#define LAPREG_NET_BENCH(fn, preset, precision, bf16)                     \
-  BENCHMARK_CAPTURE(fn, preset##_##precision, std::string(#preset), bf16) \
-      ->ArgsProduct({{1, 64}, {1, 2}})                                    \
-      ->ArgNames({"batch", "threads"})                                    \
-      ->UseRealTime()                                                     \
+#define LAPREG_NET_BENCH(fn, preset, precision, bf16)                                          \
+  BENCHMARK_CAPTURE(fn, preset##_##precision, std::string(#preset), bf16, torch::kCPU)         \
+      ->ArgsProduct({{1, 64}, {1, 2}})                                                         \
+      ->ArgNames({"batch", "threads"})                                                         \
+      ->UseRealTime()                                                                          \
+      ->Unit(benchmark::kMillisecond);                                                         \
+  BENCHMARK_CAPTURE(fn, preset##_##precision##_cuda, std::string(#preset), bf16, torch::kCUDA) \
+      ->ArgsProduct({{1, 64, 1024}, {1}})                                                      \
+      ->ArgNames({"batch", "threads"})                                                         \
+      ->UseRealTime()                                                                          \
       ->Unit(benchmark::kMillisecond);
 
 LAPREG_NET_BENCH(BM_Encoder, lite, fp32, false)
@@ -72,11 +105,4 @@ LAPREG_NET_BENCH(BM_PolicyStep, paper, bf16, true)
 }  // namespace
 }  // namespace lapreg
 
-int main(int argc, char** argv) {
-  lapreg::KeepFreedMemoryInHeap();  // as the lapreg command does
-  benchmark::Initialize(&argc, argv);
-  if (benchmark::ReportUnrecognizedArguments(argc, argv)) return 1;
-  benchmark::RunSpecifiedBenchmarks();
-  benchmark::Shutdown();
-  return 0;
-}
+int main(int argc, char** argv) { return lapreg::RunBenchmarks(argc, argv); }

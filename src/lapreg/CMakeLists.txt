@@ -1,3 +1,14 @@
+# Utilities on the standard library alone: atomic outputs, NumPy files, the progress meter, the
+# allocator setting.
+add_library(lapreg_util STATIC
+  util/allocator.cc
+  util/atomic_output.cc
+  util/npy.cc
+  util/progress.cc
+)
+target_include_directories(lapreg_util PUBLIC ${PROJECT_SOURCE_DIR}/src)
+target_compile_options(lapreg_util PRIVATE -Wall -Wextra)
+
 # The rasteriser and the geometry it needs: Eigen, OpenMP and CUDA only, so that it also builds
 # where VTK and OpenCV are missing (LAPREG_DEVICE_KIT).
 add_library(lapreg_render STATIC
@@ -72,13 +83,9 @@ add_library(lapreg_core STATIC
   env/oracle.cc
   env/pose_bank.cc
   env/real_target.cc
-  util/allocator.cc
-  util/atomic_output.cc
-  util/npy.cc
-  util/progress.cc
 )
 target_link_libraries(lapreg_core
-  PUBLIC lapreg_render nlohmann_json::nlohmann_json ${OpenCV_LIBS}
+  PUBLIC lapreg_render lapreg_util nlohmann_json::nlohmann_json ${OpenCV_LIBS}
   PRIVATE ${VTK_LIBRARIES})
 vtk_module_autoinit(TARGETS lapreg_core MODULES ${VTK_LIBRARIES})
 target_compile_options(lapreg_core PRIVATE -Wall -Wextra)
