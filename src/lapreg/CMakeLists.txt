@@ -90,7 +90,7 @@ target_link_libraries(lapreg_core
 vtk_module_autoinit(TARGETS lapreg_core MODULES ${VTK_LIBRARIES})
 target_compile_options(lapreg_core PRIVATE -Wall -Wextra)
 
-# LibTorch stays out of lapreg_core so that the renderer builds fast and alone.
+# LibTorch stays out of lapreg_core so that it builds fast.
 add_library(lapreg_torch STATIC
   env/augment.cc
   env/batch_env.cc
