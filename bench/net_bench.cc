@@ -4,6 +4,8 @@
 //   Encoder      one view through the shared encoder
 //   PolicyStep   one agent step with the target's encoding cached: encode the current view,
 //                fuse, heads
+// Precisions: fp32; bf16, autocast over float32 weights (training's); bf16_inference, the
+// bfloat16 channels-last copy that registration uses (Bf16InferencePolicy).
 //
 //   build/bench/net_bench --benchmark_counters_tabular=true
 #include <ATen/Parallel.h>
@@ -35,6 +37,17 @@ bool Prepare(benchmark::State& state, const torch::Device& device) {
   return true;
 }
 
+enum class Precision { kFp32, kBf16, kBf16Inference };
+
+// A lite or paper policy at `precision`, on `device`, in evaluation mode.
+Policy MakePolicy(const NetConfig& c, Precision precision, const torch::Device& device) {
+  Policy policy(c);
+  policy->eval();
+  policy->bf16 = precision == Precision::kBf16;
+  policy->to(device);
+  return precision == Precision::kBf16Inference ? Bf16InferencePolicy(policy) : policy;
+}
+
 torch::Tensor Observations(benchmark::State& state, const NetConfig& c,
                            const torch::Device& device) {
   return torch::rand({state.range(0), 6, c.input_size, c.input_size}).to(device);
@@ -45,15 +58,12 @@ void Wait(const torch::Device& device) {
   if (device.is_cuda()) torch::cuda::synchronize();
 }
 
-void BM_Encoder(benchmark::State& state, const std::string& preset, bool bf16,
+void BM_Encoder(benchmark::State& state, const std::string& preset, Precision precision,
                 const torch::Device& device) {
   if (!Prepare(state, device)) return;
   torch::NoGradGuard no_grad;
   const NetConfig c = NetConfig::Preset(preset);
-  Policy policy(c);  // its encoder, with the bfloat16 switch of the agent
-  policy->eval();
-  policy->bf16 = bf16;
-  policy->to(device);
+  Policy policy = MakePolicy(c, precision, device);  // its encoder, as the agent computes
   const torch::Tensor obs = Observations(state, c, device);
   for (auto _ : state) {
     benchmark::DoNotOptimize(policy->Encode(obs).data_ptr());
@@ -62,15 +72,12 @@ void BM_Encoder(benchmark::State& state, const std::string& preset, bool bf16,
   SetSampleCounters(state);
 }
 
-void BM_PolicyStep(benchmark::State& state, const std::string& preset, bool bf16,
+void BM_PolicyStep(benchmark::State& state, const std::string& preset, Precision precision,
                    const torch::Device& device) {
   if (!Prepare(state, device)) return;
   torch::NoGradGuard no_grad;
   const NetConfig c = NetConfig::Preset(preset);
-  Policy policy(c);
-  policy->eval();
-  policy->bf16 = bf16;
-  policy->to(device);
+  Policy policy = MakePolicy(c, precision, device);
   const torch::Tensor obs = Observations(state, c, device);
   const torch::Tensor target_enc = policy->Encode(obs);  // once per episode
   for (auto _ : state) {
@@ -81,26 +88,30 @@ void BM_PolicyStep(benchmark::State& state, const std::string& preset, bool bf16
   SetSampleCounters(state);
 }
 
-#define LAPREG_NET_BENCH(fn, preset, precision, bf16)                                          \
-  BENCHMARK_CAPTURE(fn, preset##_##precision, std::string(#preset), bf16, torch::kCPU)         \
-      ->ArgsProduct({{1, 64}, {1, 2}})                                                         \
-      ->ArgNames({"batch", "threads"})                                                         \
-      ->UseRealTime()                                                                          \
-      ->Unit(benchmark::kMillisecond);                                                         \
-  BENCHMARK_CAPTURE(fn, preset##_##precision##_cuda, std::string(#preset), bf16, torch::kCUDA) \
-      ->ArgsProduct({{1, 64, 1024}, {1}})                                                      \
-      ->ArgNames({"batch", "threads"})                                                         \
-      ->UseRealTime()                                                                          \
+#define LAPREG_NET_BENCH(fn, preset, precision, p)                                          \
+  BENCHMARK_CAPTURE(fn, preset##_##precision, std::string(#preset), p, torch::kCPU)         \
+      ->ArgsProduct({{1, 64}, {1, 2}})                                                      \
+      ->ArgNames({"batch", "threads"})                                                      \
+      ->UseRealTime()                                                                       \
+      ->Unit(benchmark::kMillisecond);                                                      \
+  BENCHMARK_CAPTURE(fn, preset##_##precision##_cuda, std::string(#preset), p, torch::kCUDA) \
+      ->ArgsProduct({{1, 64, 1024}, {1}})                                                   \
+      ->ArgNames({"batch", "threads"})                                                      \
+      ->UseRealTime()                                                                       \
       ->Unit(benchmark::kMillisecond);
 
-LAPREG_NET_BENCH(BM_Encoder, lite, fp32, false)
-LAPREG_NET_BENCH(BM_Encoder, lite, bf16, true)
-LAPREG_NET_BENCH(BM_Encoder, paper, fp32, false)
-LAPREG_NET_BENCH(BM_Encoder, paper, bf16, true)
-LAPREG_NET_BENCH(BM_PolicyStep, lite, fp32, false)
-LAPREG_NET_BENCH(BM_PolicyStep, lite, bf16, true)
-LAPREG_NET_BENCH(BM_PolicyStep, paper, fp32, false)
-LAPREG_NET_BENCH(BM_PolicyStep, paper, bf16, true)
+LAPREG_NET_BENCH(BM_Encoder, lite, fp32, Precision::kFp32)
+LAPREG_NET_BENCH(BM_Encoder, lite, bf16, Precision::kBf16)
+LAPREG_NET_BENCH(BM_Encoder, lite, bf16_inference, Precision::kBf16Inference)
+LAPREG_NET_BENCH(BM_Encoder, paper, fp32, Precision::kFp32)
+LAPREG_NET_BENCH(BM_Encoder, paper, bf16, Precision::kBf16)
+LAPREG_NET_BENCH(BM_Encoder, paper, bf16_inference, Precision::kBf16Inference)
+LAPREG_NET_BENCH(BM_PolicyStep, lite, fp32, Precision::kFp32)
+LAPREG_NET_BENCH(BM_PolicyStep, lite, bf16, Precision::kBf16)
+LAPREG_NET_BENCH(BM_PolicyStep, lite, bf16_inference, Precision::kBf16Inference)
+LAPREG_NET_BENCH(BM_PolicyStep, paper, fp32, Precision::kFp32)
+LAPREG_NET_BENCH(BM_PolicyStep, paper, bf16, Precision::kBf16)
+LAPREG_NET_BENCH(BM_PolicyStep, paper, bf16_inference, Precision::kBf16Inference)
 
 }  // namespace
 }  // namespace lapreg

@@ -23,8 +23,8 @@ std::filesystem::path cli::AgentCheckpoint(const std::filesystem::path& agent) {
 void cli::AddComputeOptions(CLI::App* cmd, std::string* device, bool* bf16) {
   cmd->add_option("--device", *device, "cpu, cuda or auto")->capture_default_str();
   cmd->add_flag("--bf16", *bf16,
-                "Compute in bfloat16 (weights stay float32): about 2x faster on CPUs with "
-                "AVX512-BF16, slower on others");
+                "Compute in bfloat16: faster on CPUs with AVX512-BF16 or AMX (BENCHMARKS.md), "
+                "slower on others");
 }
 
 void cli::AddFallbackOption(CLI::App* cmd, std::string* value) {
@@ -42,8 +42,7 @@ bool cli::AlignFallback(const std::string& value) {
 
 Policy cli::LoadAgent(const std::string& agent, const std::string& device, bool bf16) {
   Policy policy = LoadPolicy(AgentCheckpoint(agent), ResolveDevice(device, "--device"));
-  policy->bf16 = bf16;
-  return policy;
+  return bf16 ? Bf16InferencePolicy(policy) : policy;
 }
 
 int RunCli(int argc, const char* const* argv) {

@@ -84,7 +84,8 @@ void AddComputeOptions(CLI::App* cmd, std::string* device, bool* bf16);
 /// AlignFallback reads (InputError unless one of the two).
 void AddFallbackOption(CLI::App* cmd, std::string* value);
 bool AlignFallback(const std::string& value);
-/// The agent of `agent` (AgentCheckpoint) on `device`, computing in bfloat16 when `bf16`.
+/// The agent of `agent` (AgentCheckpoint) on `device`; when `bf16`, its bfloat16 copy for
+/// inference (Bf16InferencePolicy).
 Policy LoadAgent(const std::string& agent, const std::string& device, bool bf16);
 
 /// Patient 4's laparoscope (../shared/data/patient4/intrinsics.txt, 1920x1080 frames): the

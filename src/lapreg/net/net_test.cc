@@ -210,6 +210,39 @@ TEST(Precision, Bf16NetworksReturnFloatAndAgreeWithFloat32) {
   EXPECT_FALSE(torch::equal(p16, p32));  // it did compute in bfloat16
 }
 
+TEST(Precision, Bf16InferencePolicyComputesAsAutocastDoes) {
+  torch::manual_seed(4);
+  PoseRegressor reg(NetConfig::Preset("lite"));
+  Policy policy(NetConfig::Preset("lite"));
+  policy->WarmStart(reg);
+  const torch::Tensor cur = torch::rand({4, 6, 64, 64}), tgt = torch::rand({4, 6, 64, 64});
+  torch::NoGradGuard no_grad;
+  const PolicyOutput o32 = policy->forward(policy->Encode(cur), policy->Encode(tgt));
+  policy->bf16 = true;
+  const PolicyOutput autocast = policy->forward(policy->Encode(cur), policy->Encode(tgt));
+  Policy copy = Bf16InferencePolicy(policy);
+  const PolicyOutput o = copy->forward(copy->Encode(cur), copy->Encode(tgt));
+  EXPECT_EQ(policy->encoder->stem->weight.scalar_type(), torch::kFloat);  // the source is kept
+  EXPECT_EQ(copy->encoder->stem->weight.scalar_type(), torch::kBFloat16);
+  EXPECT_TRUE(copy->encoder->stem->weight.is_contiguous(at::MemoryFormat::ChannelsLast));
+  for (const auto& p : copy->parameters()) EXPECT_FALSE(p.requires_grad());
+  EXPECT_EQ(copy->Encode(cur).scalar_type(), torch::kFloat);
+  for (const torch::Tensor& t : {o.logits, o.value, o.fine_logit, o.terminate_logit})
+    EXPECT_EQ(t.scalar_type(), torch::kFloat);
+  auto spread = [](const torch::Tensor& x, const torch::Tensor& y) {
+    return (x - y).abs().max().item<double>() / (y.abs().max().item<double>() + 1e-3);
+  };
+  // The same bfloat16 products as autocast in other kernels, so other summation orders: as far
+  // from autocast's outputs as both are from float32 (measured 0.3-0.8 %), within the test
+  // above's 3 %.
+  for (const auto& [x, y] : {std::pair{o.logits, autocast.logits},
+                             {o.value, autocast.value},
+                             {o.terminate_logit, autocast.terminate_logit},
+                             {o.logits, o32.logits},
+                             {o.value, o32.value}})
+    EXPECT_LT(spread(x, y), 0.03);
+}
+
 TEST(Pretrain, Bf16TrainsAndRecordsItsPrecision) {
   const testing::PhantomWithBank& d = Data();
   testing::TempDir tmp;

@@ -13,6 +13,14 @@ namespace {
 // Where a network computes: its modules move together, so its first weight tells (O(1), unlike
 // walking every parameter on each forward call).
 torch::Device DeviceOf(const Encoder& encoder) { return encoder->stem->weight.device(); }
+
+// An input as the weights compute: as it is for float32 weights; for Bf16InferencePolicy's,
+// in bfloat16 and, for images, channels-last, the layout its convolutions keep end to end.
+torch::Tensor LikeWeights(const torch::Tensor& x, const Encoder& encoder) {
+  if (encoder->stem->weight.scalar_type() != torch::kBFloat16) return x;
+  return x.to(torch::kBFloat16, /*non_blocking=*/false, /*copy=*/false,
+              x.dim() == 4 ? at::MemoryFormat::ChannelsLast : at::MemoryFormat::Contiguous);
+}
 }  // namespace
 
 NetConfig NetConfig::Preset(const std::string& name) {
@@ -170,12 +178,12 @@ PolicyImpl::PolicyImpl(const NetConfig& c) : config(c) {
 torch::Tensor PolicyImpl::Encode(const torch::Tensor& obs) {
   torch::NoGradGuard no_grad;
   Bf16Scope scope(bf16, DeviceOf(encoder));
-  return encoder(obs).to(torch::kFloat);
+  return encoder(LikeWeights(obs, encoder)).to(torch::kFloat);
 }
 
 torch::Tensor PolicyImpl::Embed(const torch::Tensor& cur, const torch::Tensor& tgt) {
   Bf16Scope scope(bf16, DeviceOf(encoder));
-  return fusion(cur, tgt).to(torch::kFloat);
+  return fusion(LikeWeights(cur, encoder), LikeWeights(tgt, encoder)).to(torch::kFloat);
 }
 
 PolicyOutput PolicyImpl::forward(const torch::Tensor& cur, const torch::Tensor& tgt) {
@@ -192,9 +200,25 @@ void PolicyImpl::WarmStart(PoseRegressor& regressor) {
   copy(*regressor->fusion, *fusion);
 }
 
+Policy Bf16InferencePolicy(Policy& policy) {
+  const torch::Device device = DeviceOf(policy->encoder);
+  Policy copy(policy->config);
+  torch::NoGradGuard no_grad;
+  const auto from = policy->named_parameters();
+  for (auto& p : copy->named_parameters()) {
+    const torch::Tensor& w = from[p.key()];
+    p.value().set_data(
+        w.to(device, torch::kBFloat16, /*non_blocking=*/false, /*copy=*/true,
+             w.dim() == 4 ? at::MemoryFormat::ChannelsLast : at::MemoryFormat::Contiguous));
+    p.value().set_requires_grad(false);
+  }
+  copy->eval();
+  return copy;
+}
+
 PolicyOutput PolicyImpl::Heads(const torch::Tensor& embedding) {
   Bf16Scope scope(bf16, DeviceOf(encoder));
-  const torch::Tensor h = torch::relu(projector(embedding));
+  const torch::Tensor h = torch::relu(projector(LikeWeights(embedding, encoder)));
   auto f = [](const torch::Tensor& x) { return x.to(torch::kFloat); };
   return {f(actor->forward(h)), f(critic->forward(h).squeeze(1)),
           f(step_head->forward(h).squeeze(1)), f(terminate_head->forward(h).squeeze(1))};

@@ -107,4 +107,11 @@ struct PolicyImpl : torch::nn::Module {
 };
 TORCH_MODULE(Policy);
 
+/// A copy of `policy` for inference only (no gradient: registration, evaluation): its weights in
+/// bfloat16, the convolutions' in channels-last layout. Autocast (`bf16`) converts weights and
+/// activations between layouts and precisions on every call; this copy's kernels take them as
+/// they are, with the same bfloat16 products (BENCHMARKS.md, Network forward cost). Inputs and
+/// outputs of Encode, Embed, Heads and forward stay float32. The copy does not train.
+Policy Bf16InferencePolicy(Policy& policy);
+
 }  // namespace lapreg

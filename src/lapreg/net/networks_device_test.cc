@@ -1,6 +1,6 @@
 // The networks on a CUDA device against the same weights on the CPU: forward passes, bfloat16
-// autocast and gradients. Skipped where LibTorch has no CUDA or the machine no GPU;
-// scripts/device-check runs them on the GPU machine.
+// autocast, the bfloat16 inference copy and gradients. Skipped where LibTorch has no CUDA or the
+// machine no GPU; scripts/device-check runs them on the GPU machine.
 #include <gtest/gtest.h>
 
 #include "lapreg/net/networks.h"
@@ -51,6 +51,14 @@ TEST(NetworksDevice, ForwardOnCudaMatchesTheCpuInFloat32AndBfloat16) {
       EXPECT_LE(RelativeError(out_d.terminate_logit, out.terminate_logit), tolerance)
           << preset << " bf16 " << bf16;
     }
+    policy->bf16 = false;
+    Policy inference = Bf16InferencePolicy(policy);  // on CUDA, as LoadAgent makes it there
+    const PolicyOutput out_i =
+        inference->forward(inference->Encode(cur_d), inference->Encode(tgt_d));
+    EXPECT_TRUE(out_i.logits.is_cuda()) << preset;
+    EXPECT_LE(RelativeError(out_i.logits, out.logits), kBf16Tolerance) << preset;
+    EXPECT_LE(RelativeError(out_i.value, out.value), kBf16Tolerance) << preset;
+    EXPECT_LE(RelativeError(out_i.terminate_logit, out.terminate_logit), kBf16Tolerance) << preset;
   }
 }
 
