@@ -561,10 +561,12 @@ TrainResult Train(const Patient& patient, const PoseBank& bank, const fs::path& 
   // ---- Held-out evaluation: the paper's inference on pairs never trained on ----
   if (!result.interrupted && cfg.eval_pairs > 0) {
     policy->eval();
+    // As `eval --bf16` would register with the saved agent.
+    Policy evaluated = cfg.bf16 ? Bf16InferencePolicy(policy) : policy;
     RegisterConfig rc;
     rc.max_steps = cfg.max_steps;
     rc.seed = cfg.seed;
-    const auto regs = Register(Controller::kAgent, &policy, patient, bank, ec,
+    const auto regs = Register(Controller::kAgent, &evaluated, patient, bank, ec,
                                HeldOutPairs(bank, cfg.eval_pairs, cfg.seed), rc);
     result.eval = Summarise(regs, kTerminateBelowM);
     const nlohmann::json j = {{"pairs", result.eval.count},
