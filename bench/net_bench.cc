@@ -100,18 +100,15 @@ void BM_PolicyStep(benchmark::State& state, const std::string& preset, Precision
       ->UseRealTime()                                                                       \
       ->Unit(benchmark::kMillisecond);
 
-LAPREG_NET_BENCH(BM_Encoder, lite, fp32, Precision::kFp32)
-LAPREG_NET_BENCH(BM_Encoder, lite, bf16, Precision::kBf16)
-LAPREG_NET_BENCH(BM_Encoder, lite, bf16_inference, Precision::kBf16Inference)
-LAPREG_NET_BENCH(BM_Encoder, paper, fp32, Precision::kFp32)
-LAPREG_NET_BENCH(BM_Encoder, paper, bf16, Precision::kBf16)
-LAPREG_NET_BENCH(BM_Encoder, paper, bf16_inference, Precision::kBf16Inference)
-LAPREG_NET_BENCH(BM_PolicyStep, lite, fp32, Precision::kFp32)
-LAPREG_NET_BENCH(BM_PolicyStep, lite, bf16, Precision::kBf16)
-LAPREG_NET_BENCH(BM_PolicyStep, lite, bf16_inference, Precision::kBf16Inference)
-LAPREG_NET_BENCH(BM_PolicyStep, paper, fp32, Precision::kFp32)
-LAPREG_NET_BENCH(BM_PolicyStep, paper, bf16, Precision::kBf16)
-LAPREG_NET_BENCH(BM_PolicyStep, paper, bf16_inference, Precision::kBf16Inference)
+#define LAPREG_NET_BENCH_PRECISIONS(fn, preset)        \
+  LAPREG_NET_BENCH(fn, preset, fp32, Precision::kFp32) \
+  LAPREG_NET_BENCH(fn, preset, bf16, Precision::kBf16) \
+  LAPREG_NET_BENCH(fn, preset, bf16_inference, Precision::kBf16Inference)
+
+LAPREG_NET_BENCH_PRECISIONS(BM_Encoder, lite)
+LAPREG_NET_BENCH_PRECISIONS(BM_Encoder, paper)
+LAPREG_NET_BENCH_PRECISIONS(BM_PolicyStep, lite)
+LAPREG_NET_BENCH_PRECISIONS(BM_PolicyStep, paper)
 
 }  // namespace
 }  // namespace lapreg

@@ -184,7 +184,7 @@ TEST(Precision, Bf16ScopeCastsInsideRestoresOutsideAndSeesUpdatedWeights) {
   EXPECT_LT((after - expected).abs().max().item<double>(), 0.05);
 }
 
-TEST(Precision, Bf16NetworksReturnFloatAndAgreeWithFloat32) {
+TEST(Precision, Bf16NetworksAndTheInferenceCopyReturnFloatAndAgreeWithFloat32) {
   torch::manual_seed(3);
   PoseRegressor reg(NetConfig::Preset("lite"));
   Policy policy(NetConfig::Preset("lite"));
@@ -201,25 +201,15 @@ TEST(Precision, Bf16NetworksReturnFloatAndAgreeWithFloat32) {
   EXPECT_EQ(o16.value.scalar_type(), torch::kFloat);
   EXPECT_EQ(policy->Encode(cur).scalar_type(), torch::kFloat);
   // bfloat16 keeps 8 bits of mantissa: outputs agree to about a percent of their spread.
-  auto close = [](const torch::Tensor& x, const torch::Tensor& y) {
-    return (x - y).abs().max().item<double>() <= 0.03 * (y.abs().max().item<double>() + 1e-3);
+  auto spread = [](const torch::Tensor& x, const torch::Tensor& y) {
+    return (x - y).abs().max().item<double>() / (y.abs().max().item<double>() + 1e-3);
   };
-  EXPECT_TRUE(close(p16, p32));
-  EXPECT_TRUE(close(o16.logits, o32.logits));
-  EXPECT_TRUE(close(o16.value, o32.value));
+  EXPECT_LT(spread(p16, p32), 0.03);
+  EXPECT_LT(spread(o16.logits, o32.logits), 0.03);
+  EXPECT_LT(spread(o16.value, o32.value), 0.03);
   EXPECT_FALSE(torch::equal(p16, p32));  // it did compute in bfloat16
-}
 
-TEST(Precision, Bf16InferencePolicyComputesAsAutocastDoes) {
-  torch::manual_seed(4);
-  PoseRegressor reg(NetConfig::Preset("lite"));
-  Policy policy(NetConfig::Preset("lite"));
-  policy->WarmStart(reg);
-  const torch::Tensor cur = torch::rand({4, 6, 64, 64}), tgt = torch::rand({4, 6, 64, 64});
-  torch::NoGradGuard no_grad;
-  const PolicyOutput o32 = policy->forward(policy->Encode(cur), policy->Encode(tgt));
-  policy->bf16 = true;
-  const PolicyOutput autocast = policy->forward(policy->Encode(cur), policy->Encode(tgt));
+  // The inference copy: bfloat16 weights, channels-last convolutions, float32 in and out.
   Policy copy = Bf16InferencePolicy(policy);
   const PolicyOutput o = copy->forward(copy->Encode(cur), copy->Encode(tgt));
   EXPECT_EQ(policy->encoder->stem->weight.scalar_type(), torch::kFloat);  // the source is kept
@@ -229,15 +219,11 @@ TEST(Precision, Bf16InferencePolicyComputesAsAutocastDoes) {
   EXPECT_EQ(copy->Encode(cur).scalar_type(), torch::kFloat);
   for (const torch::Tensor& t : {o.logits, o.value, o.fine_logit, o.terminate_logit})
     EXPECT_EQ(t.scalar_type(), torch::kFloat);
-  auto spread = [](const torch::Tensor& x, const torch::Tensor& y) {
-    return (x - y).abs().max().item<double>() / (y.abs().max().item<double>() + 1e-3);
-  };
   // The same bfloat16 products as autocast in other kernels, so other summation orders: as far
-  // from autocast's outputs as both are from float32 (measured 0.3-0.8 %), within the test
-  // above's 3 %.
-  for (const auto& [x, y] : {std::pair{o.logits, autocast.logits},
-                             {o.value, autocast.value},
-                             {o.terminate_logit, autocast.terminate_logit},
+  // from autocast's outputs as both are from float32 (measured 0.3-0.8 %).
+  for (const auto& [x, y] : {std::pair{o.logits, o16.logits},
+                             {o.value, o16.value},
+                             {o.terminate_logit, o16.terminate_logit},
                              {o.logits, o32.logits},
                              {o.value, o32.value}})
     EXPECT_LT(spread(x, y), 0.03);
