@@ -16,8 +16,8 @@ double RelativeError(const torch::Tensor& x, const torch::Tensor& reference) {
 
 // cuDNN computes float32 convolutions in TF32 by default (10-bit mantissa) on Ampere and later.
 constexpr double kFloat32Tolerance = 1e-2;
-constexpr double kBf16Tolerance =
-    0.03;  // as Precision.Bf16NetworksAndTheInferenceCopyReturnFloatAndAgreeWithFloat32
+// As Precision.Bf16NetworksAndTheInferenceCopyReturnFloatAndAgreeWithFloat32.
+constexpr double kBf16Tolerance = 0.03;
 
 #define LAPREG_REQUIRE_CUDA() \
   if (!torch::cuda::is_available()) GTEST_SKIP() << "no CUDA device (or LibTorch without CUDA)"
