@@ -14,12 +14,18 @@ namespace {
 // walking every parameter on each forward call).
 torch::Device DeviceOf(const Encoder& encoder) { return encoder->stem->weight.device(); }
 
-// An input as the weights compute: as it is for float32 weights; for Bf16InferencePolicy's,
-// in bfloat16 and, for images, channels-last, the layout its convolutions keep end to end.
-torch::Tensor LikeWeights(const torch::Tensor& x, const Encoder& encoder) {
-  if (encoder->stem->weight.scalar_type() != torch::kBFloat16) return x;
-  return x.to(torch::kBFloat16, /*non_blocking=*/false, /*copy=*/false,
+// Bf16InferencePolicy's layout, of its weights and its activations alike: bfloat16, and
+// channels-last for 4-D tensors (convolution weights, images), which its convolutions keep end
+// to end. `copy`: a new tensor even where `x` already has that layout.
+torch::Tensor InBf16Layout(const torch::Tensor& x, const torch::Device& device, bool copy) {
+  return x.to(device, torch::kBFloat16, /*non_blocking=*/false, copy,
               x.dim() == 4 ? at::MemoryFormat::ChannelsLast : at::MemoryFormat::Contiguous);
+}
+
+// An input as the weights compute: as it is for float32 weights, else in InBf16Layout.
+torch::Tensor LikeWeights(const torch::Tensor& x, const Encoder& encoder) {
+  const torch::Tensor& w = encoder->stem->weight;
+  return w.scalar_type() == torch::kBFloat16 ? InBf16Layout(x, w.device(), /*copy=*/false) : x;
 }
 }  // namespace
 
@@ -206,10 +212,7 @@ Policy Bf16InferencePolicy(Policy& policy) {
   torch::NoGradGuard no_grad;
   const auto from = policy->named_parameters();
   for (auto& p : copy->named_parameters()) {
-    const torch::Tensor& w = from[p.key()];
-    p.value().set_data(
-        w.to(device, torch::kBFloat16, /*non_blocking=*/false, /*copy=*/true,
-             w.dim() == 4 ? at::MemoryFormat::ChannelsLast : at::MemoryFormat::Contiguous));
+    p.value().set_data(InBf16Layout(from[p.key()], device, /*copy=*/true));
     p.value().set_requires_grad(false);
   }
   copy->eval();

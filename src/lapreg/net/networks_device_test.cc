@@ -52,7 +52,6 @@ TEST(NetworksDevice, ForwardOnCudaMatchesTheCpuInFloat32AndBfloat16) {
       EXPECT_LE(RelativeError(out_d.terminate_logit, out.terminate_logit), tolerance)
           << preset << " bf16 " << bf16;
     }
-    policy->bf16 = false;
     Policy inference = Bf16InferencePolicy(policy);  // on CUDA, as LoadAgent makes it there
     const PolicyOutput out_i =
         inference->forward(inference->Encode(cur_d), inference->Encode(tgt_d));
