@@ -48,6 +48,19 @@ if(NOT LAPREG_CUDA STREQUAL "OFF")
 endif()
 message(STATUS "lapreg: CUDA kernels ${LAPREG_HAVE_CUDA}")
 
+# oneDNN's own API for the bfloat16 inference copy's fused convolutions (net/onednn_trunk.h):
+# only the 2.x that Debian's LibTorch 1.13 links itself. LibTorch 2.x links oneDNN 3, whose C
+# functions bear the same names, so one process cannot hold both.
+option(LAPREG_ONEDNN "Fuse the bfloat16 inference copy's convolutions through oneDNN" ON)
+set(LAPREG_HAVE_ONEDNN OFF)
+if(LAPREG_ONEDNN AND Torch_VERSION VERSION_LESS 2)
+  find_package(dnnl 2 CONFIG QUIET)
+  if(dnnl_FOUND AND dnnl_VERSION VERSION_LESS 3)
+    set(LAPREG_HAVE_ONEDNN ON)
+  endif()
+endif()
+message(STATUS "lapreg: oneDNN convolutions ${LAPREG_HAVE_ONEDNN}")
+
 enable_testing()
 add_subdirectory(src/lapreg)
 if(LAPREG_BUILD_BENCH)

@@ -5,7 +5,9 @@
 //   PolicyStep   one agent step with the target's encoding cached: encode the current view,
 //                fuse, heads
 // Precisions: fp32; bf16, autocast over float32 weights (training's); bf16_inference, the
-// bfloat16 channels-last copy that registration uses (Bf16InferencePolicy).
+// bfloat16 channels-last copy that registration uses (Bf16InferencePolicy), its encoder and
+// fusion through oneDNN's fused convolutions where the build and the CPU have them
+// (OnednnTrunk); bf16_inference_torch, the same copy through LibTorch's modules alone.
 //
 //   build/bench/net_bench --benchmark_counters_tabular=true
 #include <ATen/Parallel.h>
@@ -37,7 +39,7 @@ bool Prepare(benchmark::State& state, const torch::Device& device) {
   return true;
 }
 
-enum class Precision { kFp32, kBf16, kBf16Inference };
+enum class Precision { kFp32, kBf16, kBf16Inference, kBf16InferenceTorch };
 
 // A lite or paper policy at `precision`, on `device`, in evaluation mode.
 Policy MakePolicy(const NetConfig& c, Precision precision, const torch::Device& device) {
@@ -45,7 +47,10 @@ Policy MakePolicy(const NetConfig& c, Precision precision, const torch::Device& 
   policy->eval();
   policy->bf16 = precision == Precision::kBf16;
   policy->to(device);
-  return precision == Precision::kBf16Inference ? Bf16InferencePolicy(policy) : policy;
+  if (precision == Precision::kFp32 || precision == Precision::kBf16) return policy;
+  Policy copy = Bf16InferencePolicy(policy);
+  if (precision == Precision::kBf16InferenceTorch) copy->trunk.reset();
+  return copy;
 }
 
 torch::Tensor Observations(benchmark::State& state, const NetConfig& c,
@@ -100,10 +105,11 @@ void BM_PolicyStep(benchmark::State& state, const std::string& preset, Precision
       ->UseRealTime()                                                                       \
       ->Unit(benchmark::kMillisecond);
 
-#define LAPREG_NET_BENCH_PRECISIONS(fn, preset)        \
-  LAPREG_NET_BENCH(fn, preset, fp32, Precision::kFp32) \
-  LAPREG_NET_BENCH(fn, preset, bf16, Precision::kBf16) \
-  LAPREG_NET_BENCH(fn, preset, bf16_inference, Precision::kBf16Inference)
+#define LAPREG_NET_BENCH_PRECISIONS(fn, preset)                           \
+  LAPREG_NET_BENCH(fn, preset, fp32, Precision::kFp32)                    \
+  LAPREG_NET_BENCH(fn, preset, bf16, Precision::kBf16)                    \
+  LAPREG_NET_BENCH(fn, preset, bf16_inference, Precision::kBf16Inference) \
+  LAPREG_NET_BENCH(fn, preset, bf16_inference_torch, Precision::kBf16InferenceTorch)
 
 LAPREG_NET_BENCH_PRECISIONS(BM_Encoder, lite)
 LAPREG_NET_BENCH_PRECISIONS(BM_Encoder, paper)

@@ -34,9 +34,13 @@ if(LAPREG_HAVE_CUDA)
 endif()
 
 # The networks, LibTorch and nlohmann-json only, for the same reason.
-add_library(lapreg_nets STATIC net/networks.cc net/precision.cc)
+add_library(lapreg_nets STATIC net/networks.cc net/onednn_trunk.cc net/precision.cc)
 target_include_directories(lapreg_nets PUBLIC ${PROJECT_SOURCE_DIR}/src)
 target_link_libraries(lapreg_nets PUBLIC nlohmann_json::nlohmann_json ${TORCH_LIBRARIES})
+if(LAPREG_HAVE_ONEDNN)
+  target_compile_definitions(lapreg_nets PRIVATE LAPREG_HAVE_ONEDNN=1)
+  target_link_libraries(lapreg_nets PRIVATE DNNL::dnnl)
+endif()
 target_compile_options(lapreg_nets PRIVATE -Wall -Wextra)
 
 if(LAPREG_DEVICE_KIT)

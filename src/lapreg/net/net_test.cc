@@ -229,6 +229,44 @@ TEST(Precision, Bf16NetworksAndTheInferenceCopyReturnFloatAndAgreeWithFloat32) {
     EXPECT_LT(spread(x, y), 0.03);
 }
 
+TEST(Precision, TheOnednnTrunkComputesTheEncoderAndFusionAndLeavesItsInputs) {
+  torch::manual_seed(4);
+  PoseRegressor reg(NetConfig::Preset("lite"));
+  Policy policy(NetConfig::Preset("lite"));
+  policy->WarmStart(reg);
+  Policy fused = Bf16InferencePolicy(policy);
+  if (!fused->trunk) GTEST_SKIP() << "oneDNN computes no bfloat16 convolutions in this build/CPU";
+  Policy plain = Bf16InferencePolicy(policy);
+  plain->trunk.reset();  // LibTorch's modules, the same bfloat16 weights
+  torch::NoGradGuard no_grad;
+  const torch::Tensor cur = torch::rand({5, 6, 64, 64}), tgt = torch::rand({5, 6, 64, 64});
+  const torch::Tensor cur_before = cur.clone();
+  const torch::Tensor e = fused->Encode(cur), et = fused->Encode(tgt);
+  EXPECT_TRUE(torch::equal(cur, cur_before));
+  ASSERT_EQ(e.sizes(), (std::vector<int64_t>{5, 64, 16, 16}));
+  EXPECT_EQ(e.scalar_type(), torch::kFloat);
+  const torch::Tensor e_before = e.clone();
+  const torch::Tensor z = fused->Embed(e, et);
+  EXPECT_TRUE(torch::equal(e, e_before));  // the blocks compute in place, but on their own copy
+  ASSERT_EQ(z.sizes(), (std::vector<int64_t>{5, 256}));
+  auto spread = [](const torch::Tensor& x, const torch::Tensor& y) {
+    return (x - y).abs().max().item<double>() / (y.abs().max().item<double>() + 1e-3);
+  };
+  // One rounding to bfloat16 after each fused post-op where LibTorch rounds after the convolution
+  // and again after the add: as close to LibTorch's bfloat16 as that is to float32.
+  const torch::Tensor e32 = policy->Encode(cur), et32 = policy->Encode(tgt);
+  const torch::Tensor z32 = policy->Embed(e32, et32);
+  EXPECT_LT(spread(e, plain->Encode(cur)), 0.03);
+  EXPECT_LT(spread(e, e32), 0.03);
+  EXPECT_LT(spread(z, plain->Embed(plain->Encode(cur), plain->Encode(tgt))), 0.03);
+  EXPECT_LT(spread(z, z32), 0.03);
+  EXPECT_GT(spread(z, z32), 0.0);  // it computed in bfloat16
+  // Another batch size gets its own kernels and the same values.
+  const torch::Tensor z1 =
+      fused->Embed(fused->Encode(cur.slice(0, 2, 3)), fused->Encode(tgt.slice(0, 2, 3)));
+  EXPECT_LT(spread(z1, z.slice(0, 2, 3)), 0.01);
+}
+
 TEST(Pretrain, Bf16TrainsAndRecordsItsPrecision) {
   const testing::PhantomWithBank& d = Data();
   testing::TempDir tmp;

@@ -2,6 +2,7 @@
 
 #include <nlohmann/json.hpp>
 
+#include "lapreg/net/onednn_trunk.h"
 #include "lapreg/net/precision.h"
 #include "lapreg/util/errors.h"
 
@@ -183,11 +184,14 @@ PolicyImpl::PolicyImpl(const NetConfig& c) : config(c) {
 
 torch::Tensor PolicyImpl::Encode(const torch::Tensor& obs) {
   torch::NoGradGuard no_grad;
+  if (trunk) return trunk->Encode(LikeWeights(obs, encoder)).to(torch::kFloat);
   Bf16Scope scope(bf16, DeviceOf(encoder));
   return encoder(LikeWeights(obs, encoder)).to(torch::kFloat);
 }
 
 torch::Tensor PolicyImpl::Embed(const torch::Tensor& cur, const torch::Tensor& tgt) {
+  if (trunk)
+    return trunk->Fuse(LikeWeights(cur, encoder), LikeWeights(tgt, encoder)).to(torch::kFloat);
   Bf16Scope scope(bf16, DeviceOf(encoder));
   return fusion(LikeWeights(cur, encoder), LikeWeights(tgt, encoder)).to(torch::kFloat);
 }
@@ -216,6 +220,7 @@ Policy Bf16InferencePolicy(Policy& policy) {
     p.value().set_requires_grad(false);
   }
   copy->eval();
+  copy->trunk = OnednnTrunk::Make(copy->config, copy->encoder, copy->fusion);
   return copy;
 }
 

@@ -19,6 +19,8 @@
 
 namespace lapreg {
 
+class OnednnTrunk;
+
 struct NetConfig {
   std::string preset = "lite";
   int input_size = 64;   // observation size, px
@@ -99,6 +101,9 @@ struct PolicyImpl : torch::nn::Module {
   void WarmStart(PoseRegressor& regressor);
   NetConfig config;
   bool bf16 = false;  // compute in bfloat16 (precision.h); outputs float32; not saved
+  // Set by Bf16InferencePolicy where oneDNN runs it: computes the encoder and the fusion in place
+  // of their modules (onednn_trunk.h). Not saved; null computes through the modules.
+  std::shared_ptr<OnednnTrunk> trunk;
   Encoder encoder{nullptr};
   Fusion fusion{nullptr};
   torch::nn::Linear projector{nullptr};
@@ -111,7 +116,8 @@ TORCH_MODULE(Policy);
 /// bfloat16, the convolutions' in channels-last layout. Autocast (`bf16`) converts weights and
 /// activations between layouts and precisions on every call; this copy's kernels take them as
 /// they are, with the same bfloat16 products (BENCHMARKS.md, Network forward cost). Inputs and
-/// outputs of Encode, Embed, Heads and forward stay float32. The copy does not train.
+/// outputs of Encode, Embed, Heads and forward stay float32. The copy does not train. On a CPU
+/// where oneDNN computes bfloat16, its encoder and fusion run through OnednnTrunk.
 Policy Bf16InferencePolicy(Policy& policy);
 
 }  // namespace lapreg
