@@ -169,6 +169,27 @@ TEST(Train, ATinyRunLogsCheckpointsAndEvaluates) {
   EXPECT_FALSE(testing::SameParameters(*trained->fusion, *start->fusion));  // the fusion moved
 }
 
+TEST(Train, Bf16WithAFrozenFusionTrainsTheHeadsAlone) {
+  const auto& d = Data();
+  testing::TempDir tmp;
+  const auto encoder = UntrainedEncoder(tmp);
+  TrainConfig cfg = TinyTraining();
+  cfg.bf16 = cfg.freeze_fusion = true;  // the encoder and fusion through OnednnTrunk, if built
+  const TrainResult r = Train(d.patient, d.bank, encoder, cfg, tmp / "run", false, nullptr);
+  EXPECT_EQ(r.updates, 3);
+  EXPECT_EQ(r.eval.count, 6);
+  const auto lines = ReadJsonLines(tmp / "run" / "metrics.jsonl");
+  ASSERT_EQ(lines.size(), 3u);
+  for (const char* k : {"losses/policy", "losses/value", "losses/term_bce"})
+    EXPECT_TRUE(std::isfinite(lines[2][k].get<double>())) << k;
+  Policy trained = LoadPolicy(tmp / "run" / "agent.pt", torch::kCPU);
+  Policy start = LoadPolicy(encoder, torch::kCPU);
+  EXPECT_TRUE(testing::SameParameters(*trained->encoder, *start->encoder));
+  EXPECT_TRUE(testing::SameParameters(*trained->fusion, *start->fusion));
+  EXPECT_FALSE(testing::SameParameters(*trained->actor, *start->actor));
+  EXPECT_FALSE(trained->trunk);  // not saved: a loaded agent computes through its modules
+}
+
 TEST(Train, AnInterruptedRunResumesExactly) {
   const auto& d = Data();
   testing::TempDir tmp;

@@ -11,6 +11,7 @@
 
 #include "lapreg/env/oracle.h"
 #include "lapreg/net/checkpoint.h"
+#include "lapreg/net/onednn_trunk.h"
 #include "lapreg/net/pretrain.h"
 #include "lapreg/util/atomic_output.h"
 #include "lapreg/util/errors.h"
@@ -156,6 +157,11 @@ TrainResult Train(const Patient& patient, const PoseBank& bank, const fs::path& 
   torch::optim::Adam optimizer(params, torch::optim::AdamOptions(cfg.lr));
   if (resume) resumed->Load(*policy, &optimizer);
   MoveTraining(*policy, optimizer, device);
+  // Frozen, the encoder and the fusion need no gradient: under --bf16 they compute as
+  // registration's inference copy does, through oneDNN's fused convolutions where they run
+  // (onednn_trunk.h; on the CPU only). Only the heads train, in autocast.
+  if (cfg.bf16 && cfg.freeze_fusion)
+    policy->trunk = OnednnTrunk::Make(net, policy->encoder, policy->fusion);
 
   EnvConfig ec;
   ec.num_envs = cfg.num_envs;
