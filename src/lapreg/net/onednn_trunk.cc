@@ -7,6 +7,7 @@
 #include <mutex>
 #include <oneapi/dnnl/dnnl.hpp>
 #include <stdexcept>
+#include <string>
 
 namespace lapreg {
 
@@ -42,7 +43,17 @@ class Conv {
   // `src` [B, in, H, W], bfloat16 channels-last. kRelu: a new output. kAddRelu: `dst` (the block's
   // input, of the output's shape) becomes relu(conv(src) + dst) in place, and is returned.
   torch::Tensor Run(const torch::Tensor& src, torch::Tensor dst = {}) {
+    // oneDNN reads and writes the buffers as the shapes say: check them first.
+    if (src.dim() != 4 || src.size(1) != in_ || src.scalar_type() != torch::kBFloat16 ||
+        !src.is_contiguous(at::MemoryFormat::ChannelsLast))
+      throw std::invalid_argument("OnednnTrunk: expected a bfloat16 nhwc input of " +
+                                  std::to_string(in_) + " channels");
     const Kernel& k = KernelFor(src.size(0), src.size(2), src.size(3));
+    if (post_ == Post::kAddRelu &&
+        (!dst.defined() || dst.sizes() != at::IntArrayRef{src.size(0), out_, k.oh, k.ow} ||
+         dst.scalar_type() != torch::kBFloat16 ||
+         !dst.is_contiguous(at::MemoryFormat::ChannelsLast)))
+      throw std::invalid_argument("OnednnTrunk: the residual is not of the output's shape");
     if (post_ == Post::kRelu)
       dst =
           at::empty({src.size(0), out_, k.oh, k.ow}, src.options(), at::MemoryFormat::ChannelsLast);
