@@ -5,6 +5,7 @@
 #include "lapreg/cli/commands.h"
 #include "lapreg/net/checkpoint.h"
 #include "lapreg/net/networks.h"
+#include "lapreg/net/onednn_trunk.h"
 #include "lapreg/net/precision.h"
 #include "lapreg/net/pretrain.h"
 #include "lapreg/util/errors.h"
@@ -265,6 +266,9 @@ TEST(Precision, TheOnednnTrunkComputesTheEncoderAndFusionAndLeavesItsInputs) {
   const torch::Tensor z1 =
       fused->Embed(fused->Encode(cur.slice(0, 2, 3)), fused->Encode(tgt.slice(0, 2, 3)));
   EXPECT_LT(spread(z1, z.slice(0, 2, 3)), 0.01);
+  // A wrong shape is refused before oneDNN reads past a buffer.
+  EXPECT_THROW(fused->trunk->Encode(torch::rand({2, 5, 64, 64})), std::invalid_argument);
+  EXPECT_THROW(fused->trunk->Fuse(e, torch::rand({5, 32, 16, 16})), std::invalid_argument);
 }
 
 TEST(Pretrain, Bf16TrainsAndRecordsItsPrecision) {
