@@ -185,6 +185,11 @@ TEST(Precision, Bf16ScopeCastsInsideRestoresOutsideAndSeesUpdatedWeights) {
   EXPECT_LT((after - expected).abs().max().item<double>(), 0.05);
 }
 
+// The largest difference of x from y, relative to y's largest magnitude.
+double Spread(const torch::Tensor& x, const torch::Tensor& y) {
+  return (x - y).abs().max().item<double>() / (y.abs().max().item<double>() + 1e-3);
+}
+
 TEST(Precision, Bf16NetworksAndTheInferenceCopyReturnFloatAndAgreeWithFloat32) {
   torch::manual_seed(3);
   PoseRegressor reg(NetConfig::Preset("lite"));
@@ -202,12 +207,9 @@ TEST(Precision, Bf16NetworksAndTheInferenceCopyReturnFloatAndAgreeWithFloat32) {
   EXPECT_EQ(o16.value.scalar_type(), torch::kFloat);
   EXPECT_EQ(policy->Encode(cur).scalar_type(), torch::kFloat);
   // bfloat16 keeps 8 bits of mantissa: outputs agree to about a percent of their spread.
-  auto spread = [](const torch::Tensor& x, const torch::Tensor& y) {
-    return (x - y).abs().max().item<double>() / (y.abs().max().item<double>() + 1e-3);
-  };
-  EXPECT_LT(spread(p16, p32), 0.03);
-  EXPECT_LT(spread(o16.logits, o32.logits), 0.03);
-  EXPECT_LT(spread(o16.value, o32.value), 0.03);
+  EXPECT_LT(Spread(p16, p32), 0.03);
+  EXPECT_LT(Spread(o16.logits, o32.logits), 0.03);
+  EXPECT_LT(Spread(o16.value, o32.value), 0.03);
   EXPECT_FALSE(torch::equal(p16, p32));  // it did compute in bfloat16
 
   // The inference copy: bfloat16 weights, channels-last convolutions, float32 in and out.
@@ -227,7 +229,7 @@ TEST(Precision, Bf16NetworksAndTheInferenceCopyReturnFloatAndAgreeWithFloat32) {
                              {o.terminate_logit, o16.terminate_logit},
                              {o.logits, o32.logits},
                              {o.value, o32.value}})
-    EXPECT_LT(spread(x, y), 0.03);
+    EXPECT_LT(Spread(x, y), 0.03);
 }
 
 TEST(Precision, TheOnednnTrunkComputesTheEncoderAndFusionAndLeavesItsInputs) {
@@ -250,22 +252,19 @@ TEST(Precision, TheOnednnTrunkComputesTheEncoderAndFusionAndLeavesItsInputs) {
   const torch::Tensor z = fused->Embed(e, et);
   EXPECT_TRUE(torch::equal(e, e_before));  // the blocks compute in place, but on their own copy
   ASSERT_EQ(z.sizes(), (std::vector<int64_t>{5, 256}));
-  auto spread = [](const torch::Tensor& x, const torch::Tensor& y) {
-    return (x - y).abs().max().item<double>() / (y.abs().max().item<double>() + 1e-3);
-  };
   // One rounding to bfloat16 after each fused post-op where LibTorch rounds after the convolution
   // and again after the add: as close to LibTorch's bfloat16 as that is to float32.
   const torch::Tensor e32 = policy->Encode(cur), et32 = policy->Encode(tgt);
   const torch::Tensor z32 = policy->Embed(e32, et32);
-  EXPECT_LT(spread(e, plain->Encode(cur)), 0.03);
-  EXPECT_LT(spread(e, e32), 0.03);
-  EXPECT_LT(spread(z, plain->Embed(plain->Encode(cur), plain->Encode(tgt))), 0.03);
-  EXPECT_LT(spread(z, z32), 0.03);
-  EXPECT_GT(spread(z, z32), 0.0);  // it computed in bfloat16
+  EXPECT_LT(Spread(e, plain->Encode(cur)), 0.03);
+  EXPECT_LT(Spread(e, e32), 0.03);
+  EXPECT_LT(Spread(z, plain->Embed(plain->Encode(cur), plain->Encode(tgt))), 0.03);
+  EXPECT_LT(Spread(z, z32), 0.03);
+  EXPECT_GT(Spread(z, z32), 0.0);  // it computed in bfloat16
   // Another batch size gets its own kernels and the same values.
   const torch::Tensor z1 =
       fused->Embed(fused->Encode(cur.slice(0, 2, 3)), fused->Encode(tgt.slice(0, 2, 3)));
-  EXPECT_LT(spread(z1, z.slice(0, 2, 3)), 0.01);
+  EXPECT_LT(Spread(z1, z.slice(0, 2, 3)), 0.01);
   // A wrong shape is refused before oneDNN reads past a buffer.
   EXPECT_THROW(fused->trunk->Encode(torch::rand({2, 5, 64, 64})), std::invalid_argument);
   EXPECT_THROW(fused->trunk->Fuse(e, torch::rand({5, 32, 16, 16})), std::invalid_argument);
