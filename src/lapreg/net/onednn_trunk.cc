@@ -44,9 +44,9 @@ class Conv {
   // input, of the output's shape) becomes relu(conv(src) + dst) in place, and is returned.
   torch::Tensor Run(const torch::Tensor& src, torch::Tensor dst = {}) {
     // oneDNN reads and writes the buffers as the shapes say: check them first.
-    if (src.dim() != 4 || src.size(1) != in_ || src.scalar_type() != torch::kBFloat16 ||
-        !src.is_contiguous(at::MemoryFormat::ChannelsLast))
-      throw std::invalid_argument("OnednnTrunk: expected a bfloat16 nhwc input of " +
+    if (!src.device().is_cpu() || src.dim() != 4 || src.size(1) != in_ ||
+        src.scalar_type() != torch::kBFloat16 || !src.is_contiguous(at::MemoryFormat::ChannelsLast))
+      throw std::invalid_argument("OnednnTrunk: expected a bfloat16 nhwc CPU input of " +
                                   std::to_string(in_) + " channels");
     const Kernel& k = KernelFor(src.size(0), src.size(2), src.size(3));
     if (post_ == Post::kAddRelu &&
