@@ -1,7 +1,11 @@
 #include "lapreg/render/raster_reference.h"
 
+#include <algorithm>
 #include <cmath>
+#include <cstdint>
 #include <limits>
+
+#include "lapreg/render/raster_geometry.h"
 
 namespace lapreg {
 
@@ -46,6 +50,60 @@ Fragments RasterizeReference(const RasterMesh& mesh, const Intrinsics& k, const 
             float(best + s.coincident_tolerance_mm * mesh.face_priority[best_face]);
       }
     }
+  return out;
+}
+
+Fragments RasterizeDefinition(const RasterMesh& mesh, const Intrinsics& k, const Mat4& pose,
+                              const RasterSettings& s) {
+  using raster::CamVert;
+  using raster::ScreenVert;
+  const size_t npix = size_t(s.height) * s.width;
+  std::vector<uint64_t> keys(npix, raster::kEmptyKey);
+  std::vector<float> depth(npix, -1.0f);
+  float m[12];
+  for (int r = 0; r < 3; ++r)
+    for (int c = 0; c < 4; ++c) m[r * 4 + c] = float(pose(r, c));
+  const raster::Pinhole pin{float(k.fx), float(k.fy), float(k.cx), float(k.cy)};
+  const float z_lo = s.znear * (1.0f - 1e-6f);
+  for (int f = 0; f < mesh.num_faces(); ++f) {
+    CamVert c[3];
+    for (int i = 0; i < 3; ++i) {
+      const float* v = &mesh.vertices[3 * mesh.faces[3 * f + i]];
+      c[i] = raster::Transform(m, v[0], v[1], v[2]);
+    }
+    const bool front = c[0].z >= s.znear && c[1].z >= s.znear && c[2].z >= s.znear;
+    if (front && s.backface_culling && mesh.face_cull[f] != 0 &&
+        raster::FacesAway(c[0], c[1], c[2]) == (mesh.face_cull[f] > 0))
+      continue;
+    CamVert poly[4];
+    const int n = front ? 3 : raster::ClipNear(c, s.znear, poly);
+    if (front) std::copy(c, c + 3, poly);
+    ScreenVert sp[4];
+    for (int i = 0; i < n; ++i) sp[i] = raster::Project(poly[i], pin);
+    const float bias = s.coincident_tolerance_mm * float(mesh.face_priority[f]);
+    for (int i = 1; i + 1 < n; ++i) {
+      raster::Triangle t;
+      if (!raster::Setup(sp[0], sp[i], sp[i + 1], s.width, s.height, &t)) continue;
+      for (int y = t.y0; y <= t.y1; ++y)
+        for (int x = t.x0; x <= t.x1; ++x) {
+          float iz;
+          if (!raster::Sample(t, float(x), float(y), &iz)) continue;
+          const float z = 1.0f / iz;
+          if (!(z >= z_lo && z <= s.zfar)) continue;
+          const uint64_t key = raster::FragmentKey(z, bias, f);
+          const size_t p = size_t(y) * s.width + x;
+          if (key < keys[p]) keys[p] = key, depth[p] = z;
+        }
+    }
+  }
+  Fragments out;
+  out.batch = 1;
+  out.height = s.height;
+  out.width = s.width;
+  out.pix_to_face.resize(npix);
+  for (size_t p = 0; p < npix; ++p)
+    out.pix_to_face[p] = keys[p] == raster::kEmptyKey ? -1 : int32_t(keys[p] & 0xffffffffu);
+  out.zbuf = std::move(depth);
   return out;
 }
 

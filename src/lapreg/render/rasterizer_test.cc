@@ -2,7 +2,9 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <cmath>
+#include <cstring>
 #include <random>
 
 #include "lapreg/model/shapes.h"
@@ -206,6 +208,65 @@ TEST(Rasterizer, BatchMatchesSingleImagesAndIsDeterministicAcrossThreads) {
   const Fragments single = Rasterize(m, Camera128(), {poses[4]}, one);
   EXPECT_TRUE(std::equal(single.pix_to_face.begin(), single.pix_to_face.end(),
                          a.pix_to_face.begin() + 4 * 128 * 128));
+}
+
+// Rasterize against RasterizeDefinition, bit for bit, on every image of `poses`; returns the
+// share of pixels covered, so that a test can tell that the scene was in view.
+double ExpectEqualsDefinition(const RasterMesh& m, const Intrinsics& k,
+                              const std::vector<Mat4>& poses, const RasterSettings& s) {
+  const Fragments f = Rasterize(m, k, poses, s);
+  const size_t npix = size_t(s.height) * s.width;
+  for (size_t b = 0; b < poses.size(); ++b) {
+    const Fragments d = RasterizeDefinition(m, k, poses[b], s);
+    size_t face_diff = 0, depth_diff = 0;
+    for (size_t i = 0; i < npix; ++i) {
+      face_diff += f.pix_to_face[b * npix + i] != d.pix_to_face[i];
+      depth_diff += std::memcmp(&f.zbuf[b * npix + i], &d.zbuf[i], sizeof(float)) != 0;
+    }
+    EXPECT_EQ(face_diff, 0u) << "image " << b << " at " << s.width << "x" << s.height;
+    EXPECT_EQ(depth_diff, 0u) << "image " << b << " at " << s.width << "x" << s.height;
+  }
+  return double(std::count_if(f.pix_to_face.begin(), f.pix_to_face.end(),
+                              [](int32_t face) { return face >= 0; })) /
+         f.pix_to_face.size();
+}
+
+TEST(Rasterizer, EqualsItsDefinitionBitForBitOnSoupsSliversAndCoincidentFaces) {
+  // A soup of triangles of every size and shape in front of the camera, some through the near
+  // plane, a third of them slivers, each drawn twice with another priority (coincident faces).
+  std::mt19937 rng(17);
+  std::uniform_real_distribution<float> u(-1, 1);
+  TriMesh soup;
+  std::vector<uint8_t> priority;
+  for (int i = 0; i < 400; ++i) {
+    const Vec3 centre(60 * u(rng), 60 * u(rng), 100 + 90 * u(rng));
+    const float size = i % 4 == 0 ? 40.f : 4.f;
+    const Vec3 a = centre + size * Vec3(u(rng), u(rng), u(rng));
+    const Vec3 b = centre + size * Vec3(u(rng), u(rng), u(rng));
+    Vec3 c = centre + size * Vec3(u(rng), u(rng), u(rng));
+    if (i % 3 == 0) c = a + (b - a) * (0.5f + 0.5f * u(rng)) + 0.05f * Vec3(u(rng), u(rng), 0);
+    for (int twin = 0; twin < 2; ++twin) {
+      const int v = int(soup.vertices.size());
+      soup.vertices.insert(soup.vertices.end(),
+                           {a.cast<float>(), b.cast<float>(), c.cast<float>()});
+      soup.faces.push_back({v, v + 1, v + 2});
+      priority.push_back(uint8_t(rng() % 3));
+    }
+  }
+  const RasterMesh m = RasterMesh::From(soup, priority);
+  const std::vector<Mat4> poses = RandomPoses(6, 3, 0.3, -60, 40);
+  for (int size : {37, 64, 128}) {
+    RasterSettings s = Settings128();
+    s.height = s.width = size;
+    s.znear = 30.0f;
+    Intrinsics k = Camera128().Scaled(size, size);
+    EXPECT_GT(ExpectEqualsDefinition(m, k, poses, s), 0.2);
+  }
+  // A closed sphere, culled, close enough that some poses clip it.
+  const RasterMesh sphere = RasterMesh::From(MakeIcosphere({0, 0, 0}, 40.f, 4));
+  EXPECT_GT(
+      ExpectEqualsDefinition(sphere, Camera128(), RandomPoses(8, 11, 0.4, 40, 280), Settings128()),
+      0.1);
 }
 
 TEST(Rasterizer, IntrinsicsScaleKeepsPixelEdgesAligned) {
