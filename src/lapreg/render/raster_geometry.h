@@ -22,9 +22,11 @@ namespace raster {
 struct CamVert {  // camera frame, mm
   float x, y, z;
 };
-struct ScreenVert {  // pixel coordinates and inverse depth 1/z (1/mm)
-  float x, y, iz;
+template <class T>
+struct ScreenVertOf {  // pixel coordinates and inverse depth 1/z (1/mm)
+  T x, y, iz;
 };
+using ScreenVert = ScreenVertOf<float>;
 struct Pinhole {  // intrinsics at the render resolution
   float fx, fy, cx, cy;
 };
@@ -40,9 +42,54 @@ LAPREG_HD ScreenVert Project(const CamVert& c, const Pinhole& k) {
   return {k.fx * c.x * iz + k.cx, k.fy * c.y * iz + k.cy, iz};
 }
 
+// The triangle setup below is written once for T = float (CUDA, the references, clipped faces)
+// and for T = a vector of floats (the CPU sets up eight faces at a time): branch-free, in
+// selects and bitwise masks, with the same operations in the same order either way, so every
+// lane rounds as the scalar code does. Num<T> converts between T and its integers; the CPU's
+// vector types specialise it.
+template <class T>
+struct Num;
+template <>
+struct Num<float> {
+  using Int = int;
+  LAPREG_HD static Int ToInt(float v) { return int(v); }
+  LAPREG_HD static float ToFloat(Int i) { return float(i); }
+};
+template <class T>
+using Mask = decltype(T{} < T{});  // bool, or a vector of all-ones / zero integers
+
+template <class T>
+LAPREG_HD T Splat(float v) {
+  return T{} + v;
+}
+
+template <class T>
+LAPREG_HD T Floor(T v) {  // for |v| < 2^31
+  const T f = Num<T>::ToFloat(Num<T>::ToInt(v));
+  return f > v ? f - Splat<T>(1.0f) : f;
+}
+template <class T>
+LAPREG_HD T Ceil(T v) {
+  const T f = Num<T>::ToFloat(Num<T>::ToInt(v));
+  return f < v ? f + Splat<T>(1.0f) : f;
+}
+// Two selects each, which compile to minss / maxss (nested ternaries became branches, and
+// whether a vertex is the leftmost is a coin toss). (A NaN may drop out of the result; the area
+// test of SetupEdges still rejects such a triangle.)
+template <class T>
+LAPREG_HD T Min3(T a, T b, T c) {
+  const T m = a < b ? a : b;
+  return m < c ? m : c;
+}
+template <class T>
+LAPREG_HD T Max3(T a, T b, T c) {
+  const T m = a > b ? a : b;
+  return m > c ? m : c;
+}
+
 /// (a < b) in a total order on screen points, used to canonicalise edges.
-LAPREG_HD bool Before(const ScreenVert& a, const ScreenVert& b) {
-  // Bitwise, not short-circuit: the outcome is data-dependent and a branch would mispredict.
+template <class T>
+LAPREG_HD Mask<T> Before(const ScreenVertOf<T>& a, const ScreenVertOf<T>& b) {
   return (a.x < b.x) | ((a.x == b.x) & ((a.y < b.y) | ((a.y == b.y) & (a.iz < b.iz))));
 }
 
@@ -50,66 +97,72 @@ LAPREG_HD bool Before(const ScreenVert& a, const ScreenVert& b) {
 /// left in a y-down image. (ox, oy) is the edge's canonical first end and (A, B) are negated for
 /// the reverse direction, so the two triangles sharing an edge evaluate bit-identical, opposite
 /// values at every pixel (rounding is symmetric under negation).
-struct EdgeFn {
-  float A, B, ox, oy;
-  LAPREG_HD float Row(float py) const { return B * (py - oy); }
-  LAPREG_HD float At(float px, float row) const { return A * (px - ox) + row; }
+template <class T>
+struct EdgeFnOf {
+  T A, B, ox, oy;
+  LAPREG_HD T Row(T py) const { return B * (py - oy); }
+  LAPREG_HD T At(T px, T row) const { return A * (px - ox) + row; }
 };
+using EdgeFn = EdgeFnOf<float>;
 
-LAPREG_HD EdgeFn MakeEdge(const ScreenVert& p, const ScreenVert& q) {
-  const bool swap = Before(q, p);
-  const float ax = swap ? q.x : p.x, ay = swap ? q.y : p.y;
-  const float bx = swap ? p.x : q.x, by = swap ? p.y : q.y;
-  const float sign = swap ? -1.0f : 1.0f;
+template <class T>
+LAPREG_HD EdgeFnOf<T> MakeEdge(const ScreenVertOf<T>& p, const ScreenVertOf<T>& q) {
+  const Mask<T> swap = Before(q, p);
+  const T ax = swap ? q.x : p.x, ay = swap ? q.y : p.y;
+  const T bx = swap ? p.x : q.x, by = swap ? p.y : q.y;
+  const T sign = swap ? Splat<T>(-1.0f) : Splat<T>(1.0f);
   return {sign * (ay - by), sign * (bx - ax), ax, ay};
 }
 
 /// Tie rule for pixel centres exactly on the oriented edge a -> b (interior on its positive
 /// side): exactly one of an edge and its reverse owns them.
-LAPREG_HD bool OwnsEdge(const ScreenVert& a, const ScreenVert& b) {
-  const float dx = b.x - a.x, dy = b.y - a.y;
-  return (dy > 0.0f) | ((dy == 0.0f) & (dx < 0.0f));
+template <class T>
+LAPREG_HD Mask<T> OwnsEdge(const ScreenVertOf<T>& a, const ScreenVertOf<T>& b) {
+  const T dx = b.x - a.x, dy = b.y - a.y, zero = Splat<T>(0.0f);
+  return (dy > zero) | ((dy == zero) & (dx < zero));
 }
 
 /// A triangle ready to be sampled: edge functions oriented so that the interior is on the
 /// positive side of all three, the ownership bits, its inverse-depth plane, and its pixel
 /// bounding box.
-struct Triangle {
-  ScreenVert v[3];  // oriented so that the interior is on the left of v0 -> v1 -> v2
-  EdgeFn e[3];      // e[i]: edge v[i] -> v[(i + 1) % 3]
-  bool own[3];
-  float P, Q;          // inverse depth 1/z = v0.iz + P (px - v0.x) + Q (py - v0.y)
-  int x0, x1, y0, y1;  // inclusive pixel bounds, clamped to the image; empty if x0 > x1
+template <class T>
+struct TriangleOf {
+  ScreenVertOf<T> v[3];  // oriented so that the interior is on the left of v0 -> v1 -> v2
+  EdgeFnOf<T> e[3];      // e[i]: edge v[i] -> v[(i + 1) % 3]
+  Mask<T> own[3];
+  T P, Q;                               // inverse depth 1/z = v0.iz + P (px - v0.x) + Q (py - v0.y)
+  typename Num<T>::Int x0, x1, y0, y1;  // inclusive pixel bounds, clamped to the image
 };
+using Triangle = TriangleOf<float>;
 
-LAPREG_HD float Floor(float v) { return float(int(v) - (float(int(v)) > v)); }
-LAPREG_HD float Ceil(float v) { return float(int(v) + (float(int(v)) < v)); }
-LAPREG_HD float Min3(float a, float b, float c) {
-  return a < b ? (a < c ? a : c) : (b < c ? b : c);
-}
-LAPREG_HD float Max3(float a, float b, float c) {
-  return a > b ? (a > c ? a : c) : (b > c ? b : c);
-}
-
-/// Edges, ownership and bounds; returns false for triangles that cover no pixel centre of a
-/// width x height image (outside, degenerate, or non-finite). No division: most triangles of a
-/// small render cover no pixel, and those need no depth plane.
-LAPREG_HD bool SetupEdges(const ScreenVert& a, const ScreenVert& b, const ScreenVert& c, int width,
-                          int height, Triangle* t) {
-  const float minx = Min3(a.x, b.x, c.x), maxx = Max3(a.x, b.x, c.x);
-  const float miny = Min3(a.y, b.y, c.y), maxy = Max3(a.y, b.y, c.y);
-  // Negated comparisons also reject NaN.
-  if (!(maxx >= 0.0f && maxy >= 0.0f && minx <= float(width - 1) && miny <= float(height - 1)))
-    return false;
-  t->x0 = minx <= 0.0f ? 0 : int(Ceil(minx));
-  t->y0 = miny <= 0.0f ? 0 : int(Ceil(miny));
-  t->x1 = maxx >= float(width - 1) ? width - 1 : int(Floor(maxx));
-  t->y1 = maxy >= float(height - 1) ? height - 1 : int(Floor(maxy));
-  if (t->x0 > t->x1 || t->y0 > t->y1) return false;
-  const EdgeFn ab = MakeEdge(a, b);
-  const float area = ab.At(c.x, ab.Row(c.y));
-  if (!(area > 0.0f || area < 0.0f)) return false;  // degenerate or NaN
-  const bool ccw = area > 0.0f;
+/// Edges, ownership and bounds; false (where it is false) for triangles that cover no pixel
+/// centre of a width x height image (outside, degenerate, or non-finite), whose other fields
+/// are then meaningless. No division: most triangles of a small render cover no pixel, and
+/// those need no depth plane.
+template <class T>
+LAPREG_HD Mask<T> SetupEdges(const ScreenVertOf<T>& a, const ScreenVertOf<T>& b,
+                             const ScreenVertOf<T>& c, int width, int height, TriangleOf<T>* t) {
+  const T zero = Splat<T>(0.0f);
+  const T x_last = Splat<T>(float(width - 1)), y_last = Splat<T>(float(height - 1));
+  const T minx = Min3(a.x, b.x, c.x), maxx = Max3(a.x, b.x, c.x);
+  const T miny = Min3(a.y, b.y, c.y), maxy = Max3(a.y, b.y, c.y);
+  // Negated comparisons reject a NaN that reaches the box; the area test catches the others.
+  Mask<T> ok = (maxx >= zero) & (maxy >= zero) & (minx <= x_last) & (miny <= y_last);
+  // The box clamped to the image before the conversions, which so stay in range (a NaN goes to
+  // a bound): for the triangles that pass, the same bounds as clamping after.
+  auto clamp = [](T v, T lo, T hi) {
+    v = lo < v ? v : lo;
+    return v < hi ? v : hi;
+  };
+  t->x0 = Num<T>::ToInt(Ceil(clamp(minx, zero, x_last)));
+  t->y0 = Num<T>::ToInt(Ceil(clamp(miny, zero, y_last)));
+  t->x1 = Num<T>::ToInt(Floor(clamp(maxx, zero, x_last)));
+  t->y1 = Num<T>::ToInt(Floor(clamp(maxy, zero, y_last)));
+  ok = ok & (t->x0 <= t->x1) & (t->y0 <= t->y1);
+  const EdgeFnOf<T> ab = MakeEdge(a, b);
+  const T area = ab.At(c.x, ab.Row(c.y));
+  ok = ok & ((area > zero) | (area < zero));  // not degenerate, not NaN
+  const Mask<T> ccw = area > zero;
   t->v[0] = a;
   t->v[1] = {ccw ? b.x : c.x, ccw ? b.y : c.y, ccw ? b.iz : c.iz};
   t->v[2] = {ccw ? c.x : b.x, ccw ? c.y : b.y, ccw ? c.iz : b.iz};
@@ -117,20 +170,21 @@ LAPREG_HD bool SetupEdges(const ScreenVert& a, const ScreenVert& b, const Screen
     t->e[i] = MakeEdge(t->v[i], t->v[(i + 1) % 3]);
     t->own[i] = OwnsEdge(t->v[i], t->v[(i + 1) % 3]);
   }
-  return true;
+  return ok;
 }
 
 /// The plane through (x, y, 1/z) of the vertices; 1/z is affine in screen space, so this is
-/// perspective-correct. Returns false for a degenerate plane.
-LAPREG_HD bool SetupDepth(Triangle* t) {
-  const ScreenVert* v = t->v;
-  const float dx1 = v[1].x - v[0].x, dy1 = v[1].y - v[0].y, dz1 = v[1].iz - v[0].iz;
-  const float dx2 = v[2].x - v[0].x, dy2 = v[2].y - v[0].y, dz2 = v[2].iz - v[0].iz;
-  const float det = dx1 * dy2 - dx2 * dy1;
-  if (!(det > 0.0f || det < 0.0f)) return false;
+/// perspective-correct. False (where it is false) for a degenerate plane.
+template <class T>
+LAPREG_HD Mask<T> SetupDepth(TriangleOf<T>* t) {
+  const ScreenVertOf<T>* v = t->v;
+  const T dx1 = v[1].x - v[0].x, dy1 = v[1].y - v[0].y, dz1 = v[1].iz - v[0].iz;
+  const T dx2 = v[2].x - v[0].x, dy2 = v[2].y - v[0].y, dz2 = v[2].iz - v[0].iz;
+  const T det = dx1 * dy2 - dx2 * dy1;
   t->P = (dz1 * dy2 - dz2 * dy1) / det;
   t->Q = (dx1 * dz2 - dx2 * dz1) / det;
-  return true;
+  const T zero = Splat<T>(0.0f);
+  return (det > zero) | (det < zero);
 }
 
 LAPREG_HD bool Setup(const ScreenVert& a, const ScreenVert& b, const ScreenVert& c, int width,
@@ -159,13 +213,19 @@ LAPREG_HD bool Sample(const Triangle& t, float px, float py, float* iz) {
   return *iz > 0.0f;
 }
 
-/// Camera-frame normal test: true when the triangle (a, b, c), wound counter-clockwise seen
-/// from outside its surface, shows its back to a camera at the origin.
+/// n . a for the normal n = (b - a) x (c - a) of triangle (a, b, c) in the camera frame: positive
+/// when the triangle, wound counter-clockwise seen from outside its surface, shows its back to a
+/// camera at the origin. On floats or on vectors of them.
+template <class T>
+LAPREG_HD T AwayProduct(T ax, T ay, T az, T bx, T by, T bz, T cx, T cy, T cz) {
+  const T ux = bx - ax, uy = by - ay, uz = bz - az;
+  const T vx = cx - ax, vy = cy - ay, vz = cz - az;
+  const T nx = uy * vz - uz * vy, ny = uz * vx - ux * vz, nz = ux * vy - uy * vx;
+  return nx * ax + ny * ay + nz * az;
+}
+
 LAPREG_HD bool FacesAway(const CamVert& a, const CamVert& b, const CamVert& c) {
-  const float ux = b.x - a.x, uy = b.y - a.y, uz = b.z - a.z;
-  const float vx = c.x - a.x, vy = c.y - a.y, vz = c.z - a.z;
-  const float nx = uy * vz - uz * vy, ny = uz * vx - ux * vz, nz = ux * vy - uy * vx;
-  return nx * a.x + ny * a.y + nz * a.z > 0.0f;
+  return AwayProduct(a.x, a.y, a.z, b.x, b.y, b.z, c.x, c.y, c.z) > 0.0f;
 }
 
 /// Point where the segment p-q crosses z = znear, computed in a canonical order of its ends so

@@ -1,7 +1,12 @@
 #include "lapreg/render/rasterizer.h"
 
+// The SIMD lanes below pass 32-byte vectors to always-inlined functions, also those of
+// raster_geometry.h; GCC's note that this changes the ABI without AVX does not apply.
+#pragma GCC diagnostic ignored "-Wpsabi"
+
 #include <omp.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstring>
 #include <limits>
@@ -74,10 +79,8 @@ constexpr int kLanes = 8;
 typedef float Floats __attribute__((vector_size(4 * kLanes)));
 typedef int32_t Ints __attribute__((vector_size(4 * kLanes)));
 
-// Always inlined, so that each clone of DrawFaces compiles them for its own instruction set
-// (and GCC's note that 32-byte vector returns change the ABI without AVX does not apply).
+// Always inlined, so that each clone of DrawFaces compiles them for its own instruction set.
 #define LAPREG_LANES_INLINE inline __attribute__((always_inline))
-#pragma GCC diagnostic ignored "-Wpsabi"
 
 template <class V, class T>
 LAPREG_LANES_INLINE V Load(const T* p) {
@@ -89,6 +92,20 @@ template <class V, class T>
 LAPREG_LANES_INLINE void Store(T* p, const V& v) {
   std::memcpy(p, &v, sizeof v);
 }
+
+}  // namespace
+
+// raster_geometry.h's setup on vectors of faces: their conversions to and from integers.
+namespace raster {
+template <>
+struct Num<Floats> {
+  using Int = Ints;
+  LAPREG_LANES_INLINE static Ints ToInt(Floats v) { return __builtin_convertvector(v, Ints); }
+  LAPREG_LANES_INLINE static Floats ToFloat(Ints i) { return __builtin_convertvector(i, Floats); }
+};
+}  // namespace raster
+
+namespace {
 
 // Per-image pixel buffers of the scratch, H*W plus one tile: the last tile of the last row
 // reaches past the image.
@@ -149,50 +166,136 @@ struct FaceLoop {
   raster::Pinhole camera;
   const RasterSettings* settings;
   PixelBuffers buffers;
+  uint8_t* face_class;  // [F] scratch, see ClassifyFaces
+  int32_t* face_list;   // [F] scratch
 };
+
+enum FaceClass : uint8_t { kSkip = 0, kDraw = 1, kClip = 2 };
+
+// Sorts the faces of an image, eight at a time and without a branch: which faces are in view,
+// culled or empty is a coin toss for the branch predictor, and deciding it face by face cost as
+// much as drawing the faces that survive (about half). kDraw: in front of znear, not culled,
+// and its box holds a pixel centre (the first tests of raster::SetupEdges, which the drawn faces
+// still pass through); kClip: it crosses znear; kSkip: neither.
+LAPREG_LANES_INLINE void ClassifyFaces(const FaceLoop& loop) {
+  const RasterMesh& mesh = *loop.mesh;
+  const RasterSettings& s = *loop.settings;
+  const float* vs = loop.vertices;
+  const int32_t* fi = mesh.faces.data();
+  const int8_t* cull = mesh.face_cull.data();
+  const Floats zero = {}, zn = zero + s.znear;
+  const Floats x_last = zero + float(s.width - 1), y_last = zero + float(s.height - 1);
+  const Ints culling = Ints{} - int32_t(s.backface_culling);
+  const int nf = mesh.num_faces();
+  for (int f0 = 0; f0 < nf; f0 += kLanes) {
+    // The lanes' vertices, transposed: attribute j (camera x, y, z, screen x, y) of vertex k.
+    float g[3][5][kLanes];
+    int32_t cull_lane[kLanes];
+    for (int l = 0; l < kLanes; ++l) {
+      const int f = std::min(f0 + l, nf - 1);
+      for (int k = 0; k < 3; ++k)
+        for (int j = 0; j < 5; ++j) g[k][j][l] = vs[6 * fi[3 * f + k] + j];
+      cull_lane[l] = cull[f];
+    }
+    Floats v[3][5];
+    for (int k = 0; k < 3; ++k)
+      for (int j = 0; j < 5; ++j) v[k][j] = Load<Floats>(g[k][j]);
+    const Ints cl = Load<Ints>(cull_lane);
+    const Ints fa = v[0][2] >= zn, fb = v[1][2] >= zn, fc = v[2][2] >= zn;
+    const Ints away = raster::AwayProduct(v[0][0], v[0][1], v[0][2], v[1][0], v[1][1], v[1][2],
+                                          v[2][0], v[2][1], v[2][2]) > zero;
+    const Ints culled = culling & (cl != 0) & (away == (cl > 0));
+    const Floats minx = raster::Min3(v[0][3], v[1][3], v[2][3]);
+    const Floats maxx = raster::Max3(v[0][3], v[1][3], v[2][3]);
+    const Floats miny = raster::Min3(v[0][4], v[1][4], v[2][4]);
+    const Floats maxy = raster::Max3(v[0][4], v[1][4], v[2][4]);
+    // As SetupEdges: negated comparisons reject NaN. Then the box clamped to the image must hold
+    // a pixel centre: floor(hi) >= lo, and hi >= 0 here, so that floor is a conversion.
+    const Ints in_view = (maxx >= zero) & (maxy >= zero) & (minx <= x_last) & (miny <= y_last);
+    auto holds_centre = [&](Floats lo, Floats hi, Floats last) {
+      lo = zero < lo ? lo : zero;  // NaN to the bounds
+      hi = hi < last ? hi : last;
+      return __builtin_convertvector(__builtin_convertvector(hi, Ints), Floats) >= lo;
+    };
+    const Ints centre = holds_centre(minx, maxx, x_last) & holds_centre(miny, maxy, y_last);
+    const Ints front = fa & fb & fc;
+    const Ints cls = (front & ~culled & in_view & centre & int32_t(kDraw)) |
+                     (~front & (fa | fb | fc) & int32_t(kClip));
+    for (int l = 0; l < kLanes && f0 + l < nf; ++l) loop.face_class[f0 + l] = uint8_t(cls[l]);
+  }
+}
 
 // The face loop, compiled twice on x86-64: for CPUs with AVX2 and for any other; the loader
 // picks one.
+// Flattened, so that the templates of raster_geometry.h are compiled into each clone too.
 #if defined(__x86_64__) && defined(__GNUC__) && !defined(LAPREG_NO_SIMD_CLONES)
 __attribute__((target_clones("avx2", "default")))
 #endif
-void DrawFaces(const FaceLoop& loop) {
+__attribute__((flatten)) void
+DrawFaces(const FaceLoop& loop) {
   const RasterMesh& mesh = *loop.mesh;
   const RasterSettings& s = *loop.settings;
   const float* vs = loop.vertices;
   auto cam_vert = [&](int i) { return CamVert{vs[6 * i], vs[6 * i + 1], vs[6 * i + 2]}; };
-  auto scr_vert = [&](int i) { return ScreenVert{vs[6 * i + 3], vs[6 * i + 4], vs[6 * i + 5]}; };
+  ClassifyFaces(loop);
+  // The faces to draw, in increasing order (the tie rule below needs it), gathered branch-free.
   const int nf = mesh.num_faces();
+  int n = 0;
+  for (int f = 0; f < nf; ++f) {
+    loop.face_list[n] = f;
+    n += loop.face_class[f] != kSkip;
+  }
   const int32_t* fi = mesh.faces.data();
   // Fragments at exactly znear come only from clipping; keep them, reject rounding below.
   const float z_lo = s.znear * (1.0f - 1e-6f);
-  for (int f = 0; f < nf; ++f) {
+  auto bias = [&](int f) { return s.coincident_tolerance_mm * float(mesh.face_priority[f]); };
+  // A face through znear: clipped to the one or two triangles of its part beyond, each set up
+  // on its own.
+  auto draw_clipped = [&](int f) {
     const int a = fi[3 * f], b = fi[3 * f + 1], c = fi[3 * f + 2];
-    const float za = vs[6 * a + 2], zb = vs[6 * b + 2], zc = vs[6 * c + 2];
-    ScreenVert tri[2][3];  // the face, or the one or two triangles of its part beyond znear
-    int num_tri = 0;
-    if (za >= s.znear && zb >= s.znear && zc >= s.znear) {
-      const int8_t cull = mesh.face_cull[f];
-      if (s.backface_culling && cull != 0 &&
-          raster::FacesAway(cam_vert(a), cam_vert(b), cam_vert(c)) == (cull > 0))
-        continue;
-      tri[0][0] = scr_vert(a), tri[0][1] = scr_vert(b), tri[0][2] = scr_vert(c);
-      num_tri = 1;
-    } else {
-      if (za < s.znear && zb < s.znear && zc < s.znear) continue;  // wholly behind znear
-      const CamVert in[3] = {cam_vert(a), cam_vert(b), cam_vert(c)};
-      CamVert poly[4];
-      const int n = raster::ClipNear(in, s.znear, poly);
-      ScreenVert sp[4];
-      for (int i = 0; i < n; ++i) sp[i] = raster::Project(poly[i], loop.camera);
-      for (int i = 1; i + 1 < n; ++i, ++num_tri)
-        tri[num_tri][0] = sp[0], tri[num_tri][1] = sp[i], tri[num_tri][2] = sp[i + 1];
-    }
-    const float bias = s.coincident_tolerance_mm * float(mesh.face_priority[f]);
-    for (int i = 0; i < num_tri; ++i) {
+    const CamVert in[3] = {cam_vert(a), cam_vert(b), cam_vert(c)};
+    CamVert poly[4];
+    const int np = raster::ClipNear(in, s.znear, poly);
+    ScreenVert sp[4];
+    for (int k = 0; k < np; ++k) sp[k] = raster::Project(poly[k], loop.camera);
+    for (int k = 1; k + 1 < np; ++k) {
       raster::Triangle t;
-      if (raster::Setup(tri[i][0], tri[i][1], tri[i][2], s.width, s.height, &t))
-        DrawTriangle(t, z_lo, s.zfar, bias, f, loop.buffers);
+      if (raster::Setup(sp[0], sp[k], sp[k + 1], s.width, s.height, &t))
+        DrawTriangle(t, z_lo, s.zfar, bias(f), f, loop.buffers);
+    }
+  };
+  // The others eight at a time: set up together (raster_geometry.h's functions on vectors, the
+  // scalar code's results in every lane), then drawn one by one in increasing order, which the
+  // tie rule of DrawTriangle needs.
+  for (int i0 = 0; i0 < n; i0 += kLanes) {
+    const int lanes = std::min(kLanes, n - i0);
+    float g[3][3][kLanes];  // screen x, y and 1/z of vertex k, by lane
+    for (int l = 0; l < kLanes; ++l) {
+      const int f = loop.face_list[i0 + std::min(l, lanes - 1)];
+      for (int k = 0; k < 3; ++k)
+        for (int j = 0; j < 3; ++j) g[k][j][l] = vs[6 * fi[3 * f + k] + 3 + j];
+    }
+    raster::ScreenVertOf<Floats> v[3];
+    for (int k = 0; k < 3; ++k)
+      v[k] = {Load<Floats>(g[k][0]), Load<Floats>(g[k][1]), Load<Floats>(g[k][2])};
+    raster::TriangleOf<Floats> t8;
+    const Ints ok =
+        raster::SetupEdges(v[0], v[1], v[2], s.width, s.height, &t8) & raster::SetupDepth(&t8);
+    for (int l = 0; l < lanes; ++l) {
+      const int f = loop.face_list[i0 + l];
+      if (loop.face_class[f] == kClip) {
+        draw_clipped(f);
+      } else if (ok[l]) {
+        raster::Triangle t;
+        for (int k = 0; k < 3; ++k) {
+          t.v[k] = {t8.v[k].x[l], t8.v[k].y[l], t8.v[k].iz[l]};
+          t.e[k] = {t8.e[k].A[l], t8.e[k].B[l], t8.e[k].ox[l], t8.e[k].oy[l]};
+          t.own[k] = t8.own[k][l] != 0;
+        }
+        t.P = t8.P[l], t.Q = t8.Q[l];
+        t.x0 = t8.x0[l], t.x1 = t8.x1[l], t.y0 = t8.y0[l], t.y1 = t8.y1[l];
+        DrawTriangle(t, z_lo, s.zfar, bias(f), f, loop.buffers);
+      }
     }
   }
 }
@@ -225,7 +328,9 @@ void RasterizeOne(const RasterMesh& mesh, const Intrinsics& cam, const Mat4& pos
     float* o = vs + 6 * i;
     o[0] = c.x, o[1] = c.y, o[2] = c.z, o[3] = p.x, o[4] = p.y, o[5] = p.iz;
   }
-  DrawFaces({&mesh, vs, k, &s, buf});
+  scratch->face_class.resize(mesh.num_faces());
+  scratch->face_list.resize(mesh.num_faces());
+  DrawFaces({&mesh, vs, k, &s, buf, scratch->face_class.data(), scratch->face_list.data()});
   for (int i = 0; i < npix; ++i) {
     const bool hit = buf.best[i] < none;
     pix_to_face[i] = hit ? buf.face[i] : -1;

@@ -71,6 +71,9 @@ struct RasterScratch {
   std::vector<float> best;    // biased depth of the winning fragment; +inf = none yet
   std::vector<float> depth;   // its camera z
   std::vector<int32_t> face;  // its face
+  // Per face:
+  std::vector<uint8_t> face_class;  // what the face loop does with it (rasterizer.cc)
+  std::vector<int32_t> face_list;   // the faces it draws
 };
 
 /// One image into caller buffers of H*W entries each.
