@@ -19,34 +19,11 @@
 namespace lapreg {
 namespace raster {
 
-struct CamVert {  // camera frame, mm
-  float x, y, z;
-};
-template <class T>
-struct ScreenVertOf {  // pixel coordinates and inverse depth 1/z (1/mm)
-  T x, y, iz;
-};
-using ScreenVert = ScreenVertOf<float>;
-struct Pinhole {  // intrinsics at the render resolution
-  float fx, fy, cx, cy;
-};
-
-/// Camera-frame point of model point p under the row-major 3x4 matrix m = [R | t].
-LAPREG_HD CamVert Transform(const float* m, float px, float py, float pz) {
-  return {m[0] * px + m[1] * py + m[2] * pz + m[3], m[4] * px + m[5] * py + m[6] * pz + m[7],
-          m[8] * px + m[9] * py + m[10] * pz + m[11]};
-}
-
-LAPREG_HD ScreenVert Project(const CamVert& c, const Pinhole& k) {
-  const float iz = 1.0f / c.z;
-  return {k.fx * c.x * iz + k.cx, k.fy * c.y * iz + k.cy, iz};
-}
-
-// The triangle setup below is written once for T = float (CUDA, the references, clipped faces)
-// and for T = a vector of floats (the CPU sets up eight faces at a time): branch-free, in
-// selects and bitwise masks, with the same operations in the same order either way, so every
-// lane rounds as the scalar code does. Num<T> converts between T and its integers; the CPU's
-// vector types specialise it.
+// The geometry up to the triangle setup is written once for T = float (CUDA, the references,
+// clipped faces) and for T = a vector of floats (the CPU transforms vertices and sets up faces
+// eight at a time): branch-free, in selects and bitwise masks, with the same operations in the
+// same order either way, so every lane rounds as the scalar code does. Num<T> converts between
+// T and its integers; the CPU's vector types specialise it.
 template <class T>
 struct Num;
 template <>
@@ -61,6 +38,33 @@ using Mask = decltype(T{} < T{});  // bool, or a vector of all-ones / zero integ
 template <class T>
 LAPREG_HD T Splat(float v) {
   return T{} + v;
+}
+
+template <class T>
+struct CamVertOf {  // camera frame, mm
+  T x, y, z;
+};
+using CamVert = CamVertOf<float>;
+template <class T>
+struct ScreenVertOf {  // pixel coordinates and inverse depth 1/z (1/mm)
+  T x, y, iz;
+};
+using ScreenVert = ScreenVertOf<float>;
+struct Pinhole {  // intrinsics at the render resolution
+  float fx, fy, cx, cy;
+};
+
+/// Camera-frame point of model point p under the row-major 3x4 matrix m = [R | t].
+template <class T>
+LAPREG_HD CamVertOf<T> Transform(const float* m, T px, T py, T pz) {
+  return {m[0] * px + m[1] * py + m[2] * pz + m[3], m[4] * px + m[5] * py + m[6] * pz + m[7],
+          m[8] * px + m[9] * py + m[10] * pz + m[11]};
+}
+
+template <class T>
+LAPREG_HD ScreenVertOf<T> Project(const CamVertOf<T>& c, const Pinhole& k) {
+  const T iz = Splat<T>(1.0f) / c.z;
+  return {k.fx * c.x * iz + k.cx, k.fy * c.y * iz + k.cy, iz};
 }
 
 template <class T>

@@ -160,14 +160,18 @@ LAPREG_LANES_INLINE void DrawTriangle(const raster::Triangle& t, float z_lo, flo
   }
 }
 
-struct FaceLoop {
+// One image: its inputs, scratch and outputs.
+struct ImageJob {
   const RasterMesh* mesh;
-  const float* vertices;  // RasterScratch::vertices
+  const float* m;  // [12] row-major [R | t], cam_from_model
   raster::Pinhole camera;
   const RasterSettings* settings;
+  float* vertices;  // [V, 6] scratch: camera x, y, z and screen x, y, 1/z
   PixelBuffers buffers;
-  uint8_t* face_class;  // [F] scratch, see ClassifyFaces
-  int32_t* face_list;   // [F] scratch
+  uint8_t* face_class;   // [F] scratch, see ClassifyFaces
+  int32_t* face_list;    // [F] scratch
+  int32_t* pix_to_face;  // [H, W] output
+  float* zbuf;           // [H, W] output
 };
 
 enum FaceClass : uint8_t { kSkip = 0, kDraw = 1, kClip = 2 };
@@ -177,10 +181,10 @@ enum FaceClass : uint8_t { kSkip = 0, kDraw = 1, kClip = 2 };
 // much as drawing the faces that survive (about half). kDraw: in front of znear, not culled,
 // and its box holds a pixel centre (the first tests of raster::SetupEdges, which the drawn faces
 // still pass through); kClip: it crosses znear; kSkip: neither.
-LAPREG_LANES_INLINE void ClassifyFaces(const FaceLoop& loop) {
-  const RasterMesh& mesh = *loop.mesh;
-  const RasterSettings& s = *loop.settings;
-  const float* vs = loop.vertices;
+LAPREG_LANES_INLINE void ClassifyFaces(const ImageJob& job) {
+  const RasterMesh& mesh = *job.mesh;
+  const RasterSettings& s = *job.settings;
+  const float* vs = job.vertices;
   const int32_t* fi = mesh.faces.data();
   const int8_t* cull = mesh.face_cull.data();
   const Floats zero = {}, zn = zero + s.znear;
@@ -221,29 +225,72 @@ LAPREG_LANES_INLINE void ClassifyFaces(const FaceLoop& loop) {
     const Ints front = fa & fb & fc;
     const Ints cls = (front & ~culled & in_view & centre & int32_t(kDraw)) |
                      (~front & (fa | fb | fc) & int32_t(kClip));
-    for (int l = 0; l < kLanes && f0 + l < nf; ++l) loop.face_class[f0 + l] = uint8_t(cls[l]);
+    for (int l = 0; l < kLanes && f0 + l < nf; ++l) job.face_class[f0 + l] = uint8_t(cls[l]);
   }
 }
 
-// The face loop, compiled twice on x86-64: for CPUs with AVX2 and for any other; the loader
-// picks one.
-// Flattened, so that the templates of raster_geometry.h are compiled into each clone too.
+// Per vertex once, eight at a time: camera coordinates and projection.
+LAPREG_LANES_INLINE void TransformVertices(const ImageJob& job) {
+  const int nv = job.mesh->num_vertices();
+  const float* mv = job.mesh->vertices.data();
+  for (int i0 = 0; i0 < nv; i0 += kLanes) {
+    float g[3][kLanes];  // model x, y, z by lane
+    for (int l = 0; l < kLanes; ++l)
+      for (int j = 0; j < 3; ++j) g[j][l] = mv[3 * std::min(i0 + l, nv - 1) + j];
+    const raster::CamVertOf<Floats> c =
+        raster::Transform(job.m, Load<Floats>(g[0]), Load<Floats>(g[1]), Load<Floats>(g[2]));
+    const raster::ScreenVertOf<Floats> p = raster::Project(c, job.camera);
+    for (int l = 0; l < kLanes && i0 + l < nv; ++l) {
+      float* o = job.vertices + 6 * (i0 + l);
+      o[0] = c.x[l], o[1] = c.y[l], o[2] = c.z[l], o[3] = p.x[l], o[4] = p.y[l], o[5] = p.iz[l];
+    }
+  }
+}
+
+// The winners into the caller's buffers; -1 where no face won.
+LAPREG_LANES_INLINE void Resolve(const ImageJob& job) {
+  const PixelBuffers& buf = job.buffers;
+  const int npix = job.settings->height * job.settings->width;
+  const Floats none = Floats{} + std::numeric_limits<float>::infinity();
+  auto tile = [&](int i, Ints* face, Floats* z) {
+    const Ints hit = Load<Floats>(buf.best + i) < none;
+    *face = hit ? Load<Ints>(buf.face + i) : Ints{} - 1;
+    *z = hit ? Load<Floats>(buf.depth + i) : Floats{} - 1.0f;
+  };
+  Ints face;
+  Floats z;
+  int i = 0;
+  for (; i + kLanes <= npix; i += kLanes) {
+    tile(i, &face, &z);
+    Store(job.pix_to_face + i, face);
+    Store(job.zbuf + i, z);
+  }
+  if (i < npix) {  // the scratch has a tile beyond the image, the outputs have not
+    tile(i, &face, &z);
+    std::memcpy(job.pix_to_face + i, &face, (npix - i) * sizeof(int32_t));
+    std::memcpy(job.zbuf + i, &z, (npix - i) * sizeof(float));
+  }
+}
+
+// One image, compiled twice on x86-64: for CPUs with AVX2 and for any other; the loader picks
+// one. Flattened, so that the templates of raster_geometry.h are compiled into each clone too.
 #if defined(__x86_64__) && defined(__GNUC__) && !defined(LAPREG_NO_SIMD_CLONES)
 __attribute__((target_clones("avx2", "default")))
 #endif
 __attribute__((flatten)) void
-DrawFaces(const FaceLoop& loop) {
-  const RasterMesh& mesh = *loop.mesh;
-  const RasterSettings& s = *loop.settings;
-  const float* vs = loop.vertices;
+RasterizeImage(const ImageJob& job) {
+  TransformVertices(job);
+  const RasterMesh& mesh = *job.mesh;
+  const RasterSettings& s = *job.settings;
+  const float* vs = job.vertices;
   auto cam_vert = [&](int i) { return CamVert{vs[6 * i], vs[6 * i + 1], vs[6 * i + 2]}; };
-  ClassifyFaces(loop);
+  ClassifyFaces(job);
   // The faces to draw, in increasing order (the tie rule below needs it), gathered branch-free.
   const int nf = mesh.num_faces();
   int n = 0;
   for (int f = 0; f < nf; ++f) {
-    loop.face_list[n] = f;
-    n += loop.face_class[f] != kSkip;
+    job.face_list[n] = f;
+    n += job.face_class[f] != kSkip;
   }
   const int32_t* fi = mesh.faces.data();
   // Fragments at exactly znear come only from clipping; keep them, reject rounding below.
@@ -257,11 +304,11 @@ DrawFaces(const FaceLoop& loop) {
     CamVert poly[4];
     const int np = raster::ClipNear(in, s.znear, poly);
     ScreenVert sp[4];
-    for (int k = 0; k < np; ++k) sp[k] = raster::Project(poly[k], loop.camera);
+    for (int k = 0; k < np; ++k) sp[k] = raster::Project(poly[k], job.camera);
     for (int k = 1; k + 1 < np; ++k) {
       raster::Triangle t;
       if (raster::Setup(sp[0], sp[k], sp[k + 1], s.width, s.height, &t))
-        DrawTriangle(t, z_lo, s.zfar, bias(f), f, loop.buffers);
+        DrawTriangle(t, z_lo, s.zfar, bias(f), f, job.buffers);
     }
   };
   // The others eight at a time: set up together (raster_geometry.h's functions on vectors, the
@@ -271,7 +318,7 @@ DrawFaces(const FaceLoop& loop) {
     const int lanes = std::min(kLanes, n - i0);
     float g[3][3][kLanes];  // screen x, y and 1/z of vertex k, by lane
     for (int l = 0; l < kLanes; ++l) {
-      const int f = loop.face_list[i0 + std::min(l, lanes - 1)];
+      const int f = job.face_list[i0 + std::min(l, lanes - 1)];
       for (int k = 0; k < 3; ++k)
         for (int j = 0; j < 3; ++j) g[k][j][l] = vs[6 * fi[3 * f + k] + 3 + j];
     }
@@ -282,8 +329,8 @@ DrawFaces(const FaceLoop& loop) {
     const Ints ok =
         raster::SetupEdges(v[0], v[1], v[2], s.width, s.height, &t8) & raster::SetupDepth(&t8);
     for (int l = 0; l < lanes; ++l) {
-      const int f = loop.face_list[i0 + l];
-      if (loop.face_class[f] == kClip) {
+      const int f = job.face_list[i0 + l];
+      if (job.face_class[f] == kClip) {
         draw_clipped(f);
       } else if (ok[l]) {
         raster::Triangle t;
@@ -294,10 +341,11 @@ DrawFaces(const FaceLoop& loop) {
         }
         t.P = t8.P[l], t.Q = t8.Q[l];
         t.x0 = t8.x0[l], t.x1 = t8.x1[l], t.y0 = t8.y0[l], t.y1 = t8.y1[l];
-        DrawTriangle(t, z_lo, s.zfar, bias(f), f, loop.buffers);
+        DrawTriangle(t, z_lo, s.zfar, bias(f), f, job.buffers);
       }
     }
   }
+  Resolve(job);
 }
 
 }  // namespace
@@ -316,26 +364,11 @@ void RasterizeOne(const RasterMesh& mesh, const Intrinsics& cam, const Mat4& pos
   for (int r = 0; r < 3; ++r)
     for (int c = 0; c < 4; ++c) m[r * 4 + c] = float(pose(r, c));
   const raster::Pinhole k{float(cam.fx), float(cam.fy), float(cam.cx), float(cam.cy)};
-
-  // Per vertex once: camera coordinates (x, y, z) and projection (sx, sy, iz).
-  const int nv = mesh.num_vertices();
-  scratch->vertices.resize(size_t(nv) * 6);
-  float* vs = scratch->vertices.data();
-  const float* mv = mesh.vertices.data();
-  for (int i = 0; i < nv; ++i) {
-    const CamVert c = raster::Transform(m, mv[3 * i], mv[3 * i + 1], mv[3 * i + 2]);
-    const ScreenVert p = raster::Project(c, k);
-    float* o = vs + 6 * i;
-    o[0] = c.x, o[1] = c.y, o[2] = c.z, o[3] = p.x, o[4] = p.y, o[5] = p.iz;
-  }
+  scratch->vertices.resize(size_t(mesh.num_vertices()) * 6);
   scratch->face_class.resize(mesh.num_faces());
   scratch->face_list.resize(mesh.num_faces());
-  DrawFaces({&mesh, vs, k, &s, buf, scratch->face_class.data(), scratch->face_list.data()});
-  for (int i = 0; i < npix; ++i) {
-    const bool hit = buf.best[i] < none;
-    pix_to_face[i] = hit ? buf.face[i] : -1;
-    zbuf[i] = hit ? buf.depth[i] : -1.0f;
-  }
+  RasterizeImage({&mesh, m, k, &s, scratch->vertices.data(), buf, scratch->face_class.data(),
+                  scratch->face_list.data(), pix_to_face, zbuf});
 }
 
 Fragments Rasterize(const RasterMesh& mesh, const Intrinsics& cam,
