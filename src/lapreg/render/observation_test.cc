@@ -2,6 +2,8 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
+#include <cmath>
 #include <random>
 
 #include "lapreg/cli/commands.h"
@@ -110,6 +112,49 @@ TEST(Observation, MinMaxDepthSpansZeroToOneAndVisibilityMasksEverything) {
         ASSERT_EQ(masked.at(c, i), 0.0f);
       else if (c != kChDepth)
         ASSERT_EQ(masked.at(c, i), ch.at(c, i));
+    }
+}
+
+TEST(Observation, DepthNormalisationUsesTheExactOrderStatisticAndExtremes) {
+  // Depth maps of every kind the selection could trip on: spread over decades, clustered in a
+  // narrow band (one histogram bucket), quantised to a few repeated values, a single pixel;
+  // with background zeros and with a visibility mask.
+  std::mt19937 rng(5);
+  std::uniform_real_distribution<float> u(0, 1);
+  for (int kind = 0; kind < 4; ++kind)
+    for (bool masked : {false, true}) {
+      const int npix = kind == 3 ? 7 : 4096;
+      std::vector<float> depth(npix, 0.0f);
+      std::vector<uint8_t> visible(npix, 1);
+      for (int i = 0; i < npix; ++i) {
+        if (kind != 3 && u(rng) < 0.4f) continue;  // background
+        if (kind == 3 && i != 4) continue;
+        const float x = u(rng);
+        depth[i] = kind == 0   ? std::pow(10.0f, -6 * x)
+                   : kind == 1 ? 0.005f + 1e-6f * x
+                               : 0.004f + 0.001f * int(5 * x);
+        if (masked && kind != 3) visible[i] = u(rng) < 0.7f;
+      }
+      const uint8_t* vis = masked ? visible.data() : nullptr;
+      std::vector<float> in;
+      for (int i = 0; i < npix; ++i)
+        if (depth[i] > 0 && (!vis || vis[i])) in.push_back(depth[i]);
+      std::sort(in.begin(), in.end());
+      ASSERT_FALSE(in.empty());
+      ObservationSettings s;
+      std::vector<float> pct = depth, minmax = depth;
+      NormaliseDepth(pct.data(), npix, vis, s);
+      s.depth = DepthNormalization::kMinMax;
+      NormaliseDepth(minmax.data(), npix, vis, s);
+      const float scale = 1.0f / in[size_t(std::floor(0.95f * (in.size() - 1)))];
+      const float range = in.back() - in.front();
+      for (int i = 0; i < npix; ++i) {
+        ASSERT_EQ(pct[i], std::min(depth[i] * scale, 1.0f)) << kind << " " << masked << " " << i;
+        const float mm = depth[i] <= 0 ? 0.0f
+                         : range > 0   ? std::clamp((depth[i] - in.front()) / range, 0.0f, 1.0f)
+                                       : 1.0f;
+        ASSERT_EQ(minmax[i], mm) << kind << " " << masked << " " << i;
+      }
     }
 }
 
