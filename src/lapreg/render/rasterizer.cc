@@ -1,9 +1,5 @@
 #include "lapreg/render/rasterizer.h"
 
-// The SIMD lanes below pass 32-byte vectors to always-inlined functions, also those of
-// raster_geometry.h; GCC's note that this changes the ABI without AVX does not apply.
-#pragma GCC diagnostic ignored "-Wpsabi"
-
 #include <omp.h>
 
 #include <algorithm>
