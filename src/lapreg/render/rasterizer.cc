@@ -69,13 +69,13 @@ Intrinsics RenderIntrinsics(const Intrinsics& full, const RasterSettings& settin
 
 namespace {
 
-// Eight pixels of a row at a time, in GCC's generic vectors: the compiler emits AVX2 or pairs
-// of SSE2 instructions, per clone of DrawFaces below.
+// Eight lanes at a time (vertices, faces, pixels of a row), in GCC's generic vectors: the
+// compiler emits AVX2 or pairs of SSE2 instructions, per clone of RasterizeImage below.
 constexpr int kLanes = 8;
 typedef float Floats __attribute__((vector_size(4 * kLanes)));
 typedef int32_t Ints __attribute__((vector_size(4 * kLanes)));
 
-// Always inlined, so that each clone of DrawFaces compiles them for its own instruction set.
+// Always inlined, so that each clone of RasterizeImage compiles them for its own instruction set.
 #define LAPREG_LANES_INLINE inline __attribute__((always_inline))
 
 template <class V, class T>
