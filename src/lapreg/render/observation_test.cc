@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstring>
 #include <random>
 
 #include "lapreg/cli/commands.h"
@@ -167,6 +168,42 @@ TEST(Observation, TumourIsKeptOutOfTheRenderedMesh) {
   for (const auto& c : p.components) EXPECT_NE(c.name, "tumour");
 }
 
+TEST(Rasterizer, EqualsItsDefinitionBitForBitOnThePhantom) {
+  // The renderer's own mesh: parts with priorities, the closed liver culled; poses around the
+  // reference as training draws them, some close enough to clip the near plane.
+  const Patient& p = PhantomPatient();
+  std::mt19937 rng(8);
+  std::uniform_real_distribution<double> rot(-0.35, 0.35), tr(-50, 50);
+  for (int size : {64, 128}) {
+    const Renderer r(p, ObservationSettings::Square(size));
+    const Vec3 centroid = p.mesh.Centroid();
+    std::vector<Mat4> poses;
+    for (int i = 0; i < 6; ++i) {
+      Mat4 pose =
+          Se3Exp((Vec6() << tr(rng), tr(rng), tr(rng), rot(rng), rot(rng), rot(rng)).finished()) *
+          *p.reference_pose;
+      // The first two moved forward until the centroid is 5 mm in front of the camera.
+      const double depth = (pose.topLeftCorner<3, 3>() * centroid + pose.topRightCorner<3, 1>())(2);
+      if (i < 2) pose(2, 3) -= depth - 5.0;
+      poses.push_back(pose);
+    }
+    const Fragments f = r.Rasterize(poses);
+    const size_t npix = size_t(size) * size;
+    size_t covered = 0;
+    for (size_t b = 0; b < poses.size(); ++b) {
+      const Fragments d = RasterizeDefinition(r.mesh(), r.camera(), poses[b], r.settings().raster);
+      EXPECT_TRUE(
+          std::equal(d.pix_to_face.begin(), d.pix_to_face.end(), f.pix_to_face.begin() + b * npix))
+          << "image " << b << " at " << size << " px";
+      EXPECT_EQ(std::memcmp(d.zbuf.data(), f.zbuf.data() + b * npix, npix * sizeof(float)), 0)
+          << "image " << b << " at " << size << " px";
+      covered += std::count_if(d.pix_to_face.begin(), d.pix_to_face.end(),
+                               [](int32_t face) { return face >= 0; });
+    }
+    EXPECT_GT(covered, npix);  // the phantom is in view
+  }
+}
+
 TEST(Rasterizer, AgreesWithBruteForceReferenceOnRealLivers) {
   LAPREG_REQUIRE_SHARED_DATA(data);
   const fs::path livers = data / "livers";
@@ -191,6 +228,9 @@ TEST(Rasterizer, AgreesWithBruteForceReferenceOnRealLivers) {
                  Vec3(u(rng), u(rng), u(rng)).normalized());
       const Fragments f = Rasterize(mesh, kr, {pose}, s);
       const Fragments ref = RasterizeReference(mesh, kr, pose, s);
+      const Fragments def = RasterizeDefinition(mesh, kr, pose, s);  // and bit for bit
+      EXPECT_EQ(f.pix_to_face, def.pix_to_face);
+      EXPECT_EQ(f.zbuf, def.zbuf);
       for (size_t j = 0; j < f.pix_to_face.size(); ++j) {
         agree += f.pix_to_face[j] == ref.pix_to_face[j];
         covered += ref.pix_to_face[j] >= 0;
