@@ -4,12 +4,12 @@
 
 #include <algorithm>
 #include <cmath>
-#include <cstring>
 #include <random>
 
 #include "lapreg/cli/commands.h"
 #include "lapreg/model/labelled.h"
 #include "lapreg/render/raster_reference.h"
+#include "lapreg/render/raster_testing.h"
 #include "lapreg/util/testing.h"
 
 namespace lapreg {
@@ -187,20 +187,7 @@ TEST(Rasterizer, EqualsItsDefinitionBitForBitOnThePhantom) {
       if (i < 2) pose(2, 3) -= depth - 5.0;
       poses.push_back(pose);
     }
-    const Fragments f = r.Rasterize(poses);
-    const size_t npix = size_t(size) * size;
-    size_t covered = 0;
-    for (size_t b = 0; b < poses.size(); ++b) {
-      const Fragments d = RasterizeDefinition(r.mesh(), r.camera(), poses[b], r.settings().raster);
-      EXPECT_TRUE(
-          std::equal(d.pix_to_face.begin(), d.pix_to_face.end(), f.pix_to_face.begin() + b * npix))
-          << "image " << b << " at " << size << " px";
-      EXPECT_EQ(std::memcmp(d.zbuf.data(), f.zbuf.data() + b * npix, npix * sizeof(float)), 0)
-          << "image " << b << " at " << size << " px";
-      covered += std::count_if(d.pix_to_face.begin(), d.pix_to_face.end(),
-                               [](int32_t face) { return face >= 0; });
-    }
-    EXPECT_GT(covered, npix);  // the phantom is in view
+    EXPECT_GT(ExpectEqualsDefinition(r.mesh(), r.camera(), poses, r.settings().raster), 0.1);
   }
 }
 
@@ -228,9 +215,7 @@ TEST(Rasterizer, AgreesWithBruteForceReferenceOnRealLivers) {
                  Vec3(u(rng), u(rng), u(rng)).normalized());
       const Fragments f = Rasterize(mesh, kr, {pose}, s);
       const Fragments ref = RasterizeReference(mesh, kr, pose, s);
-      const Fragments def = RasterizeDefinition(mesh, kr, pose, s);  // and bit for bit
-      EXPECT_EQ(f.pix_to_face, def.pix_to_face);
-      EXPECT_EQ(f.zbuf, def.zbuf);
+      ExpectEqualsDefinition(mesh, kr, {pose}, s);
       for (size_t j = 0; j < f.pix_to_face.size(); ++j) {
         agree += f.pix_to_face[j] == ref.pix_to_face[j];
         covered += ref.pix_to_face[j] >= 0;

@@ -150,7 +150,7 @@ LAPREG_HD Mask<T> SetupEdges(const ScreenVertOf<T>& a, const ScreenVertOf<T>& b,
   const T x_last = Splat<T>(float(width - 1)), y_last = Splat<T>(float(height - 1));
   const T minx = Min3(a.x, b.x, c.x), maxx = Max3(a.x, b.x, c.x);
   const T miny = Min3(a.y, b.y, c.y), maxy = Max3(a.y, b.y, c.y);
-  // Negated comparisons reject a NaN that reaches the box; the area test catches the others.
+  // A NaN that reaches the box fails these comparisons; the area test catches the others.
   Mask<T> ok = (maxx >= zero) & (maxy >= zero) & (minx <= x_last) & (miny <= y_last);
   // The box clamped to the image before the conversions, which so stay in range (a NaN goes to
   // a bound): for the triangles that pass, the same bounds as clamping after.

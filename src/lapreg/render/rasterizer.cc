@@ -209,8 +209,8 @@ LAPREG_LANES_INLINE void ClassifyFaces(const ImageJob& job) {
     const Floats maxx = raster::Max3(v[0][3], v[1][3], v[2][3]);
     const Floats miny = raster::Min3(v[0][4], v[1][4], v[2][4]);
     const Floats maxy = raster::Max3(v[0][4], v[1][4], v[2][4]);
-    // As SetupEdges: negated comparisons reject NaN. Then the box clamped to the image must hold
-    // a pixel centre: floor(hi) >= lo, and hi >= 0 here, so that floor is a conversion.
+    // As SetupEdges: the box must overlap the image (a NaN fails), and clamped to it must hold a
+    // pixel centre: floor(hi) >= lo, and hi >= 0 here, so that floor is a conversion.
     const Ints in_view = (maxx >= zero) & (maxy >= zero) & (minx <= x_last) & (miny <= y_last);
     auto holds_centre = [&](Floats lo, Floats hi, Floats last) {
       lo = zero < lo ? lo : zero;  // NaN to the bounds

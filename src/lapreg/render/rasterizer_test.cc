@@ -10,6 +10,7 @@
 #include "lapreg/model/shapes.h"
 #include "lapreg/render/raster_geometry.h"
 #include "lapreg/render/raster_reference.h"
+#include "lapreg/render/raster_testing.h"
 #include "lapreg/render/rasterizer_cuda.h"
 
 namespace lapreg {
@@ -209,27 +210,6 @@ TEST(Rasterizer, BatchMatchesSingleImagesAndIsDeterministicAcrossThreads) {
   const Fragments single = Rasterize(m, Camera128(), {poses[4]}, one);
   EXPECT_TRUE(std::equal(single.pix_to_face.begin(), single.pix_to_face.end(),
                          a.pix_to_face.begin() + 4 * 128 * 128));
-}
-
-// Rasterize against RasterizeDefinition, bit for bit, on every image of `poses`; returns the
-// share of pixels covered, so that a test can tell that the scene was in view.
-double ExpectEqualsDefinition(const RasterMesh& m, const Intrinsics& k,
-                              const std::vector<Mat4>& poses, const RasterSettings& s) {
-  const Fragments f = Rasterize(m, k, poses, s);
-  const size_t npix = size_t(s.height) * s.width;
-  for (size_t b = 0; b < poses.size(); ++b) {
-    const Fragments d = RasterizeDefinition(m, k, poses[b], s);
-    size_t face_diff = 0, depth_diff = 0;
-    for (size_t i = 0; i < npix; ++i) {
-      face_diff += f.pix_to_face[b * npix + i] != d.pix_to_face[i];
-      depth_diff += std::memcmp(&f.zbuf[b * npix + i], &d.zbuf[i], sizeof(float)) != 0;
-    }
-    EXPECT_EQ(face_diff, 0u) << "image " << b << " at " << s.width << "x" << s.height;
-    EXPECT_EQ(depth_diff, 0u) << "image " << b << " at " << s.width << "x" << s.height;
-  }
-  return double(std::count_if(f.pix_to_face.begin(), f.pix_to_face.end(),
-                              [](int32_t face) { return face >= 0; })) /
-         f.pix_to_face.size();
 }
 
 TEST(Rasterizer, EqualsItsDefinitionBitForBitOnSoupsSliversAndCoincidentFaces) {
