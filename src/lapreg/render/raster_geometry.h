@@ -259,6 +259,23 @@ LAPREG_HD int ClipNear(const CamVert in[3], float znear, CamVert out[4]) {
   return n;
 }
 
+/// Face (c[0], c[1], c[2]), in the camera frame, as the one or two triangles of its part beyond
+/// znear (two where clipping leaves a quad), set up for a width x height image; returns how many
+/// cover a pixel centre. None when the face is wholly behind znear or, in front of it, culled:
+/// `cull` as RasterMesh::face_cull, applied when `culling`.
+LAPREG_HD int FaceTriangles(const CamVert c[3], int8_t cull, bool culling, float znear,
+                            const Pinhole& k, int width, int height, Triangle tris[2]) {
+  const bool front = c[0].z >= znear && c[1].z >= znear && c[2].z >= znear;
+  if (front && culling && cull != 0 && FacesAway(c[0], c[1], c[2]) == (cull > 0)) return 0;
+  CamVert poly[4];
+  const int np = ClipNear(c, znear, poly);  // the face itself when it is in front
+  ScreenVert sp[4];
+  for (int i = 0; i < np; ++i) sp[i] = Project(poly[i], k);
+  int n = 0;
+  for (int i = 1; i + 1 < np; ++i) n += Setup(sp[0], sp[i], sp[i + 1], width, height, &tris[n]);
+  return n;
+}
+
 /// Sort key of a fragment: nearer biased depth first, then lower face index, so the winner
 /// does not depend on the order in which faces are drawn (threads, atomics). Depth is biased
 /// towards the camera by the face's priority times the coincidence tolerance: where two parts

@@ -56,7 +56,6 @@ Fragments RasterizeReference(const RasterMesh& mesh, const Intrinsics& k, const 
 Fragments RasterizeDefinition(const RasterMesh& mesh, const Intrinsics& k, const Mat4& pose,
                               const RasterSettings& s) {
   using raster::CamVert;
-  using raster::ScreenVert;
   const size_t npix = size_t(s.height) * s.width;
   std::vector<uint64_t> keys(npix, raster::kEmptyKey);
   std::vector<float> depth(npix, -1.0f);
@@ -71,19 +70,12 @@ Fragments RasterizeDefinition(const RasterMesh& mesh, const Intrinsics& k, const
       const float* v = &mesh.vertices[3 * mesh.faces[3 * f + i]];
       c[i] = raster::Transform(m, v[0], v[1], v[2]);
     }
-    const bool front = c[0].z >= s.znear && c[1].z >= s.znear && c[2].z >= s.znear;
-    if (front && s.backface_culling && mesh.face_cull[f] != 0 &&
-        raster::FacesAway(c[0], c[1], c[2]) == (mesh.face_cull[f] > 0))
-      continue;
-    CamVert poly[4];
-    const int n = front ? 3 : raster::ClipNear(c, s.znear, poly);
-    if (front) std::copy(c, c + 3, poly);
-    ScreenVert sp[4];
-    for (int i = 0; i < n; ++i) sp[i] = raster::Project(poly[i], pin);
+    raster::Triangle tris[2];
+    const int n = raster::FaceTriangles(c, mesh.face_cull[f], s.backface_culling, s.znear, pin,
+                                        s.width, s.height, tris);
     const float bias = s.coincident_tolerance_mm * float(mesh.face_priority[f]);
-    for (int i = 1; i + 1 < n; ++i) {
-      raster::Triangle t;
-      if (!raster::Setup(sp[0], sp[i], sp[i + 1], s.width, s.height, &t)) continue;
+    for (int i = 0; i < n; ++i) {
+      const raster::Triangle& t = tris[i];
       for (int y = t.y0; y <= t.y1; ++y)
         for (int x = t.x0; x <= t.x1; ++x) {
           float iz;

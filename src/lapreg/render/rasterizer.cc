@@ -14,7 +14,6 @@
 namespace lapreg {
 
 using raster::CamVert;
-using raster::ScreenVert;
 
 void RasterSettings::Validate() const {
   if (height <= 0 || width <= 0 || height > 8192 || width > 8192)
@@ -292,20 +291,13 @@ RasterizeImage(const ImageJob& job) {
   // Fragments at exactly znear come only from clipping; keep them, reject rounding below.
   const float z_lo = s.znear * (1.0f - 1e-6f);
   auto bias = [&](int f) { return s.coincident_tolerance_mm * float(mesh.face_priority[f]); };
-  // A face through znear: clipped to the one or two triangles of its part beyond, each set up
-  // on its own.
+  // A face through znear: the one or two triangles of its part beyond, each set up on its own.
   auto draw_clipped = [&](int f) {
-    const int a = fi[3 * f], b = fi[3 * f + 1], c = fi[3 * f + 2];
-    const CamVert in[3] = {cam_vert(a), cam_vert(b), cam_vert(c)};
-    CamVert poly[4];
-    const int np = raster::ClipNear(in, s.znear, poly);
-    ScreenVert sp[4];
-    for (int k = 0; k < np; ++k) sp[k] = raster::Project(poly[k], job.camera);
-    for (int k = 1; k + 1 < np; ++k) {
-      raster::Triangle t;
-      if (raster::Setup(sp[0], sp[k], sp[k + 1], s.width, s.height, &t))
-        DrawTriangle(t, z_lo, s.zfar, bias(f), f, job.buffers);
-    }
+    const CamVert c[3] = {cam_vert(fi[3 * f]), cam_vert(fi[3 * f + 1]), cam_vert(fi[3 * f + 2])};
+    raster::Triangle tris[2];
+    const int n = raster::FaceTriangles(c, mesh.face_cull[f], s.backface_culling, s.znear,
+                                        job.camera, s.width, s.height, tris);
+    for (int k = 0; k < n; ++k) DrawTriangle(tris[k], z_lo, s.zfar, bias(f), f, job.buffers);
   };
   // The others eight at a time: set up together (raster_geometry.h's functions on vectors, the
   // scalar code's results in every lane), then drawn one by one in increasing order, which the

@@ -15,7 +15,6 @@ namespace lapreg {
 namespace {
 
 using raster::CamVert;
-using raster::ScreenVert;
 
 void Check(cudaError_t e, const char* what) {
   if (e != cudaSuccess) throw std::runtime_error(std::string(what) + ": " + cudaGetErrorString(e));
@@ -44,23 +43,8 @@ __device__ int FaceTriangles(const RasterParams& p, int b, int f, raster::Triang
     const float* v = p.vertices + 3 * p.faces[3 * f + i];
     c[i] = raster::Transform(m, v[0], v[1], v[2]);
   }
-  int n = 0;
-  if (c[0].z >= p.znear && c[1].z >= p.znear && c[2].z >= p.znear) {
-    if (p.backface_culling && p.cull[f] != 0 &&
-        raster::FacesAway(c[0], c[1], c[2]) == (p.cull[f] > 0))
-      return 0;
-    n += raster::Setup(raster::Project(c[0], p.k), raster::Project(c[1], p.k),
-                       raster::Project(c[2], p.k), p.width, p.height, &tris[n]);
-    return n;
-  }
-  if (c[0].z < p.znear && c[1].z < p.znear && c[2].z < p.znear) return 0;
-  CamVert poly[4];
-  const int np = raster::ClipNear(c, p.znear, poly);
-  ScreenVert sp[4];
-  for (int i = 0; i < np; ++i) sp[i] = raster::Project(poly[i], p.k);
-  for (int i = 1; i + 1 < np; ++i)
-    n += raster::Setup(sp[0], sp[i], sp[i + 1], p.width, p.height, &tris[n]);
-  return n;
+  return raster::FaceTriangles(c, p.cull[f], p.backface_culling, p.znear, p.k, p.width, p.height,
+                               tris);
 }
 
 __global__ void DrawKernel(RasterParams p) {
