@@ -139,6 +139,21 @@ struct TriangleOf {
 };
 using Triangle = TriangleOf<float>;
 
+/// The first and last pixel centres, as whole floats, of [lo, hi] clamped to [0, last]; for an
+/// interval that overlaps [0, last], first > last when it holds none. Clamped before the
+/// conversions, which so stay in range (a NaN goes to a bound): for such an interval, the same
+/// bounds as clamping after.
+template <class T>
+LAPREG_HD void CentreSpan(T lo, T hi, T last, T* first, T* final) {
+  const T zero = Splat<T>(0.0f);
+  auto clamp = [&](T v) {
+    v = zero < v ? v : zero;
+    return v < last ? v : last;
+  };
+  *first = Ceil(clamp(lo));
+  *final = Floor(clamp(hi));
+}
+
 /// Edges, ownership and bounds; false (where it is false) for triangles that cover no pixel
 /// centre of a width x height image (outside, degenerate, or non-finite), whose other fields
 /// are then meaningless. No division: most triangles of a small render cover no pixel, and
@@ -152,16 +167,11 @@ LAPREG_HD Mask<T> SetupEdges(const ScreenVertOf<T>& a, const ScreenVertOf<T>& b,
   const T miny = Min3(a.y, b.y, c.y), maxy = Max3(a.y, b.y, c.y);
   // A NaN that reaches the box fails these comparisons; the area test catches the others.
   Mask<T> ok = (maxx >= zero) & (maxy >= zero) & (minx <= x_last) & (miny <= y_last);
-  // The box clamped to the image before the conversions, which so stay in range (a NaN goes to
-  // a bound): for the triangles that pass, the same bounds as clamping after.
-  auto clamp = [](T v, T lo, T hi) {
-    v = lo < v ? v : lo;
-    return v < hi ? v : hi;
-  };
-  t->x0 = Num<T>::ToInt(Ceil(clamp(minx, zero, x_last)));
-  t->y0 = Num<T>::ToInt(Ceil(clamp(miny, zero, y_last)));
-  t->x1 = Num<T>::ToInt(Floor(clamp(maxx, zero, x_last)));
-  t->y1 = Num<T>::ToInt(Floor(clamp(maxy, zero, y_last)));
+  T x0, x1, y0, y1;
+  CentreSpan(minx, maxx, x_last, &x0, &x1);
+  CentreSpan(miny, maxy, y_last, &y0, &y1);
+  t->x0 = Num<T>::ToInt(x0), t->x1 = Num<T>::ToInt(x1);
+  t->y0 = Num<T>::ToInt(y0), t->y1 = Num<T>::ToInt(y1);
   ok = ok & (t->x0 <= t->x1) & (t->y0 <= t->y1);
   const EdgeFnOf<T> ab = MakeEdge(a, b);
   const T area = ab.At(c.x, ab.Row(c.y));

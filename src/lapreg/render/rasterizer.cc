@@ -208,15 +208,12 @@ LAPREG_LANES_INLINE void ClassifyFaces(const ImageJob& job) {
     const Floats maxx = raster::Max3(v[0][3], v[1][3], v[2][3]);
     const Floats miny = raster::Min3(v[0][4], v[1][4], v[2][4]);
     const Floats maxy = raster::Max3(v[0][4], v[1][4], v[2][4]);
-    // As SetupEdges: the box must overlap the image (a NaN fails), and clamped to it must hold a
-    // pixel centre: floor(hi) >= lo, and hi >= 0 here, so that floor is a conversion.
+    // As SetupEdges: the box must overlap the image (a NaN fails) and hold a pixel centre.
     const Ints in_view = (maxx >= zero) & (maxy >= zero) & (minx <= x_last) & (miny <= y_last);
-    auto holds_centre = [&](Floats lo, Floats hi, Floats last) {
-      lo = zero < lo ? lo : zero;  // NaN to the bounds
-      hi = hi < last ? hi : last;
-      return __builtin_convertvector(__builtin_convertvector(hi, Ints), Floats) >= lo;
-    };
-    const Ints centre = holds_centre(minx, maxx, x_last) & holds_centre(miny, maxy, y_last);
+    Floats x0, x1, y0, y1;
+    raster::CentreSpan(minx, maxx, x_last, &x0, &x1);
+    raster::CentreSpan(miny, maxy, y_last, &y0, &y1);
+    const Ints centre = (x0 <= x1) & (y0 <= y1);
     const Ints front = fa & fb & fc;
     const Ints cls = (front & ~culled & in_view & centre & int32_t(kDraw)) |
                      (~front & (fa | fb | fc) & int32_t(kClip));
