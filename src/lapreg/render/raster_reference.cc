@@ -60,10 +60,9 @@ Fragments RasterizeDefinition(const RasterMesh& mesh, const Intrinsics& k, const
   std::vector<uint64_t> keys(npix, raster::kEmptyKey);
   std::vector<float> depth(npix, -1.0f);
   float m[12];
-  for (int r = 0; r < 3; ++r)
-    for (int c = 0; c < 4; ++c) m[r * 4 + c] = float(pose(r, c));
-  const raster::Pinhole pin{float(k.fx), float(k.fy), float(k.cx), float(k.cy)};
-  const float z_lo = s.znear * (1.0f - 1e-6f);
+  ToPoseRows(pose, m);
+  const raster::Pinhole pin = ToPinhole(k);
+  const float z_lo = s.MinFragmentZ();
   for (int f = 0; f < mesh.num_faces(); ++f) {
     CamVert c[3];
     for (int i = 0; i < 3; ++i) {

@@ -66,6 +66,15 @@ Intrinsics RenderIntrinsics(const Intrinsics& full, const RasterSettings& settin
   return full.Scaled(settings.width, settings.height);
 }
 
+raster::Pinhole ToPinhole(const Intrinsics& k) {
+  return {float(k.fx), float(k.fy), float(k.cx), float(k.cy)};
+}
+
+void ToPoseRows(const Mat4& cam_from_model, float rows[12]) {
+  for (int r = 0; r < 3; ++r)
+    for (int c = 0; c < 4; ++c) rows[r * 4 + c] = float(cam_from_model(r, c));
+}
+
 namespace {
 
 // Eight lanes at a time (vertices, faces, pixels of a row), in GCC's generic vectors: the
@@ -285,8 +294,7 @@ RasterizeImage(const ImageJob& job) {
     n += job.face_class[f] != kSkip;
   }
   const int32_t* fi = mesh.faces.data();
-  // Fragments at exactly znear come only from clipping; keep them, reject rounding below.
-  const float z_lo = s.znear * (1.0f - 1e-6f);
+  const float z_lo = s.MinFragmentZ();
   auto bias = [&](int f) { return s.coincident_tolerance_mm * float(mesh.face_priority[f]); };
   // A face through znear: the one or two triangles of its part beyond, each set up on its own.
   auto draw_clipped = [&](int f) {
@@ -346,9 +354,8 @@ void RasterizeOne(const RasterMesh& mesh, const Intrinsics& cam, const Mat4& pos
   const PixelBuffers buf{scratch->best.data(), scratch->depth.data(), scratch->face.data(),
                          s.width};
   float m[12];
-  for (int r = 0; r < 3; ++r)
-    for (int c = 0; c < 4; ++c) m[r * 4 + c] = float(pose(r, c));
-  const raster::Pinhole k{float(cam.fx), float(cam.fy), float(cam.cx), float(cam.cy)};
+  ToPoseRows(pose, m);
+  const raster::Pinhole k = ToPinhole(cam);
   scratch->vertices.resize(size_t(mesh.num_vertices()) * 6);
   scratch->face_class.resize(mesh.num_faces());
   scratch->face_list.resize(mesh.num_faces());

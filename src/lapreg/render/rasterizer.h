@@ -10,6 +10,7 @@
 #include "lapreg/geometry/camera.h"
 #include "lapreg/geometry/se3.h"
 #include "lapreg/model/mesh.h"
+#include "lapreg/render/raster_geometry.h"
 
 namespace lapreg {
 
@@ -24,6 +25,9 @@ struct RasterSettings {
 
   /// InputError naming the offending field unless the settings make sense.
   void Validate() const;
+  /// The least camera z a fragment may have: znear less rounding. Fragments at exactly znear
+  /// come only from clipping; they are kept, those rounded below are not.
+  float MinFragmentZ() const { return znear * (1.0f - 1e-6f); }
 };
 
 /// A mesh as the rasteriser reads it: flat arrays, a priority per face (0 = lowest), and which
@@ -57,6 +61,11 @@ struct Fragments {
 
 /// The render camera: `full` intrinsics scaled to the settings' resolution.
 Intrinsics RenderIntrinsics(const Intrinsics& full, const RasterSettings& settings);
+
+/// The rasterisers' float inputs: the render camera as a pinhole, and `cam_from_model`'s rows
+/// [R | t] as raster_geometry.h's Transform reads them (row-major, 12 floats).
+raster::Pinhole ToPinhole(const Intrinsics& render_camera);
+void ToPoseRows(const Mat4& cam_from_model, float rows[12]);
 
 /// Rasterises `mesh` seen from each of `cam_from_model` (the nearest face wins; ties by the
 /// fragment key of raster_geometry.h). Runs in parallel over images on the CPU.

@@ -176,9 +176,7 @@ Fragments CudaRasterizer::Rasterize(const Intrinsics& cam, const std::vector<Mat
   if (B == 0) return out;
   s.Reserve(B);
   std::vector<float> host_poses(12 * size_t(B));
-  for (int b = 0; b < B; ++b)
-    for (int r = 0; r < 3; ++r)
-      for (int c = 0; c < 4; ++c) host_poses[12 * b + 4 * r + c] = float(poses[b](r, c));
+  for (int b = 0; b < B; ++b) ToPoseRows(poses[b], host_poses.data() + 12 * b);
   Check(cudaMemcpy(s.poses, host_poses.data(), sizeof(float) * host_poses.size(),
                    cudaMemcpyHostToDevice),
         "upload poses");
@@ -195,10 +193,10 @@ Fragments CudaRasterizer::Rasterize(const Intrinsics& cam, const std::vector<Mat
   p.batch = B;
   p.height = out.height;
   p.width = out.width;
-  p.k = {float(cam.fx), float(cam.fy), float(cam.cx), float(cam.cy)};
+  p.k = ToPinhole(cam);
   p.znear = s.settings.znear;
   p.zfar = s.settings.zfar;
-  p.z_lo = s.settings.znear * (1.0f - 1e-6f);
+  p.z_lo = s.settings.MinFragmentZ();
   p.tolerance = s.settings.coincident_tolerance_mm;
   p.keys = s.keys;
   p.pix_to_face = s.pix_to_face;

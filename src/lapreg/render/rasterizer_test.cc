@@ -79,9 +79,7 @@ TEST(Rasterizer, SharedEdgesThroughPixelCentresLeaveNoGapsAndNoDoubleCoverage) {
       std::vector<int> count(128 * 128, 0);
       std::vector<raster::ScreenVert> sv;
       for (const auto& v : grid.vertices)
-        sv.push_back(
-            raster::Project(raster::CamVert{v.x(), v.y(), v.z()},
-                            raster::Pinhole{float(k.fx), float(k.fy), float(k.cx), float(k.cy)}));
+        sv.push_back(raster::Project(raster::CamVert{v.x(), v.y(), v.z()}, ToPinhole(k)));
       for (const auto& f : grid.faces) {
         raster::Triangle t;
         if (!raster::Setup(sv[f[0]], sv[f[1]], sv[f[2]], 128, 128, &t)) continue;
