@@ -96,6 +96,12 @@ template <class V, class T>
 LAPREG_LANES_INLINE void Store(T* p, const V& v) {
   std::memcpy(p, &v, sizeof v);
 }
+// The vector of at(0), ..., at(7), built in registers: through a stack array, the vector load
+// would wait for the eight stores before it (a store cannot forward to a wider load).
+template <class V = Floats, class At>
+LAPREG_LANES_INLINE V Gather(At at) {
+  return V{at(0), at(1), at(2), at(3), at(4), at(5), at(6), at(7)};
+}
 
 }  // namespace
 
@@ -120,14 +126,14 @@ struct PixelBuffers {
   int width;
 };
 
-// Every pixel centre of the bounding box gets the exact test of raster_geometry.h, eight
-// consecutive pixels of a row at a time, with the same operations in the same order as the
-// scalar functions: the result is bit-identical to raster::Sample, and shared edges keep their
-// no-gap, no-overlap guarantee. Branch-free within a row: at 128 px a face covers about nine
-// pixels of a 5x5 box, so whether a pixel is covered is a coin toss for the branch predictor.
+// Large faces and clipped ones: every pixel centre of the bounding box gets the exact test of
+// raster_geometry.h, eight consecutive pixels of a row at a time, with the same operations in
+// the same order as the scalar functions: the result is bit-identical to raster::Sample, and
+// shared edges keep their no-gap, no-overlap guarantee. Branch-free within a row: whether a
+// pixel near an edge is covered is a coin toss for the branch predictor.
 //
-// The winner of a pixel is the fragment of least biased depth, then of lowest face. Faces are
-// drawn in increasing order, so a strict comparison gives raster::FragmentKey's order.
+// The winner of a pixel is the fragment of least biased depth, then of lowest face
+// (raster::FragmentKey's order), whatever the order in which faces are drawn.
 LAPREG_LANES_INLINE void DrawTriangle(const raster::Triangle& t, float z_lo, float zfar, float bias,
                                       int face, const PixelBuffers& buf) {
   const Floats lane = {0, 1, 2, 3, 4, 5, 6, 7};
@@ -153,14 +159,127 @@ LAPREG_LANES_INLINE void DrawTriangle(const raster::Triangle& t, float z_lo, flo
       const Floats shifted = z - bias;
       const Floats biased = shifted > zero ? shifted : zero;
       float* best = buf.best + base + xs;
+      int32_t* f = buf.face + base + xs;
       const Floats old = Load<Floats>(best);
-      const Ints win = cover & (iz > zero) & (z >= z_lo) & (z <= zfar) & (biased < old);
+      const Ints old_face = Load<Ints>(f);
+      const Ints win = cover & (iz > zero) & (z >= z_lo) & (z <= zfar) &
+                       ((biased < old) | ((biased == old) & (face < old_face)));
       Store(best, win ? biased : old);
       float* depth = buf.depth + base + xs;
       Store(depth, win ? z : Load<Floats>(depth));
-      int32_t* f = buf.face + base + xs;
-      Store(f, win ? Ints{} + face : Load<Ints>(f));
+      Store(f, win ? Ints{} + face : old_face);
     }
+  }
+}
+
+// Small faces, eight at a time, a face a lane: at 128 px most faces' boxes hold at most a
+// handful of pixel centres, so drawing them row by row (above) tests eight pixels for every one
+// or two a row covers, and its loops' exits are a coin toss. Here lane l walks the pixel
+// centres of its own box, one a step, for as many steps as the largest box of the eight holds;
+// each test is raster::Sample's, in the same operations and order. The lanes' fragments are
+// packed into a list, then resolved one by one against the buffers by FragmentKey's order.
+constexpr int kWindowArea = 16;  // boxes of up to this many pixel centres take this path
+
+struct FragmentList {
+  static constexpr int kCapacity = kLanes * kWindowArea + kLanes;  // one vector of slack
+  int32_t pixel[kCapacity];
+  float biased[kCapacity];
+  float z[kCapacity];
+  int32_t face[kCapacity];
+};
+
+// Lane order for packing the set lanes of an 8-bit mask first: four bits a lane.
+struct PackTable {
+  uint32_t order[256];
+  constexpr PackTable() : order() {
+    for (int m = 0; m < 256; ++m) {
+      uint32_t o = 0;
+      int n = 0;
+      for (int l = 0; l < kLanes; ++l)
+        if (m >> l & 1) o |= uint32_t(l) << (4 * n++);
+      order[m] = o;
+    }
+  }
+};
+constexpr PackTable kPack;
+
+// Lanes `todo` of t, whose boxes the classification has bounded to kWindowArea pixel centres
+// (checked again here: a larger box would overrun the fragment list).
+LAPREG_LANES_INLINE void DrawSmallFaces(const raster::TriangleOf<Floats>& t, Ints todo, Floats bias,
+                                        Ints face, float z_lo, float zfar, const PixelBuffers& buf,
+                                        FragmentList* frags) {
+  const Ints one = Ints{} + 1;
+  // The other lanes' bounds are meaningless; zero, they cannot overflow below.
+  const Ints x0i = todo & t.x0, x1i = todo & t.x1, y0i = todo & t.y0, y1i = todo & t.y1;
+  const Ints w = x1i - x0i + one, area = w * (y1i - y0i + one);
+  todo &= area <= kWindowArea;
+  Ints most = todo & area;  // the largest box of the lanes to draw, in every lane
+  for (const Ints swap :
+       {Ints{4, 5, 6, 7, 0, 1, 2, 3}, Ints{2, 3, 0, 1, 6, 7, 4, 5}, Ints{1, 0, 3, 2, 5, 4, 7, 6}}) {
+    const Ints other = __builtin_shuffle(most, swap);
+    most = most > other ? most : other;
+  }
+  const int steps = most[0];
+  const Floats zero = {};
+  const Floats x0 = __builtin_convertvector(x0i, Floats);
+  const Floats y0 = __builtin_convertvector(y0i, Floats);
+  const Floats wf = __builtin_convertvector(w, Floats);
+  const Ints row_skip = buf.width - w;
+  const Ints lane_bit = {1, 2, 4, 8, 16, 32, 64, 128};
+  const Ints nibble_shift = {0, 4, 8, 12, 16, 20, 24, 28};
+  Ints own[3];
+  for (int k = 0; k < 3; ++k) own[k] = t.own[k];
+  Floats dx = zero, dy = zero;
+  Ints pixel = y0i * buf.width + x0i;
+  int n = 0;
+  for (int step = 0; step < steps; ++step) {
+    const Floats px = x0 + dx, py = y0 + dy;
+    Floats e[3];
+    for (int k = 0; k < 3; ++k) e[k] = t.e[k].At(px, t.e[k].Row(py));  // raster::EdgeFn::At
+    const Ints cover = ((e[0] > zero) | ((e[0] == zero) & own[0])) &
+                       ((e[1] > zero) | ((e[1] == zero) & own[1])) &
+                       ((e[2] > zero) | ((e[2] == zero) & own[2]));  // raster::Covers
+    const Floats iz =
+        t.v[0].iz + (t.P * (px - t.v[0].x) + t.Q * (py - t.v[0].y));  // raster::InverseDepth
+    const Floats z = 1.0f / iz;
+    const Floats shifted = z - bias;
+    const Floats biased = shifted > zero ? shifted : zero;
+    const Ints keep = todo & (step < area) & cover & (iz > zero) & (z >= z_lo) & (z <= zfar);
+    // Pack the kept lanes to the front and append them.
+    Ints bits = keep & lane_bit;
+    bits |= __builtin_shuffle(bits, Ints{4, 5, 6, 7, 0, 1, 2, 3});
+    bits |= __builtin_shuffle(bits, Ints{2, 3, 0, 1, 6, 7, 4, 5});
+    bits |= __builtin_shuffle(bits, Ints{1, 0, 3, 2, 5, 4, 7, 6});
+    const int mask = bits[0];
+    const Ints order = ((Ints{} + int32_t(kPack.order[mask])) >> nibble_shift) & 7;
+    Store(frags->pixel + n, __builtin_shuffle(pixel, order));
+    Store(frags->biased + n, __builtin_shuffle(biased, order));
+    Store(frags->z + n, __builtin_shuffle(z, order));
+    Store(frags->face + n, __builtin_shuffle(face, order));
+    n += __builtin_popcount(mask);
+    // The next pixel centre of each box, row by row.
+    dx += 1.0f;
+    const Ints wrap = dx == wf;
+    dx = wrap ? zero : dx;
+    dy = wrap ? dy + 1.0f : dy;
+    pixel += one + (wrap & row_skip);
+  }
+  // Compared as raster::FragmentKey does, on the bits of the (non-negative) biased depths, and
+  // without a branch: whether a fragment wins is a coin toss.
+  uint32_t* best = reinterpret_cast<uint32_t*>(buf.best);
+  uint32_t* depth = reinterpret_cast<uint32_t*>(buf.depth);
+  uint32_t* face_of = reinterpret_cast<uint32_t*>(buf.face);
+  const uint32_t* frag_biased = reinterpret_cast<const uint32_t*>(frags->biased);
+  const uint32_t* frag_z = reinterpret_cast<const uint32_t*>(frags->z);
+  for (int i = 0; i < n; ++i) {
+    const int32_t p = frags->pixel[i];
+    const uint32_t b = frag_biased[i], f = uint32_t(frags->face[i]);
+    const uint32_t old = best[p], old_face = face_of[p];
+    const uint64_t key = uint64_t(b) << 32 | f, old_key = uint64_t(old) << 32 | old_face;
+    const uint32_t win = -uint32_t(key < old_key);  // all ones or zero
+    best[p] = (b & win) | (old & ~win);
+    face_of[p] = (f & win) | (old_face & ~win);
+    depth[p] = (frag_z[i] & win) | (depth[p] & ~win);
   }
 }
 
@@ -172,19 +291,23 @@ struct ImageJob {
   const RasterSettings* settings;
   float* vertices;  // [V, 6] scratch: camera x, y, z and screen x, y, 1/z
   PixelBuffers buffers;
-  uint8_t* face_class;   // [F] scratch, see ClassifyFaces
-  int32_t* face_list;    // [F] scratch
-  int32_t* pix_to_face;  // [H, W] output
-  float* zbuf;           // [H, W] output
+  uint8_t* face_class;      // [F] scratch, see ClassifyFaces
+  int32_t* face_list;       // [kNumLists * F] scratch
+  FragmentList* fragments;  // scratch of DrawSmallFaces
+  int32_t* pix_to_face;     // [H, W] output
+  float* zbuf;              // [H, W] output
 };
 
-enum FaceClass : uint8_t { kSkip = 0, kDraw = 1, kClip = 2 };
+// What the face loop does with a face; also the index of the list it goes to.
+enum FaceClass : uint8_t { kSmall = 0, kLarge = 1, kClip = 2, kSkip = 3 };
+constexpr int kNumLists = 3;
 
 // Sorts the faces of an image, eight at a time and without a branch: which faces are in view,
 // culled or empty is a coin toss for the branch predictor, and deciding it face by face cost as
-// much as drawing the faces that survive (about half). kDraw: in front of znear, not culled,
-// and its box holds a pixel centre (the first tests of raster::SetupEdges, which the drawn faces
-// still pass through); kClip: it crosses znear; kSkip: neither.
+// much as drawing the faces that survive (about half). kSmall, kLarge: in front of znear, not
+// culled, and its box holds a pixel centre (the first tests of raster::SetupEdges, which the
+// drawn faces still pass through), at most kWindowArea of them or more; kClip: it crosses
+// znear; kSkip: none of these.
 LAPREG_LANES_INLINE void ClassifyFaces(const ImageJob& job) {
   const RasterMesh& mesh = *job.mesh;
   const RasterSettings& s = *job.settings;
@@ -193,26 +316,30 @@ LAPREG_LANES_INLINE void ClassifyFaces(const ImageJob& job) {
   const int8_t* cull = mesh.face_cull.data();
   const Floats zero = {}, zn = zero + s.znear;
   const Floats x_last = zero + float(s.width - 1), y_last = zero + float(s.height - 1);
-  const Ints culling = Ints{} - int32_t(s.backface_culling);
   const int nf = mesh.num_faces();
   for (int f0 = 0; f0 < nf; f0 += kLanes) {
     // The lanes' vertices, transposed: attribute j (camera x, y, z, screen x, y) of vertex k.
-    float g[3][5][kLanes];
-    int32_t cull_lane[kLanes];
+    const float* vert[3][kLanes];
+    int any_cull = 0;
     for (int l = 0; l < kLanes; ++l) {
       const int f = std::min(f0 + l, nf - 1);
-      for (int k = 0; k < 3; ++k)
-        for (int j = 0; j < 5; ++j) g[k][j][l] = vs[6 * fi[3 * f + k] + j];
-      cull_lane[l] = cull[f];
+      for (int k = 0; k < 3; ++k) vert[k][l] = vs + 6 * fi[3 * f + k];
+      any_cull |= cull[f];
     }
     Floats v[3][5];
+    auto gather = [&](int k, int j) { v[k][j] = Gather([&](int l) { return vert[k][l][j]; }); };
     for (int k = 0; k < 3; ++k)
-      for (int j = 0; j < 5; ++j) v[k][j] = Load<Floats>(g[k][j]);
-    const Ints cl = Load<Ints>(cull_lane);
+      for (int j = 2; j < 5; ++j) gather(k, j);
+    // Camera x and y serve culling only; open surfaces (most groups of most meshes) skip them.
+    Ints culled = {};
+    if (s.backface_culling && any_cull) {
+      for (int k = 0; k < 3; ++k) gather(k, 0), gather(k, 1);
+      const Ints cl = Gather<Ints>([&](int l) { return int32_t(cull[std::min(f0 + l, nf - 1)]); });
+      const Ints away = raster::AwayProduct(v[0][0], v[0][1], v[0][2], v[1][0], v[1][1], v[1][2],
+                                            v[2][0], v[2][1], v[2][2]) > zero;
+      culled = (cl != 0) & (away == (cl > 0));
+    }
     const Ints fa = v[0][2] >= zn, fb = v[1][2] >= zn, fc = v[2][2] >= zn;
-    const Ints away = raster::AwayProduct(v[0][0], v[0][1], v[0][2], v[1][0], v[1][1], v[1][2],
-                                          v[2][0], v[2][1], v[2][2]) > zero;
-    const Ints culled = culling & (cl != 0) & (away == (cl > 0));
     const Floats minx = raster::Min3(v[0][3], v[1][3], v[2][3]);
     const Floats maxx = raster::Max3(v[0][3], v[1][3], v[2][3]);
     const Floats miny = raster::Min3(v[0][4], v[1][4], v[2][4]);
@@ -224,8 +351,11 @@ LAPREG_LANES_INLINE void ClassifyFaces(const ImageJob& job) {
     raster::CentreSpan(miny, maxy, y_last, &y0, &y1);
     const Ints centre = (x0 <= x1) & (y0 <= y1);
     const Ints front = fa & fb & fc;
-    const Ints cls = (front & ~culled & in_view & centre & int32_t(kDraw)) |
-                     (~front & (fa | fb | fc) & int32_t(kClip));
+    const Ints large = (x1 - x0 + 1.0f) * (y1 - y0 + 1.0f) > float(kWindowArea);
+    const Ints draw = front & ~culled & in_view & centre;
+    const Ints clip = ~front & (fa | fb | fc);
+    const Ints cls = (draw & (large & int32_t(kLarge))) | (clip & int32_t(kClip)) |
+                     (~draw & ~clip & int32_t(kSkip));
     for (int l = 0; l < kLanes && f0 + l < nf; ++l) job.face_class[f0 + l] = uint8_t(cls[l]);
   }
 }
@@ -235,11 +365,10 @@ LAPREG_LANES_INLINE void TransformVertices(const ImageJob& job) {
   const int nv = job.mesh->num_vertices();
   const float* mv = job.mesh->vertices.data();
   for (int i0 = 0; i0 < nv; i0 += kLanes) {
-    float g[3][kLanes];  // model x, y, z by lane
-    for (int l = 0; l < kLanes; ++l)
-      for (int j = 0; j < 3; ++j) g[j][l] = mv[3 * std::min(i0 + l, nv - 1) + j];
-    const raster::CamVertOf<Floats> c =
-        raster::Transform(job.m, Load<Floats>(g[0]), Load<Floats>(g[1]), Load<Floats>(g[2]));
+    auto model = [&](int j) {  // model x, y or z by lane
+      return Gather([&](int l) { return mv[3 * std::min(i0 + l, nv - 1) + j]; });
+    };
+    const raster::CamVertOf<Floats> c = raster::Transform(job.m, model(0), model(1), model(2));
     const raster::ScreenVertOf<Floats> p = raster::Project(c, job.camera);
     for (int l = 0; l < kLanes && i0 + l < nv; ++l) {
       float* o = job.vertices + 6 * (i0 + l);
@@ -284,59 +413,79 @@ RasterizeImage(const ImageJob& job) {
   const RasterMesh& mesh = *job.mesh;
   const RasterSettings& s = *job.settings;
   const float* vs = job.vertices;
-  auto cam_vert = [&](int i) { return CamVert{vs[6 * i], vs[6 * i + 1], vs[6 * i + 2]}; };
   ClassifyFaces(job);
-  // The faces to draw, in increasing order (the tie rule below needs it), gathered branch-free.
+  // The faces to draw, by class into three lists, branch-free. Each is drawn on its own: the
+  // order of the faces does not matter (FragmentKey's), and the phases keep the small faces'
+  // single-pixel writes out of the way of the large faces' vector reads of the same pixels,
+  // which would wait for them.
   const int nf = mesh.num_faces();
-  int n = 0;
+  int32_t* list[kNumLists];
+  int count[kNumLists] = {};
+  for (int c = 0; c < kNumLists; ++c) list[c] = job.face_list + c * nf;
   for (int f = 0; f < nf; ++f) {
-    job.face_list[n] = f;
-    n += job.face_class[f] != kSkip;
+    const int c = job.face_class[f];
+    for (int k = 0; k < kNumLists; ++k) {
+      list[k][count[k]] = f;
+      count[k] += c == k;
+    }
   }
   const int32_t* fi = mesh.faces.data();
   const float z_lo = s.MinFragmentZ();
   auto bias = [&](int f) { return s.coincident_tolerance_mm * float(mesh.face_priority[f]); };
+  // Faces first to last of a list, eight at a time, set up together (raster_geometry.h's
+  // functions on vectors, the scalar code's results in every lane); false in lanes past the end.
+  auto set_up = [&](const int32_t* faces, int lanes, raster::TriangleOf<Floats>* t8) {
+    const float* vert[3][kLanes];  // screen x, y and 1/z of vertex k of lane l at [3, 6)
+    for (int l = 0; l < kLanes; ++l)
+      for (int k = 0; k < 3; ++k) vert[k][l] = vs + 6 * fi[3 * faces[std::min(l, lanes - 1)] + k];
+    raster::ScreenVertOf<Floats> v[3];
+    for (int k = 0; k < 3; ++k)
+      v[k] = {Gather([&](int l) { return vert[k][l][3]; }),
+              Gather([&](int l) { return vert[k][l][4]; }),
+              Gather([&](int l) { return vert[k][l][5]; })};
+    const Ints lane = {0, 1, 2, 3, 4, 5, 6, 7};
+    return raster::SetupEdges(v[0], v[1], v[2], s.width, s.height, t8) & raster::SetupDepth(t8) &
+           (lane < lanes);
+  };
+  for (int i0 = 0; i0 < count[kSmall]; i0 += kLanes) {
+    const int lanes = std::min(kLanes, count[kSmall] - i0);
+    const int32_t* faces = list[kSmall] + i0;
+    raster::TriangleOf<Floats> t8;
+    const Ints ok = set_up(faces, lanes, &t8);
+    auto face = [&](int l) { return faces[std::min(l, lanes - 1)]; };
+    DrawSmallFaces(t8, ok, Gather([&](int l) { return bias(face(l)); }), Gather<Ints>(face), z_lo,
+                   s.zfar, job.buffers, job.fragments);
+  }
+  for (int i0 = 0; i0 < count[kLarge]; i0 += kLanes) {
+    const int lanes = std::min(kLanes, count[kLarge] - i0);
+    const int32_t* faces = list[kLarge] + i0;
+    raster::TriangleOf<Floats> t8;
+    const Ints ok = set_up(faces, lanes, &t8);
+    for (int l = 0; l < lanes; ++l) {
+      if (!ok[l]) continue;
+      raster::Triangle t;
+      for (int k = 0; k < 3; ++k) {
+        t.v[k] = {t8.v[k].x[l], t8.v[k].y[l], t8.v[k].iz[l]};
+        t.e[k] = {t8.e[k].A[l], t8.e[k].B[l], t8.e[k].ox[l], t8.e[k].oy[l]};
+        t.own[k] = t8.own[k][l] != 0;
+      }
+      t.P = t8.P[l], t.Q = t8.Q[l];
+      t.x0 = t8.x0[l], t.x1 = t8.x1[l], t.y0 = t8.y0[l], t.y1 = t8.y1[l];
+      DrawTriangle(t, z_lo, s.zfar, bias(faces[l]), faces[l], job.buffers);
+    }
+  }
   // A face through znear: the one or two triangles of its part beyond, each set up on its own.
-  auto draw_clipped = [&](int f) {
-    const CamVert c[3] = {cam_vert(fi[3 * f]), cam_vert(fi[3 * f + 1]), cam_vert(fi[3 * f + 2])};
+  for (int i = 0; i < count[kClip]; ++i) {
+    const int f = list[kClip][i];
+    CamVert c[3];
+    for (int k = 0; k < 3; ++k) {
+      const float* v = vs + 6 * fi[3 * f + k];
+      c[k] = {v[0], v[1], v[2]};
+    }
     raster::Triangle tris[2];
     const int n = raster::FaceTriangles(c, mesh.face_cull[f], s.backface_culling, s.znear,
                                         job.camera, s.width, s.height, tris);
     for (int k = 0; k < n; ++k) DrawTriangle(tris[k], z_lo, s.zfar, bias(f), f, job.buffers);
-  };
-  // The others eight at a time: set up together (raster_geometry.h's functions on vectors, the
-  // scalar code's results in every lane), then drawn one by one in increasing order, which the
-  // tie rule of DrawTriangle needs.
-  for (int i0 = 0; i0 < n; i0 += kLanes) {
-    const int lanes = std::min(kLanes, n - i0);
-    float g[3][3][kLanes];  // screen x, y and 1/z of vertex k, by lane
-    for (int l = 0; l < kLanes; ++l) {
-      const int f = job.face_list[i0 + std::min(l, lanes - 1)];
-      for (int k = 0; k < 3; ++k)
-        for (int j = 0; j < 3; ++j) g[k][j][l] = vs[6 * fi[3 * f + k] + 3 + j];
-    }
-    raster::ScreenVertOf<Floats> v[3];
-    for (int k = 0; k < 3; ++k)
-      v[k] = {Load<Floats>(g[k][0]), Load<Floats>(g[k][1]), Load<Floats>(g[k][2])};
-    raster::TriangleOf<Floats> t8;
-    const Ints ok =
-        raster::SetupEdges(v[0], v[1], v[2], s.width, s.height, &t8) & raster::SetupDepth(&t8);
-    for (int l = 0; l < lanes; ++l) {
-      const int f = job.face_list[i0 + l];
-      if (job.face_class[f] == kClip) {
-        draw_clipped(f);
-      } else if (ok[l]) {
-        raster::Triangle t;
-        for (int k = 0; k < 3; ++k) {
-          t.v[k] = {t8.v[k].x[l], t8.v[k].y[l], t8.v[k].iz[l]};
-          t.e[k] = {t8.e[k].A[l], t8.e[k].B[l], t8.e[k].ox[l], t8.e[k].oy[l]};
-          t.own[k] = t8.own[k][l] != 0;
-        }
-        t.P = t8.P[l], t.Q = t8.Q[l];
-        t.x0 = t8.x0[l], t.x1 = t8.x1[l], t.y0 = t8.y0[l], t.y1 = t8.y1[l];
-        DrawTriangle(t, z_lo, s.zfar, bias(f), f, job.buffers);
-      }
-    }
   }
   Resolve(job);
 }
@@ -358,9 +507,10 @@ void RasterizeOne(const RasterMesh& mesh, const Intrinsics& cam, const Mat4& pos
   const raster::Pinhole k = ToPinhole(cam);
   scratch->vertices.resize(size_t(mesh.num_vertices()) * 6);
   scratch->face_class.resize(mesh.num_faces());
-  scratch->face_list.resize(mesh.num_faces());
+  scratch->face_list.resize(size_t(mesh.num_faces()) * kNumLists);
+  FragmentList fragments;
   RasterizeImage({&mesh, m, k, &s, scratch->vertices.data(), buf, scratch->face_class.data(),
-                  scratch->face_list.data(), pix_to_face, zbuf});
+                  scratch->face_list.data(), &fragments, pix_to_face, zbuf});
 }
 
 Fragments Rasterize(const RasterMesh& mesh, const Intrinsics& cam,

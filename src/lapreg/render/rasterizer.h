@@ -82,7 +82,7 @@ struct RasterScratch {
   std::vector<int32_t> face;  // its face
   // Per face:
   std::vector<uint8_t> face_class;  // what the face loop does with it (rasterizer.cc)
-  std::vector<int32_t> face_list;   // the faces it draws
+  std::vector<int32_t> face_list;   // the faces it draws, a list per class
 };
 
 /// One image into caller buffers of H*W entries each.
