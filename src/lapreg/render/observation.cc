@@ -55,23 +55,24 @@ int ObservationSettings::ExclusionRadius() const {
 
 void NormaliseDepth(float* depth, int npix, const uint8_t* visible,
                     const ObservationSettings& settings) {
-  // Compacted without branches: which pixels are liver is unpredictable along a row.
-  std::vector<float> values(npix);
+  // Compacted without branches: which pixels are liver is unpredictable along a row. Into a
+  // buffer of the thread's that only grows: zero-filling a fresh one cost more than selecting.
+  thread_local std::vector<float> scratch;
+  if (scratch.size() < size_t(npix)) scratch.resize(npix);
+  float* values = scratch.data();
   size_t n = 0;
   for (int i = 0; i < npix; ++i) {
     values[n] = depth[i];
     n += depth[i] > 0.0f && (!visible || visible[i]);
   }
   if (n == 0) return;
-  values.resize(n);
   if (settings.depth == DepthNormalization::kPercentile) {
-    const size_t k = std::min(values.size() - 1,
-                              size_t(std::floor(settings.depth_percentile * (values.size() - 1))));
-    std::nth_element(values.begin(), values.begin() + k, values.end());
+    const size_t k = std::min(n - 1, size_t(std::floor(settings.depth_percentile * float(n - 1))));
+    std::nth_element(values, values + k, values + n);
     const float scale = 1.0f / values[k];
     for (int i = 0; i < npix; ++i) depth[i] = std::min(depth[i] * scale, 1.0f);
   } else {
-    const auto [lo, hi] = std::minmax_element(values.begin(), values.end());
+    const auto [lo, hi] = std::minmax_element(values, values + n);
     const float low = *lo, range = *hi - *lo;
     for (int i = 0; i < npix; ++i)
       if (depth[i] > 0.0f)
@@ -145,8 +146,11 @@ void Renderer::FromBuffers(const int32_t* pix_to_face, const float* zbuf, float*
   float* depth = out + kChDepth * npix;
   float* mask = out + kChMask * npix;
   for (int i = 0; i < npix; ++i) {
-    mask[i] = cd[i] ? 1.0f : 0.0f;
-    depth[i] = cd[i] ? 1.0f / zbuf[i] : 0.0f;
+    // Divided everywhere and masked by a product, so that it vectorises; |zbuf| keeps the
+    // background's product (zbuf is -1 there) at +0.
+    const float liver_pixel = cd[i] ? 1.0f : 0.0f;
+    mask[i] = liver_pixel;
+    depth[i] = liver_pixel * (1.0f / std::fabs(zbuf[i]));
   }
 
   const int rb = settings_.BandRadius(), re = settings_.ExclusionRadius();
