@@ -206,12 +206,18 @@ LAPREG_HD bool Setup(const ScreenVert& a, const ScreenVert& b, const ScreenVert&
   return SetupEdges(a, b, c, width, height, t) && SetupDepth(t);
 }
 
+/// Whether a pixel centre of edge value w lies on the edge's interior side: beyond it, or on it
+/// when the triangle owns the edge. A NaN is on neither side. On a float with a bool `own`, or
+/// on a vector with a mask (a select, not a branch: coverage of a pixel-sized triangle is a
+/// coin toss for the branch predictor).
+template <class T, class M>
+LAPREG_HD M EdgeCovers(T w, M own) {
+  return own ? M(w >= Splat<T>(0.0f)) : M(w > Splat<T>(0.0f));
+}
+
 /// Coverage from the three edge values at a pixel: inside, or on an edge the triangle owns.
 LAPREG_HD bool Covers(const Triangle& t, float w0, float w1, float w2) {
-  // Bitwise throughout: coverage of a pixel-sized triangle is a coin toss for the branch
-  // predictor.
-  return ((w0 > 0.0f) | ((w0 == 0.0f) & t.own[0])) & ((w1 > 0.0f) | ((w1 == 0.0f) & t.own[1])) &
-         ((w2 > 0.0f) | ((w2 == 0.0f) & t.own[2]));
+  return EdgeCovers(w0, t.own[0]) & EdgeCovers(w1, t.own[1]) & EdgeCovers(w2, t.own[2]);
 }
 
 LAPREG_HD float InverseDepth(const Triangle& t, float px, float py) {

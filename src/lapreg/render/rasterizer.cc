@@ -151,9 +151,8 @@ LAPREG_LANES_INLINE void DrawTriangle(const raster::Triangle& t, float z_lo, flo
       const Floats w0 = t.e[0].A * (px - t.e[0].ox) + row0;  // raster::EdgeFn::At
       const Floats w1 = t.e[1].A * (px - t.e[1].ox) + row1;
       const Floats w2 = t.e[2].A * (px - t.e[2].ox) + row2;
-      const Ints cover = (px <= x_last) & ((w0 > zero) | ((w0 == zero) & own[0])) &
-                         ((w1 > zero) | ((w1 == zero) & own[1])) &
-                         ((w2 > zero) | ((w2 == zero) & own[2]));     // raster::Covers
+      const Ints cover = (px <= x_last) & raster::EdgeCovers(w0, own[0]) &
+                         raster::EdgeCovers(w1, own[1]) & raster::EdgeCovers(w2, own[2]);
       const Floats iz = t.v[0].iz + (t.P * (px - t.v[0].x) + q_row);  // raster::InverseDepth
       const Floats z = 1.0f / iz;
       const Floats shifted = z - bias;
@@ -162,7 +161,7 @@ LAPREG_LANES_INLINE void DrawTriangle(const raster::Triangle& t, float z_lo, flo
       int32_t* f = buf.face + base + xs;
       const Floats old = Load<Floats>(best);
       const Ints old_face = Load<Ints>(f);
-      const Ints win = cover & (iz > zero) & (z >= z_lo) & (z <= zfar) &
+      const Ints win = cover & (z >= z_lo) & (z <= zfar) &
                        ((biased < old) | ((biased == old) & (face < old_face)));
       Store(best, win ? biased : old);
       float* depth = buf.depth + base + xs;
@@ -236,15 +235,14 @@ LAPREG_LANES_INLINE void DrawSmallFaces(const raster::TriangleOf<Floats>& t, Int
     const Floats px = x0 + dx, py = y0 + dy;
     Floats e[3];
     for (int k = 0; k < 3; ++k) e[k] = t.e[k].At(px, t.e[k].Row(py));  // raster::EdgeFn::At
-    const Ints cover = ((e[0] > zero) | ((e[0] == zero) & own[0])) &
-                       ((e[1] > zero) | ((e[1] == zero) & own[1])) &
-                       ((e[2] > zero) | ((e[2] == zero) & own[2]));  // raster::Covers
+    const Ints cover = raster::EdgeCovers(e[0], own[0]) & raster::EdgeCovers(e[1], own[1]) &
+                       raster::EdgeCovers(e[2], own[2]);  // raster::Covers
     const Floats iz =
         t.v[0].iz + (t.P * (px - t.v[0].x) + t.Q * (py - t.v[0].y));  // raster::InverseDepth
     const Floats z = 1.0f / iz;
     const Floats shifted = z - bias;
     const Floats biased = shifted > zero ? shifted : zero;
-    const Ints keep = todo & (step < area) & cover & (iz > zero) & (z >= z_lo) & (z <= zfar);
+    const Ints keep = todo & (step < area) & cover & (z >= z_lo) & (z <= zfar);
     // Pack the kept lanes to the front and append them.
     Ints bits = keep & lane_bit;
     bits |= __builtin_shuffle(bits, Ints{4, 5, 6, 7, 0, 1, 2, 3});
@@ -430,6 +428,8 @@ RasterizeImage(const ImageJob& job) {
     }
   }
   const int32_t* fi = mesh.faces.data();
+  // A fragment's z must lie in [z_lo, zfar]; as z_lo > 0, that also makes raster::Sample's
+  // test of a positive inverse depth (1/z of a negative, zero or NaN one fails it).
   const float z_lo = s.MinFragmentZ();
   auto bias = [&](int f) { return s.coincident_tolerance_mm * float(mesh.face_priority[f]); };
   // Faces first to last of a list, eight at a time, set up together (raster_geometry.h's
