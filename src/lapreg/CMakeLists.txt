@@ -23,8 +23,8 @@ target_include_directories(lapreg_render PUBLIC ${PROJECT_SOURCE_DIR}/src)
 target_link_libraries(lapreg_render PUBLIC Eigen3::Eigen OpenMP::OpenMP_CXX Threads::Threads)
 target_compile_options(lapreg_render PRIVATE -Wall -Wextra)
 # The CPU rasteriser must round as its definition does: no fused multiply-adds where the source
-# has a product and a sum (its AVX-512 clone, and -march=native builds, would otherwise fuse).
-# It also passes vectors between always-inlined functions of each SIMD clone; GCC's note that
+# has a product and a sum (its AVX-512 path, and -march=native builds, would otherwise fuse).
+# It also passes vectors between always-inlined functions of each SIMD code path; GCC's note that
 # such arguments changed ABI in GCC 4.6 does not apply (and a pragma does not silence it).
 set_source_files_properties(render/rasterizer.cc PROPERTIES COMPILE_OPTIONS
                             "-ffp-contract=off;-Wno-psabi")

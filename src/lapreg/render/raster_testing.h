@@ -5,17 +5,16 @@
 
 #include <algorithm>
 #include <cstring>
+#include <string>
 #include <vector>
 
 #include "lapreg/render/raster_reference.h"
 
 namespace lapreg {
 
-// Rasterize against RasterizeDefinition, bit for bit, on every image of `poses`; returns the
-// share of pixels covered, so that a test can tell that the scene was in view.
-inline double ExpectEqualsDefinition(const RasterMesh& m, const Intrinsics& k,
+// Fragments `f` of `poses` against RasterizeDefinition, bit for bit.
+inline void ExpectEqualsDefinitionOn(const Fragments& f, const RasterMesh& m, const Intrinsics& k,
                                      const std::vector<Mat4>& poses, const RasterSettings& s) {
-  const Fragments f = Rasterize(m, k, poses, s);
   const size_t npix = size_t(s.height) * s.width;
   for (size_t b = 0; b < poses.size(); ++b) {
     const Fragments d = RasterizeDefinition(m, k, poses[b], s);
@@ -26,6 +25,21 @@ inline double ExpectEqualsDefinition(const RasterMesh& m, const Intrinsics& k,
     }
     EXPECT_EQ(face_diff, 0u) << "image " << b << " at " << s.width << "x" << s.height;
     EXPECT_EQ(depth_diff, 0u) << "image " << b << " at " << s.width << "x" << s.height;
+  }
+}
+
+// Rasterize against RasterizeDefinition, bit for bit, on every image of `poses` and on every
+// code path this CPU runs; returns the share of pixels covered, so that a test can tell that
+// the scene was in view.
+inline double ExpectEqualsDefinition(const RasterMesh& m, const Intrinsics& k,
+                                     const std::vector<Mat4>& poses, const RasterSettings& s) {
+  Fragments f;
+  for (const std::string& path : RasterCodePaths()) {
+    SCOPED_TRACE("code path " + path);
+    ForceRasterCodePath(path);
+    f = Rasterize(m, k, poses, s);
+    ForceRasterCodePath("");
+    ExpectEqualsDefinitionOn(f, m, k, poses, s);
   }
   return double(std::count_if(f.pix_to_face.begin(), f.pix_to_face.end(),
                               [](int32_t face) { return face >= 0; })) /

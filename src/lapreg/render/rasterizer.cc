@@ -3,8 +3,10 @@
 #include <omp.h>
 
 #include <algorithm>
+#include <atomic>
 #include <cmath>
 #include <cstring>
+#include <iterator>
 #include <limits>
 #include <map>
 
@@ -400,13 +402,9 @@ LAPREG_LANES_INLINE void Resolve(const ImageJob& job) {
   }
 }
 
-// One image, compiled twice on x86-64: for CPUs with AVX2 and for any other; the loader picks
-// one. Flattened, so that the templates of raster_geometry.h are compiled into each clone too.
-#if defined(__x86_64__) && defined(__GNUC__) && !defined(LAPREG_NO_SIMD_CLONES)
-__attribute__((target_clones("avx2", "default")))
-#endif
-__attribute__((flatten)) void
-RasterizeImage(const ImageJob& job) {
+// One image. Always inlined into one function per instruction set below, together with the
+// templates of raster_geometry.h (flatten), so that each is compiled for its own.
+LAPREG_LANES_INLINE void RasterizeImage(const ImageJob& job) {
   TransformVertices(job);
   const RasterMesh& mesh = *job.mesh;
   const RasterSettings& s = *job.settings;
@@ -490,7 +488,60 @@ RasterizeImage(const ImageJob& job) {
   Resolve(job);
 }
 
+// The code paths, best first, each with the test of whether this CPU runs it. (Explicit
+// functions rather than GCC's target_clones, so that tests can run every path.)
+struct CodePath {
+  const char* name;
+  void (*rasterize)(const ImageJob&);
+  bool (*runs)();
+};
+#define LAPREG_CODE_PATH(fn, target_attr) \
+  target_attr __attribute__((flatten)) void fn(const ImageJob& job) { RasterizeImage(job); }
+#if defined(__x86_64__) && defined(__GNUC__) && !defined(LAPREG_NO_SIMD_CLONES)
+LAPREG_CODE_PATH(RasterizeImageV4, __attribute__((target("arch=x86-64-v4"))))
+LAPREG_CODE_PATH(RasterizeImageAvx2, __attribute__((target("avx2"))))
+#endif
+LAPREG_CODE_PATH(RasterizeImagePlain, )
+#undef LAPREG_CODE_PATH
+const CodePath kCodePaths[] = {
+#if defined(__x86_64__) && defined(__GNUC__) && !defined(LAPREG_NO_SIMD_CLONES)
+    {"x86-64-v4", RasterizeImageV4, [] { return bool(__builtin_cpu_supports("x86-64-v4")); }},
+    {"avx2", RasterizeImageAvx2, [] { return bool(__builtin_cpu_supports("avx2")); }},
+#endif
+    {"plain", RasterizeImagePlain, [] { return true; }},
+};
+std::atomic<const CodePath*> g_forced_path{nullptr};
+
+const CodePath& BestCodePath() {
+  static const CodePath* best = [] {
+    for (const CodePath& p : kCodePaths)
+      if (p.runs()) return &p;
+    return &kCodePaths[std::size(kCodePaths) - 1];
+  }();
+  return *best;
+}
+
 }  // namespace
+
+std::vector<std::string> RasterCodePaths() {
+  std::vector<std::string> names;
+  for (const CodePath& p : kCodePaths)
+    if (p.runs()) names.push_back(p.name);
+  return names;
+}
+
+void ForceRasterCodePath(const std::string& name) {
+  if (name.empty()) {
+    g_forced_path = nullptr;
+    return;
+  }
+  for (const CodePath& p : kCodePaths)
+    if (p.runs() && name == p.name) {
+      g_forced_path = &p;
+      return;
+    }
+  FailInput("raster code path", "'" + name + "' is not compiled in or not run by this CPU");
+}
 
 void RasterizeOne(const RasterMesh& mesh, const Intrinsics& cam, const Mat4& pose,
                   const RasterSettings& s, int32_t* pix_to_face, float* zbuf,
@@ -509,7 +560,9 @@ void RasterizeOne(const RasterMesh& mesh, const Intrinsics& cam, const Mat4& pos
   scratch->face_class.resize(mesh.num_faces());
   scratch->face_list.resize(size_t(mesh.num_faces()) * kNumLists);
   FragmentList fragments;
-  RasterizeImage({&mesh, m, k, &s, scratch->vertices.data(), buf, scratch->face_class.data(),
+  const CodePath* forced = g_forced_path.load(std::memory_order_relaxed);
+  (forced ? *forced : BestCodePath())
+      .rasterize({&mesh, m, k, &s, scratch->vertices.data(), buf, scratch->face_class.data(),
                   scratch->face_list.data(), &fragments, pix_to_face, zbuf});
 }
 

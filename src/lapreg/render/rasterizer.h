@@ -72,6 +72,14 @@ void ToPoseRows(const Mat4& cam_from_model, float rows[12]);
 Fragments Rasterize(const RasterMesh& mesh, const Intrinsics& render_camera,
                     const std::vector<Mat4>& cam_from_model, const RasterSettings& settings);
 
+/// The CPU rasteriser's code paths that this build holds and this CPU runs, best first: on
+/// x86-64 "x86-64-v4" (AVX-512), "avx2", then "plain"; elsewhere "plain". All give the same
+/// Fragments, bit for bit; the best runs unless a test forces another.
+std::vector<std::string> RasterCodePaths();
+/// For tests and benchmarks: run `path` (one of RasterCodePaths()) from now on, in every
+/// thread; "" restores the best. InputError for any other name.
+void ForceRasterCodePath(const std::string& path);
+
 /// Working memory of RasterizeOne, kept by the caller between images so that the inner loop of
 /// environments allocates nothing.
 struct RasterScratch {

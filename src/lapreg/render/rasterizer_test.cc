@@ -12,6 +12,7 @@
 #include "lapreg/render/raster_reference.h"
 #include "lapreg/render/raster_testing.h"
 #include "lapreg/render/rasterizer_cuda.h"
+#include "lapreg/util/errors.h"
 
 namespace lapreg {
 namespace {
@@ -208,6 +209,15 @@ TEST(Rasterizer, BatchMatchesSingleImagesAndIsDeterministicAcrossThreads) {
   const Fragments single = Rasterize(m, Camera128(), {poses[4]}, one);
   EXPECT_TRUE(std::equal(single.pix_to_face.begin(), single.pix_to_face.end(),
                          a.pix_to_face.begin() + 4 * 128 * 128));
+}
+
+TEST(Rasterizer, CodePathsEndWithThePlainOneAndUnknownNamesAreRefused) {
+  const std::vector<std::string> paths = RasterCodePaths();
+  ASSERT_FALSE(paths.empty());
+  EXPECT_EQ(paths.back(), "plain");
+  EXPECT_THROW(ForceRasterCodePath("sse9"), InputError);
+  ForceRasterCodePath("plain");
+  ForceRasterCodePath("");
 }
 
 TEST(Rasterizer, EqualsItsDefinitionBitForBitOnSoupsSliversAndCoincidentFaces) {
