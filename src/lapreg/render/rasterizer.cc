@@ -184,10 +184,18 @@ constexpr int kWindowArea = 16;  // boxes of up to this many pixel centres take 
 struct FragmentList {
   static constexpr int kCapacity = kLanes * kWindowArea + kLanes;  // one vector of slack
   int32_t pixel[kCapacity];
-  float biased[kCapacity];
-  float z[kCapacity];
+  uint32_t biased[kCapacity];  // the bits of the floats
+  uint32_t z[kCapacity];
   int32_t face[kCapacity];
 };
+
+// A float's bits in and out of memory (memcpy: no aliasing of float and integer pointers).
+LAPREG_LANES_INLINE uint32_t BitsAt(const float* p) {
+  uint32_t u;
+  std::memcpy(&u, p, sizeof u);
+  return u;
+}
+LAPREG_LANES_INLINE void SetBitsAt(float* p, uint32_t u) { std::memcpy(p, &u, sizeof u); }
 
 // Lane order for packing the set lanes of an 8-bit mask first: four bits a lane.
 struct PackTable {
@@ -266,20 +274,15 @@ LAPREG_LANES_INLINE void DrawSmallFaces(const raster::TriangleOf<Floats>& t, Int
   }
   // Compared as raster::FragmentKey does, on the bits of the (non-negative) biased depths, and
   // without a branch: whether a fragment wins is a coin toss.
-  uint32_t* best = reinterpret_cast<uint32_t*>(buf.best);
-  uint32_t* depth = reinterpret_cast<uint32_t*>(buf.depth);
-  uint32_t* face_of = reinterpret_cast<uint32_t*>(buf.face);
-  const uint32_t* frag_biased = reinterpret_cast<const uint32_t*>(frags->biased);
-  const uint32_t* frag_z = reinterpret_cast<const uint32_t*>(frags->z);
   for (int i = 0; i < n; ++i) {
     const int32_t p = frags->pixel[i];
-    const uint32_t b = frag_biased[i], f = uint32_t(frags->face[i]);
-    const uint32_t old = best[p], old_face = face_of[p];
+    const uint32_t b = frags->biased[i], f = uint32_t(frags->face[i]);
+    const uint32_t old = BitsAt(buf.best + p), old_face = uint32_t(buf.face[p]);
     const uint64_t key = uint64_t(b) << 32 | f, old_key = uint64_t(old) << 32 | old_face;
     const uint32_t win = -uint32_t(key < old_key);  // all ones or zero
-    best[p] = (b & win) | (old & ~win);
-    face_of[p] = (f & win) | (old_face & ~win);
-    depth[p] = (frag_z[i] & win) | (depth[p] & ~win);
+    SetBitsAt(buf.best + p, (b & win) | (old & ~win));
+    buf.face[p] = int32_t((f & win) | (old_face & ~win));
+    SetBitsAt(buf.depth + p, (frags->z[i] & win) | (BitsAt(buf.depth + p) & ~win));
   }
 }
 
@@ -306,8 +309,8 @@ constexpr int kNumLists = 3;
 // culled or empty is a coin toss for the branch predictor, and deciding it face by face cost as
 // much as drawing the faces that survive (about half). kSmall, kLarge: in front of znear, not
 // culled, and its box holds a pixel centre (the first tests of raster::SetupEdges, which the
-// drawn faces still pass through), at most kWindowArea of them or more; kClip: it crosses
-// znear; kSkip: none of these.
+// drawn faces still pass through), with at most kWindowArea pixel centres in the box or more;
+// kClip: it crosses znear; kSkip: none of these.
 LAPREG_LANES_INLINE void ClassifyFaces(const ImageJob& job) {
   const RasterMesh& mesh = *job.mesh;
   const RasterSettings& s = *job.settings;
@@ -330,7 +333,8 @@ LAPREG_LANES_INLINE void ClassifyFaces(const ImageJob& job) {
     auto gather = [&](int k, int j) { v[k][j] = Gather([&](int l) { return vert[k][l][j]; }); };
     for (int k = 0; k < 3; ++k)
       for (int j = 2; j < 5; ++j) gather(k, j);
-    // Camera x and y serve culling only; open surfaces (most groups of most meshes) skip them.
+    // Camera x and y serve culling only: eight faces none of which may be culled (on open
+    // surfaces) skip them.
     Ints culled = {};
     if (s.backface_culling && any_cull) {
       for (int k = 0; k < 3; ++k) gather(k, 0), gather(k, 1);
