@@ -212,6 +212,16 @@ struct PackTable {
 };
 constexpr PackTable kPack;
 
+// op(op(v[0], v[1]), ...) over the eight lanes, in three vector steps (op associative and
+// commutative).
+template <class Op>
+LAPREG_LANES_INLINE int32_t AcrossLanes(Ints v, Op op) {
+  v = op(v, __builtin_shuffle(v, Ints{4, 5, 6, 7, 0, 1, 2, 3}));
+  v = op(v, __builtin_shuffle(v, Ints{2, 3, 0, 1, 6, 7, 4, 5}));
+  v = op(v, __builtin_shuffle(v, Ints{1, 0, 3, 2, 5, 4, 7, 6}));
+  return v[0];
+}
+
 // Lanes `todo` of t, whose boxes the classification has bounded to kWindowArea pixel centres
 // (checked again here: a larger box would overrun the fragment list).
 LAPREG_LANES_INLINE void DrawSmallFaces(const raster::TriangleOf<Floats>& t, Ints todo, Floats bias,
@@ -222,13 +232,8 @@ LAPREG_LANES_INLINE void DrawSmallFaces(const raster::TriangleOf<Floats>& t, Int
   const Ints x0i = todo & t.x0, x1i = todo & t.x1, y0i = todo & t.y0, y1i = todo & t.y1;
   const Ints w = x1i - x0i + one, area = w * (y1i - y0i + one);
   todo &= area <= kWindowArea;
-  Ints most = todo & area;  // the largest box of the lanes to draw, in every lane
-  for (const Ints swap :
-       {Ints{4, 5, 6, 7, 0, 1, 2, 3}, Ints{2, 3, 0, 1, 6, 7, 4, 5}, Ints{1, 0, 3, 2, 5, 4, 7, 6}}) {
-    const Ints other = __builtin_shuffle(most, swap);
-    most = most > other ? most : other;
-  }
-  const int steps = most[0];
+  // The largest box of the lanes to draw.
+  const int steps = AcrossLanes(todo & area, [](Ints a, Ints b) { return a > b ? a : b; });
   const Floats zero = {};
   const Floats x0 = __builtin_convertvector(x0i, Floats);
   const Floats y0 = __builtin_convertvector(y0i, Floats);
@@ -254,11 +259,7 @@ LAPREG_LANES_INLINE void DrawSmallFaces(const raster::TriangleOf<Floats>& t, Int
     const Floats biased = shifted > zero ? shifted : zero;
     const Ints keep = todo & (step < area) & cover & (z >= z_lo) & (z <= zfar);
     // Pack the kept lanes to the front and append them.
-    Ints bits = keep & lane_bit;
-    bits |= __builtin_shuffle(bits, Ints{4, 5, 6, 7, 0, 1, 2, 3});
-    bits |= __builtin_shuffle(bits, Ints{2, 3, 0, 1, 6, 7, 4, 5});
-    bits |= __builtin_shuffle(bits, Ints{1, 0, 3, 2, 5, 4, 7, 6});
-    const int mask = bits[0];
+    const int mask = AcrossLanes(keep & lane_bit, [](Ints a, Ints b) { return a | b; });
     const Ints order = ((Ints{} + int32_t(kPack.order[mask])) >> nibble_shift) & 7;
     Store(frags->pixel + n, __builtin_shuffle(pixel, order));
     Store(frags->biased + n, __builtin_shuffle(biased, order));
@@ -414,10 +415,11 @@ LAPREG_LANES_INLINE void RasterizeImage(const ImageJob& job) {
   const RasterSettings& s = *job.settings;
   const float* vs = job.vertices;
   ClassifyFaces(job);
-  // The faces to draw, by class into three lists, branch-free. Each is drawn on its own: the
-  // order of the faces does not matter (FragmentKey's), and the phases keep the small faces'
-  // single-pixel writes out of the way of the large faces' vector reads of the same pixels,
-  // which would wait for them.
+  // The faces to draw, by class into three lists, branch-free (in a pass of its own: inside
+  // ClassifyFaces' vector loop it was 5 % slower). Each is drawn on its own: the order of the
+  // faces does not matter (FragmentKey's), and the phases keep the small faces' single-pixel
+  // writes out of the way of the large faces' vector reads of the same pixels, which would
+  // wait for them.
   const int nf = mesh.num_faces();
   int32_t* list[kNumLists];
   int count[kNumLists] = {};
