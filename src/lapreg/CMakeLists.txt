@@ -18,6 +18,7 @@ add_library(lapreg_render STATIC
   model/shapes.cc
   render/raster_reference.cc
   render/rasterizer.cc
+  render/surface_caps.cc
 )
 target_include_directories(lapreg_render PUBLIC ${PROJECT_SOURCE_DIR}/src)
 target_link_libraries(lapreg_render PUBLIC Eigen3::Eigen OpenMP::OpenMP_CXX Threads::Threads)
@@ -141,6 +142,7 @@ if(LAPREG_BUILD_TESTS)
     optim/optim_test.cc
     render/observation_test.cc
     render/rasterizer_test.cc
+    render/surface_caps_test.cc
     rl/rl_test.cc
     util/allocator_test.cc
     util/progress_test.cc

@@ -200,13 +200,15 @@ TEST(Rasterizer, AgreesWithBruteForceReferenceOnRealLivers) {
   s.height = s.width = 96;
   const Intrinsics k = cli::DefaultIntrinsics();  // patient 4's laparoscope
   const Intrinsics kr = k.Scaled(s.width, s.height);
-  size_t agree = 0, total = 0, covered = 0;
-  for (const char* name : {"3Dircadb-10", "LiTS-23", "Amos-0001"}) {
+  size_t agree = 0, total = 0, covered = 0, culling_changed = 0, never_culled = 0, faces = 0;
+  for (const char* name : {"3Dircadb-10", "LiTS-23", "Amos-001"}) {
     const fs::path obj = livers / "obj" / (std::string(name) + ".obj");
-    if (!fs::exists(obj)) continue;
+    ASSERT_TRUE(fs::exists(obj)) << obj;
     const LabelledMesh lm = ReadLabelledMesh(obj, livers / "edges" / (std::string(name) + ".edges"),
                                              livers / "seg" / (std::string(name) + ".eseg"));
     const RasterMesh mesh = RasterMesh::From(lm.mesh);
+    never_culled += std::count(mesh.face_cull.begin(), mesh.face_cull.end(), 0);
+    faces += mesh.face_cull.size();
     const Vec3 c = lm.mesh.Centroid();
     for (int i = 0; i < 3; ++i) {
       const Vec3 dir = Vec3(u(rng), u(rng), u(rng)).normalized();
@@ -216,7 +218,11 @@ TEST(Rasterizer, AgreesWithBruteForceReferenceOnRealLivers) {
       const Fragments f = Rasterize(mesh, kr, {pose}, s);
       const Fragments ref = RasterizeReference(mesh, kr, pose, s);
       ExpectEqualsDefinition(mesh, kr, {pose}, s);
+      RasterSettings all = s;  // no face culled
+      all.backface_culling = false;
+      const Fragments unculled = Rasterize(mesh, kr, {pose}, all);
       for (size_t j = 0; j < f.pix_to_face.size(); ++j) {
+        culling_changed += f.pix_to_face[j] != unculled.pix_to_face[j];
         agree += f.pix_to_face[j] == ref.pix_to_face[j];
         covered += ref.pix_to_face[j] >= 0;
         if (f.pix_to_face[j] >= 0 && f.pix_to_face[j] == ref.pix_to_face[j])
@@ -228,6 +234,9 @@ TEST(Rasterizer, AgreesWithBruteForceReferenceOnRealLivers) {
   ASSERT_GT(total, 0u);
   EXPECT_GT(covered, total / 20);  // the livers are in view
   EXPECT_GE(double(agree) / total, 0.995);
+  // Culling (most faces may be, surface_caps.h) changes no pixel.
+  EXPECT_LT(never_culled, faces / 10);
+  EXPECT_EQ(culling_changed, 0u);
 }
 
 }  // namespace

@@ -275,14 +275,18 @@ LAPREG_HD int ClipNear(const CamVert in[3], float znear, CamVert out[4]) {
   return n;
 }
 
+/// Whether face (c[0], c[1], c[2]), in the camera frame, is culled: wholly in front of znear
+/// (a face through it is never culled) and facing the way `cull` (RasterMesh::face_cull) culls.
+LAPREG_HD bool Culled(const CamVert c[3], int8_t cull, float znear) {
+  const bool front = c[0].z >= znear && c[1].z >= znear && c[2].z >= znear;
+  return front && cull != 0 && FacesAway(c[0], c[1], c[2]) == (cull > 0);
+}
+
 /// Face (c[0], c[1], c[2]), in the camera frame, as the one or two triangles of its part beyond
 /// znear (two where clipping leaves a quad), set up for a width x height image; returns how many
-/// cover a pixel centre. None when the face is wholly behind znear or, in front of it, culled:
-/// `cull` as RasterMesh::face_cull, applied when `culling`.
-LAPREG_HD int FaceTriangles(const CamVert c[3], int8_t cull, bool culling, float znear,
-                            const Pinhole& k, int width, int height, Triangle tris[2]) {
-  const bool front = c[0].z >= znear && c[1].z >= znear && c[2].z >= znear;
-  if (front && culling && cull != 0 && FacesAway(c[0], c[1], c[2]) == (cull > 0)) return 0;
+/// cover a pixel centre. None when the face is wholly behind znear.
+LAPREG_HD int FaceTriangles(const CamVert c[3], float znear, const Pinhole& k, int width,
+                            int height, Triangle tris[2]) {
   CamVert poly[4];
   const int np = ClipNear(c, znear, poly);  // the face itself when it is in front
   ScreenVert sp[4];

@@ -63,16 +63,16 @@ Fragments RasterizeDefinition(const RasterMesh& mesh, const Intrinsics& k, const
   ToPoseRows(pose, m);
   const raster::Pinhole pin = ToPinhole(k);
   const float z_lo = s.MinFragmentZ();
-  for (int f = 0; f < mesh.num_faces(); ++f) {
-    CamVert c[3];
+  auto camera = [&](const int32_t* face, CamVert c[3]) {
     for (int i = 0; i < 3; ++i) {
-      const float* v = &mesh.vertices[3 * mesh.faces[3 * f + i]];
+      const float* v = &mesh.vertices[3 * face[i]];
       c[i] = raster::Transform(m, v[0], v[1], v[2]);
     }
+  };
+  // Calls fragment(pixel, z) for every fragment of face c in [z_lo, zfar].
+  auto draw = [&](const CamVert c[3], auto fragment) {
     raster::Triangle tris[2];
-    const int n = raster::FaceTriangles(c, mesh.face_cull[f], s.backface_culling, s.znear, pin,
-                                        s.width, s.height, tris);
-    const float bias = s.coincident_tolerance_mm * float(mesh.face_priority[f]);
+    const int n = raster::FaceTriangles(c, s.znear, pin, s.width, s.height, tris);
     for (int i = 0; i < n; ++i) {
       const raster::Triangle& t = tris[i];
       for (int y = t.y0; y <= t.y1; ++y)
@@ -80,11 +80,45 @@ Fragments RasterizeDefinition(const RasterMesh& mesh, const Intrinsics& k, const
           float iz;
           if (!raster::Sample(t, float(x), float(y), &iz)) continue;
           const float z = 1.0f / iz;
-          if (!(z >= z_lo && z <= s.zfar)) continue;
-          const uint64_t key = raster::FragmentKey(z, bias, f);
-          const size_t p = size_t(y) * s.width + x;
-          if (key < keys[p]) keys[p] = key, depth[p] = z;
+          if (z >= z_lo && z <= s.zfar) fragment(size_t(y) * s.width + x, z);
         }
+    }
+  };
+  auto draw_face = [&](int f, const CamVert c[3], const std::vector<char>* only) {
+    const float bias = s.coincident_tolerance_mm * float(mesh.face_priority[f]);
+    draw(c, [&](size_t p, float z) {
+      const uint64_t key = raster::FragmentKey(z, bias, f);
+      if ((!only || (*only)[p]) && key < keys[p]) keys[p] = key, depth[p] = z;
+    });
+  };
+  // The faces that are not culled, then the culled ones where a cap is at least as near.
+  std::vector<int> culled;
+  for (int f = 0; f < mesh.num_faces(); ++f) {
+    CamVert c[3];
+    camera(&mesh.faces[3 * f], c);
+    if (s.backface_culling && raster::Culled(c, mesh.face_cull[f], s.znear))
+      culled.push_back(f);
+    else
+      draw_face(f, c, nullptr);
+  }
+  if (s.backface_culling && mesh.num_caps() > 0) {
+    // The caps' least biased depth, as the bits of FragmentKey's upper half.
+    std::vector<uint32_t> cap(npix, ~uint32_t{0});
+    for (int i = 0; i < mesh.num_caps(); ++i) {
+      CamVert c[3];
+      camera(&mesh.cap_faces[3 * i], c);
+      if (raster::Culled(c, mesh.cap_cull[i], s.znear)) continue;
+      const float bias = s.coincident_tolerance_mm * float(mesh.cap_priority[i]);
+      draw(c, [&](size_t p, float z) {
+        cap[p] = std::min(cap[p], uint32_t(raster::FragmentKey(z, bias, 0) >> 32));
+      });
+    }
+    std::vector<char> hole(npix);
+    for (size_t p = 0; p < npix; ++p) hole[p] = cap[p] != ~uint32_t{0} && cap[p] <= keys[p] >> 32;
+    for (int f : culled) {
+      CamVert c[3];
+      camera(&mesh.faces[3 * f], c);
+      draw_face(f, c, &hole);
     }
   }
   Fragments out;

@@ -11,8 +11,9 @@ Fragments RasterizeReference(const RasterMesh& mesh, const Intrinsics& render_ca
                              const Mat4& cam_from_model, const RasterSettings& settings);
 
 /// The definition the fast rasterisers implement, one pixel at a time: raster_geometry.h's
-/// clipping, setup and Sample per face and pixel, the least FragmentKey winning. The CPU
-/// rasteriser must equal it bit for bit (pix_to_face and zbuf).
+/// clipping, setup and Sample per face and pixel, the least FragmentKey winning, culled faces
+/// drawn only where a cap shows (RasterMesh). The CPU rasteriser must equal it bit for bit
+/// (pix_to_face and zbuf).
 Fragments RasterizeDefinition(const RasterMesh& mesh, const Intrinsics& render_camera,
                               const Mat4& cam_from_model, const RasterSettings& settings);
 

@@ -8,9 +8,9 @@
 #include <cstring>
 #include <iterator>
 #include <limits>
-#include <map>
 
 #include "lapreg/render/raster_geometry.h"
+#include "lapreg/render/surface_caps.h"
 #include "lapreg/util/errors.h"
 
 namespace lapreg {
@@ -29,38 +29,27 @@ void RasterSettings::Validate() const {
 RasterMesh RasterMesh::From(const TriMesh& mesh, std::vector<uint8_t> face_priority,
                             const std::vector<uint8_t>& face_group) {
   RasterMesh r;
+  SurfaceCaps caps = CapSurfaces(mesh, face_group);
   r.vertices.reserve(mesh.vertices.size() * 3);
   for (const auto& v : mesh.vertices) r.vertices.insert(r.vertices.end(), {v.x(), v.y(), v.z()});
   r.faces.reserve(mesh.faces.size() * 3);
   for (const auto& f : mesh.faces) r.faces.insert(r.faces.end(), {f[0], f[1], f[2]});
   r.face_priority =
       face_priority.empty() ? std::vector<uint8_t>(mesh.faces.size(), 0) : std::move(face_priority);
-  // Closed and consistently wound: every directed edge once, and its reverse once. The sign of
-  // the enclosed volume then tells outward from inward winding.
-  const int num_groups =
-      face_group.empty() ? 1 : 1 + *std::max_element(face_group.begin(), face_group.end());
-  std::vector<std::map<std::pair<int, int>, int>> directed(num_groups);
-  std::vector<double> volume(num_groups, 0.0);
-  auto group = [&](size_t f) { return face_group.empty() ? 0 : int(face_group[f]); };
+  r.face_cull = std::move(caps.face_cull);
+  // A cap must be at least as near, biased, as any face of its group behind it.
+  std::vector<uint8_t> group_priority;
   for (size_t f = 0; f < mesh.faces.size(); ++f) {
-    const auto& t = mesh.faces[f];
-    for (int k = 0; k < 3; ++k) ++directed[group(f)][{t[k], t[(k + 1) % 3]}];
-    const Eigen::Vector3d a = mesh.vertices[t[0]].cast<double>(),
-                          b = mesh.vertices[t[1]].cast<double>(),
-                          c = mesh.vertices[t[2]].cast<double>();
-    volume[group(f)] += a.dot(b.cross(c)) / 6.0;
+    const size_t g = face_group.empty() ? 0 : face_group[f];
+    if (g >= group_priority.size()) group_priority.resize(g + 1, 0);
+    group_priority[g] = std::max(group_priority[g], r.face_priority[f]);
   }
-  std::vector<int8_t> group_cull(num_groups, 0);
-  for (int g = 0; g < num_groups; ++g) {
-    bool closed = !directed[g].empty();
-    for (const auto& [e, n] : directed[g]) {
-      const auto rev = directed[g].find({e.second, e.first});
-      closed &= n == 1 && rev != directed[g].end() && rev->second == 1;
-    }
-    if (closed && volume[g] != 0.0) group_cull[g] = volume[g] > 0 ? 1 : -1;
+  for (size_t c = 0; c < caps.faces.size(); ++c) {
+    const auto& t = caps.faces[c];
+    r.cap_faces.insert(r.cap_faces.end(), {t[0], t[1], t[2]});
+    r.cap_priority.push_back(group_priority[caps.group[c]]);
   }
-  r.face_cull.resize(mesh.faces.size());
-  for (size_t f = 0; f < mesh.faces.size(); ++f) r.face_cull[f] = group_cull[group(f)];
+  r.cap_cull = std::move(caps.cull);
   return r;
 }
 
@@ -298,20 +287,39 @@ struct ImageJob {
   uint8_t* face_class;      // [F] scratch, see ClassifyFaces
   int32_t* face_list;       // [kNumLists * F] scratch
   FragmentList* fragments;  // scratch of DrawSmallFaces
-  int32_t* pix_to_face;     // [H, W] output
-  float* zbuf;              // [H, W] output
+  // Only where the mesh has caps (DrawThroughHoles):
+  PixelBuffers holes;          // the caps' depths, then the culled faces' fragments
+  uint8_t* hole;               // [H, W] scratch
+  raster::Triangle* cap_tris;  // [2 C] scratch
+  int32_t* cap_of;             // [2 C] scratch: the cap of each
+  int32_t* pix_to_face;        // [H, W] output
+  float* zbuf;                 // [H, W] output
 };
 
-// What the face loop does with a face; also the index of the list it goes to.
-enum FaceClass : uint8_t { kSmall = 0, kLarge = 1, kClip = 2, kSkip = 3 };
-constexpr int kNumLists = 3;
+// What the face loop does with a face; also the index of the list it goes to. Culled faces
+// have lists only where the mesh has caps: they may be seen through its holes.
+enum FaceClass : uint8_t {
+  kSmall = 0,
+  kLarge = 1,
+  kClip = 2,
+  kCulledSmall = 3,
+  kCulledLarge = 4,
+  kSkip = 5
+};
+constexpr int kNumLists = 5;
+
+// Inclusive pixel bounds.
+struct Box {
+  int x0, x1, y0, y1;
+};
 
 // Sorts the faces of an image, eight at a time and without a branch: which faces are in view,
 // culled or empty is a coin toss for the branch predictor, and deciding it face by face cost as
 // much as drawing the faces that survive (about half). kSmall, kLarge: in front of znear, not
 // culled, and its box holds a pixel centre (the first tests of raster::SetupEdges, which the
 // drawn faces still pass through), with at most kWindowArea pixel centres in the box or more;
-// kClip: it crosses znear; kSkip: none of these.
+// kCulledSmall, kCulledLarge: the same but culled, where the mesh has caps; kClip: it crosses
+// znear; kSkip: none of these.
 LAPREG_LANES_INLINE void ClassifyFaces(const ImageJob& job) {
   const RasterMesh& mesh = *job.mesh;
   const RasterSettings& s = *job.settings;
@@ -321,6 +329,7 @@ LAPREG_LANES_INLINE void ClassifyFaces(const ImageJob& job) {
   const Floats zero = {}, zn = zero + s.znear;
   const Floats x_last = zero + float(s.width - 1), y_last = zero + float(s.height - 1);
   const int nf = mesh.num_faces();
+  const Ints has_caps = Ints{} - int32_t(mesh.num_caps() > 0);
   for (int f0 = 0; f0 < nf; f0 += kLanes) {
     // The lanes' vertices, transposed: attribute j (camera x, y, z, screen x, y) of vertex k.
     const float* vert[3][kLanes];
@@ -357,10 +366,12 @@ LAPREG_LANES_INLINE void ClassifyFaces(const ImageJob& job) {
     const Ints centre = (x0 <= x1) & (y0 <= y1);
     const Ints front = fa & fb & fc;
     const Ints large = (x1 - x0 + 1.0f) * (y1 - y0 + 1.0f) > float(kWindowArea);
-    const Ints draw = front & ~culled & in_view & centre;
+    const Ints seen = front & in_view & centre;
+    const Ints draw = seen & ~culled, later = seen & culled & has_caps;
     const Ints clip = ~front & (fa | fb | fc);
-    const Ints cls = (draw & (large & int32_t(kLarge))) | (clip & int32_t(kClip)) |
-                     (~draw & ~clip & int32_t(kSkip));
+    const Ints cls = (draw & (large & int32_t(kLarge))) |
+                     (later & (int32_t(kCulledSmall) + (large & int32_t(kLarge)))) |
+                     (clip & int32_t(kClip)) | (~draw & ~later & ~clip & int32_t(kSkip));
     for (int l = 0; l < kLanes && f0 + l < nf; ++l) job.face_class[f0 + l] = uint8_t(cls[l]);
   }
 }
@@ -407,37 +418,23 @@ LAPREG_LANES_INLINE void Resolve(const ImageJob& job) {
   }
 }
 
-// One image. Always inlined into one function per instruction set below, together with the
-// templates of raster_geometry.h (flatten), so that each is compiled for its own.
-LAPREG_LANES_INLINE void RasterizeImage(const ImageJob& job) {
-  TransformVertices(job);
-  const RasterMesh& mesh = *job.mesh;
+LAPREG_LANES_INLINE float FaceBias(const ImageJob& job, int f) {
+  return job.settings->coincident_tolerance_mm * float(job.mesh->face_priority[f]);
+}
+
+// The faces of a small and a large list whose boxes meet `box`, into `buf`: eight at a time set
+// up together (raster_geometry.h's functions on vectors, the scalar code's results in every
+// lane).
+LAPREG_LANES_INLINE void DrawFaces(const ImageJob& job, const int32_t* small, int num_small,
+                                   const int32_t* large, int num_large, const Box& box,
+                                   const PixelBuffers& buf) {
   const RasterSettings& s = *job.settings;
   const float* vs = job.vertices;
-  ClassifyFaces(job);
-  // The faces to draw, by class into three lists, branch-free (in a pass of its own: inside
-  // ClassifyFaces' vector loop it was 5 % slower). Each is drawn on its own: the order of the
-  // faces does not matter (FragmentKey's), and the phases keep the small faces' single-pixel
-  // writes out of the way of the large faces' vector reads of the same pixels, which would
-  // wait for them.
-  const int nf = mesh.num_faces();
-  int32_t* list[kNumLists];
-  int count[kNumLists] = {};
-  for (int c = 0; c < kNumLists; ++c) list[c] = job.face_list + c * nf;
-  for (int f = 0; f < nf; ++f) {
-    const int c = job.face_class[f];
-    for (int k = 0; k < kNumLists; ++k) {
-      list[k][count[k]] = f;
-      count[k] += c == k;
-    }
-  }
-  const int32_t* fi = mesh.faces.data();
+  const int32_t* fi = job.mesh->faces.data();
   // A fragment's z must lie in [z_lo, zfar]; as z_lo > 0, that also makes raster::Sample's
   // test of a positive inverse depth (1/z of a negative, zero or NaN one fails it).
   const float z_lo = s.MinFragmentZ();
-  auto bias = [&](int f) { return s.coincident_tolerance_mm * float(mesh.face_priority[f]); };
-  // Faces first to last of a list, eight at a time, set up together (raster_geometry.h's
-  // functions on vectors, the scalar code's results in every lane); false in lanes past the end.
+  // False in lanes past the end and in those whose box misses `box`.
   auto set_up = [&](const int32_t* faces, int lanes, raster::TriangleOf<Floats>* t8) {
     const float* vert[3][kLanes];  // screen x, y and 1/z of vertex k of lane l at [3, 6)
     for (int l = 0; l < kLanes; ++l)
@@ -448,21 +445,22 @@ LAPREG_LANES_INLINE void RasterizeImage(const ImageJob& job) {
               Gather([&](int l) { return vert[k][l][4]; }),
               Gather([&](int l) { return vert[k][l][5]; })};
     const Ints lane = {0, 1, 2, 3, 4, 5, 6, 7};
-    return raster::SetupEdges(v[0], v[1], v[2], s.width, s.height, t8) & raster::SetupDepth(t8) &
-           (lane < lanes);
+    const Ints ok = raster::SetupEdges(v[0], v[1], v[2], s.width, s.height, t8) &
+                    raster::SetupDepth(t8) & (lane < lanes);
+    return ok & (t8->x0 <= box.x1) & (t8->x1 >= box.x0) & (t8->y0 <= box.y1) & (t8->y1 >= box.y0);
   };
-  for (int i0 = 0; i0 < count[kSmall]; i0 += kLanes) {
-    const int lanes = std::min(kLanes, count[kSmall] - i0);
-    const int32_t* faces = list[kSmall] + i0;
+  for (int i0 = 0; i0 < num_small; i0 += kLanes) {
+    const int lanes = std::min(kLanes, num_small - i0);
+    const int32_t* faces = small + i0;
     raster::TriangleOf<Floats> t8;
     const Ints ok = set_up(faces, lanes, &t8);
     auto face = [&](int l) { return faces[std::min(l, lanes - 1)]; };
-    DrawSmallFaces(t8, ok, Gather([&](int l) { return bias(face(l)); }), Gather<Ints>(face), z_lo,
-                   s.zfar, job.buffers, job.fragments);
+    DrawSmallFaces(t8, ok, Gather([&](int l) { return FaceBias(job, face(l)); }),
+                   Gather<Ints>(face), z_lo, s.zfar, buf, job.fragments);
   }
-  for (int i0 = 0; i0 < count[kLarge]; i0 += kLanes) {
-    const int lanes = std::min(kLanes, count[kLarge] - i0);
-    const int32_t* faces = list[kLarge] + i0;
+  for (int i0 = 0; i0 < num_large; i0 += kLanes) {
+    const int lanes = std::min(kLanes, num_large - i0);
+    const int32_t* faces = large + i0;
     raster::TriangleOf<Floats> t8;
     const Ints ok = set_up(faces, lanes, &t8);
     for (int l = 0; l < lanes; ++l) {
@@ -475,10 +473,115 @@ LAPREG_LANES_INLINE void RasterizeImage(const ImageJob& job) {
       }
       t.P = t8.P[l], t.Q = t8.Q[l];
       t.x0 = t8.x0[l], t.x1 = t8.x1[l], t.y0 = t8.y0[l], t.y1 = t8.y1[l];
-      DrawTriangle(t, z_lo, s.zfar, bias(faces[l]), faces[l], job.buffers);
+      DrawTriangle(t, z_lo, s.zfar, FaceBias(job, faces[l]), faces[l], buf);
     }
   }
+}
+
+// Rows y0..y1 of `buf` emptied.
+LAPREG_LANES_INLINE void ClearRows(const PixelBuffers& buf, int y0, int y1) {
+  std::fill(buf.best + size_t(y0) * buf.width, buf.best + size_t(y1 + 1) * buf.width,
+            std::numeric_limits<float>::infinity());
+}
+
+// The culled faces at the pixels where the camera may see through a hole (RasterMesh): the caps
+// that are not culled are drawn first, into job.holes, for their least biased depth; where that
+// is at most the drawn fragments', the culled faces whose boxes meet those pixels are drawn,
+// into job.holes again, and win there by FragmentKey's order. Nothing to do in most images: the
+// holes are small and seldom face the camera.
+LAPREG_LANES_INLINE void DrawThroughHoles(const ImageJob& job, const int32_t* small, int num_small,
+                                          const int32_t* large, int num_large) {
+  const RasterMesh& mesh = *job.mesh;
+  const RasterSettings& s = *job.settings;
+  const float* vs = job.vertices;
+  int n = 0;
+  Box caps = {s.width, -1, s.height, -1};
+  for (int i = 0; i < mesh.num_caps(); ++i) {
+    CamVert c[3];
+    for (int k = 0; k < 3; ++k) {
+      const float* v = vs + 6 * mesh.cap_faces[3 * i + k];
+      c[k] = {v[0], v[1], v[2]};
+    }
+    if (raster::Culled(c, mesh.cap_cull[i], s.znear)) continue;
+    int m = raster::FaceTriangles(c, s.znear, job.camera, s.width, s.height, job.cap_tris + n);
+    for (int k = n; k < n + m; ++k) {
+      const raster::Triangle& t = job.cap_tris[k];
+      caps = {std::min(caps.x0, t.x0), std::max(caps.x1, t.x1), std::min(caps.y0, t.y0),
+              std::max(caps.y1, t.y1)};
+    }
+    for (; m > 0; --m) job.cap_of[n++] = i;
+  }
+  if (n == 0) return;
+  const PixelBuffers& aux = job.holes;
+  ClearRows(aux, caps.y0, caps.y1);
+  const float z_lo = s.MinFragmentZ();
+  for (int k = 0; k < n; ++k) {
+    const int cap = job.cap_of[k];
+    DrawTriangle(job.cap_tris[k], z_lo, s.zfar,
+                 s.coincident_tolerance_mm * float(mesh.cap_priority[cap]), cap, aux);
+  }
+  const PixelBuffers& buf = job.buffers;
+  const float none = std::numeric_limits<float>::infinity();
+  Box holes = {s.width, -1, s.height, -1};
+  for (int y = caps.y0; y <= caps.y1; ++y)
+    for (int x = caps.x0; x <= caps.x1; ++x) {
+      const size_t p = size_t(y) * s.width + x;
+      const bool hole = aux.best[p] < none && aux.best[p] <= buf.best[p];
+      job.hole[p] = hole;
+      if (hole)
+        holes = {std::min(holes.x0, x), std::max(holes.x1, x), std::min(holes.y0, y),
+                 std::max(holes.y1, y)};
+    }
+  if (holes.x1 < 0) return;
+  ClearRows(aux, holes.y0, holes.y1);
+  DrawFaces(job, small, num_small, large, num_large, holes, aux);
+  // Where a culled face's fragment precedes the drawn one in FragmentKey's order, it wins.
+  for (int y = holes.y0; y <= holes.y1; ++y)
+    for (int x = holes.x0; x <= holes.x1; ++x) {
+      const size_t p = size_t(y) * s.width + x;
+      if (!job.hole[p] || !(aux.best[p] < none)) continue;
+      const uint64_t key = uint64_t(BitsAt(aux.best + p)) << 32 | uint32_t(aux.face[p]);
+      const uint64_t old = uint64_t(BitsAt(buf.best + p)) << 32 | uint32_t(buf.face[p]);
+      if (key < old)
+        buf.best[p] = aux.best[p], buf.depth[p] = aux.depth[p], buf.face[p] = aux.face[p];
+    }
+}
+
+// One image. Always inlined into one function per instruction set below, together with the
+// templates of raster_geometry.h (flatten), so that each is compiled for its own.
+LAPREG_LANES_INLINE void RasterizeImage(const ImageJob& job) {
+  TransformVertices(job);
+  const RasterMesh& mesh = *job.mesh;
+  const RasterSettings& s = *job.settings;
+  const float* vs = job.vertices;
+  ClassifyFaces(job);
+  // The faces to draw, by class into lists, branch-free (in a pass of its own: inside
+  // ClassifyFaces' vector loop it was 5 % slower). Each is drawn on its own: the order of the
+  // faces does not matter (FragmentKey's), and the phases keep the small faces' single-pixel
+  // writes out of the way of the large faces' vector reads of the same pixels, which would
+  // wait for them. The culled faces' lists exist only where the mesh has caps.
+  const int nf = mesh.num_faces();
+  int32_t* list[kNumLists];
+  int count[kNumLists] = {};
+  for (int c = 0; c < kNumLists; ++c) list[c] = job.face_list + c * nf;
+  auto sort = [&](auto num_lists) {
+    for (int f = 0; f < nf; ++f) {
+      const int c = job.face_class[f];
+      for (int k = 0; k < num_lists(); ++k) {
+        list[k][count[k]] = f;
+        count[k] += c == k;
+      }
+    }
+  };
+  if (mesh.num_caps() > 0)
+    sort([] { return kNumLists; });
+  else
+    sort([] { return int(kClip) + 1; });
+  const Box image = {0, s.width - 1, 0, s.height - 1};
+  DrawFaces(job, list[kSmall], count[kSmall], list[kLarge], count[kLarge], image, job.buffers);
   // A face through znear: the one or two triangles of its part beyond, each set up on its own.
+  const int32_t* fi = mesh.faces.data();
+  const float z_lo = s.MinFragmentZ();
   for (int i = 0; i < count[kClip]; ++i) {
     const int f = list[kClip][i];
     CamVert c[3];
@@ -487,10 +590,13 @@ LAPREG_LANES_INLINE void RasterizeImage(const ImageJob& job) {
       c[k] = {v[0], v[1], v[2]};
     }
     raster::Triangle tris[2];
-    const int n = raster::FaceTriangles(c, mesh.face_cull[f], s.backface_culling, s.znear,
-                                        job.camera, s.width, s.height, tris);
-    for (int k = 0; k < n; ++k) DrawTriangle(tris[k], z_lo, s.zfar, bias(f), f, job.buffers);
+    const int n = raster::FaceTriangles(c, s.znear, job.camera, s.width, s.height, tris);
+    for (int k = 0; k < n; ++k)
+      DrawTriangle(tris[k], z_lo, s.zfar, FaceBias(job, f), f, job.buffers);
   }
+  if (count[kCulledSmall] + count[kCulledLarge] > 0)
+    DrawThroughHoles(job, list[kCulledSmall], count[kCulledSmall], list[kCulledLarge],
+                     count[kCulledLarge]);
   Resolve(job);
 }
 
@@ -565,11 +671,23 @@ void RasterizeOne(const RasterMesh& mesh, const Intrinsics& cam, const Mat4& pos
   scratch->vertices.resize(size_t(mesh.num_vertices()) * 6);
   scratch->face_class.resize(mesh.num_faces());
   scratch->face_list.resize(size_t(mesh.num_faces()) * kNumLists);
+  PixelBuffers holes{};
+  if (mesh.num_caps() > 0) {
+    scratch->hole_best.resize(size_t(npix) + kLanes);
+    scratch->hole_depth.resize(size_t(npix) + kLanes);
+    scratch->hole_face.resize(size_t(npix) + kLanes);
+    scratch->hole.resize(npix);
+    scratch->cap_tris.resize(2 * size_t(mesh.num_caps()));
+    scratch->cap_of.resize(2 * size_t(mesh.num_caps()));
+    holes = {scratch->hole_best.data(), scratch->hole_depth.data(), scratch->hole_face.data(),
+             s.width};
+  }
   FragmentList fragments;
   const CodePath* forced = g_forced_path.load(std::memory_order_relaxed);
   (forced ? *forced : BestCodePath())
       .rasterize({&mesh, m, k, &s, scratch->vertices.data(), buf, scratch->face_class.data(),
-                  scratch->face_list.data(), &fragments, pix_to_face, zbuf});
+                  scratch->face_list.data(), &fragments, holes, scratch->hole.data(),
+                  scratch->cap_tris.data(), scratch->cap_of.data(), pix_to_face, zbuf});
 }
 
 Fragments Rasterize(const RasterMesh& mesh, const Intrinsics& cam,

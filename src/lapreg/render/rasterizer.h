@@ -30,24 +30,32 @@ struct RasterSettings {
   float MinFragmentZ() const { return znear * (1.0f - 1e-6f); }
 };
 
-/// A mesh as the rasteriser reads it: flat arrays, a priority per face (0 = lowest), and which
-/// faces may be culled when they face away.
+/// A mesh as the rasteriser reads it: flat arrays, a priority per face (0 = lowest), which
+/// faces may be culled when they face away, and the caps that make culling them exact.
 ///
-/// Culling is exact: a face is cullable only when its group (a part: the liver, one landmark)
-/// is a closed, consistently wound surface, and for a camera outside a closed surface the
-/// nearest hit of every ray on it is a front face. Open parts (strips, patches) are never culled.
+/// Culling is exact (surface_caps.h): a face is cullable only when it is a sound face of a
+/// group (a part: the liver, one landmark) that is closed, or closed by small caps over its
+/// holes, and for a camera outside a closed surface the nearest hit of every ray on it is a
+/// front face. So a culled face is drawn only at the pixels where the camera may see through a
+/// hole: where a cap that is not itself culled is at least as near (in biased depth) as the
+/// nearest fragment of the faces that are not culled. Caps are never drawn themselves. Open
+/// parts (strips, patches) are never culled.
 struct RasterMesh {
   std::vector<float> vertices;         // [V, 3] model frame, mm
   std::vector<int32_t> faces;          // [F, 3]
   std::vector<uint8_t> face_priority;  // [F]
   std::vector<int8_t> face_cull;       // [F]: 0 never; +1 / -1 cull when FacesAway() is true /
                                        // false (outward / inward winding)
+  std::vector<int32_t> cap_faces;      // [C, 3]
+  std::vector<uint8_t> cap_priority;   // [C]: the highest priority of the group it closes
+  std::vector<int8_t> cap_cull;        // [C], as face_cull
 
-  /// `face_group` (empty: one group) names the surface of each face for the closedness test.
+  /// `face_group` (empty: one group) names the surface of each face for surface_caps.h.
   static RasterMesh From(const TriMesh& mesh, std::vector<uint8_t> face_priority = {},
                          const std::vector<uint8_t>& face_group = {});
   int num_vertices() const { return int(vertices.size() / 3); }
   int num_faces() const { return int(faces.size() / 3); }
+  int num_caps() const { return int(cap_faces.size() / 3); }
 };
 
 /// Rasteriser output, laid out like PyTorch3D's Fragments with one face per pixel.
@@ -91,6 +99,13 @@ struct RasterScratch {
   // Per face:
   std::vector<uint8_t> face_class;  // what the face loop does with it (rasterizer.cc)
   std::vector<int32_t> face_list;   // the faces it draws, a list per class
+  // Only for meshes with caps: the caps' and the culled faces' fragments, per pixel, whether
+  // it shows a hole, and the caps' triangles.
+  std::vector<float> hole_best, hole_depth;
+  std::vector<int32_t> hole_face;
+  std::vector<uint8_t> hole;
+  std::vector<raster::Triangle> cap_tris;
+  std::vector<int32_t> cap_of;
 };
 
 /// One image into caller buffers of H*W entries each.

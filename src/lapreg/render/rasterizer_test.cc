@@ -279,17 +279,28 @@ TEST(Rasterizer, IntrinsicsScaleKeepsPixelEdgesAligned) {
 
 TEST(Rasterizer, CudaMatchesCpu) {
   if (CudaDeviceCount() == 0) GTEST_SKIP() << "no CUDA device (or a build without CUDA)";
+  // A closed sphere, and one with a hole towards the camera, capped (surface_caps.h).
   const TriMesh sphere = MakeIcosphere({0, 0, 0}, 40.f, 4);
-  const RasterMesh m = RasterMesh::From(sphere);
-  const std::vector<Mat4> poses = RandomPoses(32, 11, 0.4, 40, 280);  // some clip the near plane
-  const RasterSettings s = Settings128();
-  const Fragments cpu = Rasterize(m, Camera128(), poses, s);
-  CudaRasterizer gpu(m, s);
-  const Fragments g = gpu.Rasterize(Camera128(), poses);
-  size_t agree = 0;
-  for (size_t i = 0; i < cpu.pix_to_face.size(); ++i)
-    agree += cpu.pix_to_face[i] == g.pix_to_face[i];
-  EXPECT_GE(double(agree) / cpu.pix_to_face.size(), 0.999);
+  TriMesh holed = sphere;
+  holed.faces.clear();
+  for (const auto& f : sphere.faces)
+    if ((sphere.vertices[f[0]] + sphere.vertices[f[1]] + sphere.vertices[f[2]]).normalized().z() >
+        -0.95f)
+      holed.faces.push_back(f);
+  const TriMesh* const meshes[] = {&sphere, &holed};
+  for (const TriMesh* mesh : meshes) {
+    const RasterMesh m = RasterMesh::From(*mesh);
+    EXPECT_EQ(m.num_caps() > 0, mesh == &holed);
+    const std::vector<Mat4> poses = RandomPoses(32, 11, 0.4, 40, 280);  // some clip znear
+    const RasterSettings s = Settings128();
+    const Fragments cpu = Rasterize(m, Camera128(), poses, s);
+    CudaRasterizer gpu(m, s);
+    const Fragments g = gpu.Rasterize(Camera128(), poses);
+    size_t agree = 0;
+    for (size_t i = 0; i < cpu.pix_to_face.size(); ++i)
+      agree += cpu.pix_to_face[i] == g.pix_to_face[i];
+    EXPECT_GE(double(agree) / cpu.pix_to_face.size(), 0.999);
+  }
 }
 
 }  // namespace
