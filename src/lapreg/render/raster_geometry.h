@@ -118,6 +118,26 @@ LAPREG_HD EdgeFnOf<T> MakeEdge(const ScreenVertOf<T>& p, const ScreenVertOf<T>& 
   return {sign * (ay - by), sign * (bx - ax), ax, ay};
 }
 
+/// Twice the signed area of screen triangle (a, b, c): positive when it runs counter-clockwise
+/// in a y-down image. Its sign is the orientation in which the triangle's pixels are drawn, and
+/// also tells whether it faces the camera. It does not depend on the vertices' 1/z: they order
+/// the edge's ends only where those coincide, and then the area is zero either way.
+template <class T>
+LAPREG_HD T ScreenArea(const ScreenVertOf<T>& a, const ScreenVertOf<T>& b,
+                       const ScreenVertOf<T>& c) {
+  const EdgeFnOf<T> ab = MakeEdge(a, b);
+  return ab.At(c.x, ab.Row(c.y));
+}
+
+/// Culling by `cull` (RasterMesh::face_cull) of a face in front of znear with screen area
+/// `area`: +1 culls faces turned away from the camera, -1 (inward winding) those turned towards
+/// it; an edge-on face is never culled.
+template <class T>
+LAPREG_HD Mask<T> CullsArea(T area, Mask<T> outward, Mask<T> inward) {
+  const T zero = Splat<T>(0.0f);
+  return (outward & (area > zero)) | (inward & (area < zero));
+}
+
 /// Tie rule for pixel centres exactly on the oriented edge a -> b (interior on its positive
 /// side): exactly one of an edge and its reverse owns them.
 template <class T>
@@ -173,8 +193,7 @@ LAPREG_HD Mask<T> SetupEdges(const ScreenVertOf<T>& a, const ScreenVertOf<T>& b,
   t->x0 = Num<T>::ToInt(x0), t->x1 = Num<T>::ToInt(x1);
   t->y0 = Num<T>::ToInt(y0), t->y1 = Num<T>::ToInt(y1);
   ok = ok & (t->x0 <= t->x1) & (t->y0 <= t->y1);
-  const EdgeFnOf<T> ab = MakeEdge(a, b);
-  const T area = ab.At(c.x, ab.Row(c.y));
+  const T area = ScreenArea(a, b, c);
   ok = ok & ((area > zero) | (area < zero));  // not degenerate, not NaN
   const Mask<T> ccw = area > zero;
   t->v[0] = a;
@@ -233,21 +252,6 @@ LAPREG_HD bool Sample(const Triangle& t, float px, float py, float* iz) {
   return *iz > 0.0f;
 }
 
-/// n . a for the normal n = (b - a) x (c - a) of triangle (a, b, c) in the camera frame: positive
-/// when the triangle, wound counter-clockwise seen from outside its surface, shows its back to a
-/// camera at the origin. On floats or on vectors of them.
-template <class T>
-LAPREG_HD T AwayProduct(T ax, T ay, T az, T bx, T by, T bz, T cx, T cy, T cz) {
-  const T ux = bx - ax, uy = by - ay, uz = bz - az;
-  const T vx = cx - ax, vy = cy - ay, vz = cz - az;
-  const T nx = uy * vz - uz * vy, ny = uz * vx - ux * vz, nz = ux * vy - uy * vx;
-  return nx * ax + ny * ay + nz * az;
-}
-
-LAPREG_HD bool FacesAway(const CamVert& a, const CamVert& b, const CamVert& c) {
-  return AwayProduct(a.x, a.y, a.z, b.x, b.y, b.z, c.x, c.y, c.z) > 0.0f;
-}
-
 /// Point where the segment p-q crosses z = znear, computed in a canonical order of its ends so
 /// that both triangles sharing the segment get the same point.
 LAPREG_HD CamVert NearCrossing(CamVert p, CamVert q, float znear) {
@@ -276,10 +280,13 @@ LAPREG_HD int ClipNear(const CamVert in[3], float znear, CamVert out[4]) {
 }
 
 /// Whether face (c[0], c[1], c[2]), in the camera frame, is culled: wholly in front of znear
-/// (a face through it is never culled) and facing the way `cull` (RasterMesh::face_cull) culls.
-LAPREG_HD bool Culled(const CamVert c[3], int8_t cull, float znear) {
+/// (a face through it is never culled) and turned the way `cull` (RasterMesh::face_cull)
+/// culls, by the sign of its screen area under camera k.
+LAPREG_HD bool Culled(const CamVert c[3], int8_t cull, float znear, const Pinhole& k) {
   const bool front = c[0].z >= znear && c[1].z >= znear && c[2].z >= znear;
-  return front && cull != 0 && FacesAway(c[0], c[1], c[2]) == (cull > 0);
+  if (!front || cull == 0) return false;
+  return CullsArea(ScreenArea(Project(c[0], k), Project(c[1], k), Project(c[2], k)), cull > 0,
+                   cull < 0);
 }
 
 /// Face (c[0], c[1], c[2]), in the camera frame, as the one or two triangles of its part beyond

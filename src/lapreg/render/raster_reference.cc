@@ -96,7 +96,7 @@ Fragments RasterizeDefinition(const RasterMesh& mesh, const Intrinsics& k, const
   for (int f = 0; f < mesh.num_faces(); ++f) {
     CamVert c[3];
     camera(&mesh.faces[3 * f], c);
-    if (s.backface_culling && raster::Culled(c, mesh.face_cull[f], s.znear))
+    if (s.backface_culling && raster::Culled(c, mesh.face_cull[f], s.znear, pin))
       culled.push_back(f);
     else
       draw_face(f, c, nullptr);
@@ -107,7 +107,7 @@ Fragments RasterizeDefinition(const RasterMesh& mesh, const Intrinsics& k, const
     for (int i = 0; i < mesh.num_caps(); ++i) {
       CamVert c[3];
       camera(&mesh.cap_faces[3 * i], c);
-      if (raster::Culled(c, mesh.cap_cull[i], s.znear)) continue;
+      if (raster::Culled(c, mesh.cap_cull[i], s.znear, pin)) continue;
       const float bias = s.coincident_tolerance_mm * float(mesh.cap_priority[i]);
       draw(c, [&](size_t p, float z) {
         cap[p] = std::min(cap[p], uint32_t(raster::FragmentKey(z, bias, 0) >> 32));

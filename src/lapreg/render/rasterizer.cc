@@ -331,7 +331,7 @@ LAPREG_LANES_INLINE void ClassifyFaces(const ImageJob& job) {
   const int nf = mesh.num_faces();
   const Ints has_caps = Ints{} - int32_t(mesh.num_caps() > 0);
   for (int f0 = 0; f0 < nf; f0 += kLanes) {
-    // The lanes' vertices, transposed: attribute j (camera x, y, z, screen x, y) of vertex k.
+    // The lanes' vertices, transposed: attribute j (camera z at 2, screen x, y) of vertex k.
     const float* vert[3][kLanes];
     int any_cull = 0;
     for (int l = 0; l < kLanes; ++l) {
@@ -343,15 +343,12 @@ LAPREG_LANES_INLINE void ClassifyFaces(const ImageJob& job) {
     auto gather = [&](int k, int j) { v[k][j] = Gather([&](int l) { return vert[k][l][j]; }); };
     for (int k = 0; k < 3; ++k)
       for (int j = 2; j < 5; ++j) gather(k, j);
-    // Camera x and y serve culling only: eight faces none of which may be culled (on open
-    // surfaces) skip them.
     Ints culled = {};
     if (s.backface_culling && any_cull) {
-      for (int k = 0; k < 3; ++k) gather(k, 0), gather(k, 1);
       const Ints cl = Gather<Ints>([&](int l) { return int32_t(cull[std::min(f0 + l, nf - 1)]); });
-      const Ints away = raster::AwayProduct(v[0][0], v[0][1], v[0][2], v[1][0], v[1][1], v[1][2],
-                                            v[2][0], v[2][1], v[2][2]) > zero;
-      culled = (cl != 0) & (away == (cl > 0));
+      raster::ScreenVertOf<Floats> sv[3];  // 1/z does not matter (raster::ScreenArea)
+      for (int k = 0; k < 3; ++k) sv[k] = {v[k][3], v[k][4], zero};
+      culled = raster::CullsArea(raster::ScreenArea(sv[0], sv[1], sv[2]), cl > 0, cl < 0);
     }
     const Ints fa = v[0][2] >= zn, fb = v[1][2] >= zn, fc = v[2][2] >= zn;
     const Floats minx = raster::Min3(v[0][3], v[1][3], v[2][3]);
@@ -502,7 +499,7 @@ LAPREG_LANES_INLINE void DrawThroughHoles(const ImageJob& job, const int32_t* sm
       const float* v = vs + 6 * mesh.cap_faces[3 * i + k];
       c[k] = {v[0], v[1], v[2]};
     }
-    if (raster::Culled(c, mesh.cap_cull[i], s.znear)) continue;
+    if (raster::Culled(c, mesh.cap_cull[i], s.znear, job.camera)) continue;
     int m = raster::FaceTriangles(c, s.znear, job.camera, s.width, s.height, job.cap_tris + n);
     for (int k = n; k < n + m; ++k) {
       const raster::Triangle& t = job.cap_tris[k];

@@ -44,8 +44,8 @@ struct RasterMesh {
   std::vector<float> vertices;         // [V, 3] model frame, mm
   std::vector<int32_t> faces;          // [F, 3]
   std::vector<uint8_t> face_priority;  // [F]
-  std::vector<int8_t> face_cull;       // [F]: 0 never; +1 / -1 cull when FacesAway() is true /
-                                       // false (outward / inward winding)
+  std::vector<int8_t> face_cull;       // [F]: 0 never; +1 / -1 cull when turned away from /
+                                       // towards the camera (outward / inward winding)
   std::vector<int32_t> cap_faces;      // [C, 3]
   std::vector<uint8_t> cap_priority;   // [C]: the highest priority of the group it closes
   std::vector<int8_t> cap_cull;        // [C], as face_cull

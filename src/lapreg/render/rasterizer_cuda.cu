@@ -73,7 +73,7 @@ __global__ void DrawKernel(RasterParams p, bool culled) {
   const int b = int(id / p.num_faces), f = int(id % p.num_faces);
   CamVert c[3];
   CameraFace(p, b, p.faces + 3 * f, c);
-  if (culled != (p.backface_culling && raster::Culled(c, p.cull[f], p.znear))) return;
+  if (culled != (p.backface_culling && raster::Culled(c, p.cull[f], p.znear, p.k))) return;
   const float bias = p.tolerance * float(p.priority[f]);
   const size_t image = (size_t)b * p.height * p.width;
   DrawFace(p, c, [&](size_t i, float z) {
@@ -88,7 +88,7 @@ __global__ void CapKernel(RasterParams p) {
   const int b = int(id / p.num_caps), cap = int(id % p.num_caps);
   CamVert c[3];
   CameraFace(p, b, p.cap_faces + 3 * cap, c);
-  if (raster::Culled(c, p.cap_cull[cap], p.znear)) return;
+  if (raster::Culled(c, p.cap_cull[cap], p.znear, p.k)) return;
   const float bias = p.tolerance * float(p.cap_priority[cap]);
   const size_t image = (size_t)b * p.height * p.width;
   DrawFace(p, c, [&](size_t i, float z) {
