@@ -11,7 +11,7 @@ option(LAPREG_BUILD_TESTS "Build the unit tests" ON)
 option(LAPREG_BUILD_BENCH "Build the Google Benchmark executables" ON)
 # OFF: the CPU rasteriser without its AVX2 clone (for compilers without target_clones, and to
 # test the plain x86-64 path on a CPU that has AVX2).
-option(LAPREG_SIMD_CLONES "Compile the rasteriser's image code for AVX-512 and AVX2 too, chosen at run time" ON)
+option(LAPREG_SIMD_CLONES "Compile the rasteriser's image code and the observation's pixel loops for AVX-512 and AVX2 too, chosen at run time" ON)
 # AUTO: build the CUDA kernels when a CUDA compiler is found; OFF: never.
 set(LAPREG_CUDA AUTO CACHE STRING "Build CUDA kernels: AUTO, ON or OFF")
 

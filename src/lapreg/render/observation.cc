@@ -4,6 +4,8 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstring>
+#include <limits>
 #include <opencv2/imgproc.hpp>
 
 #include "lapreg/util/errors.h"
@@ -53,31 +55,138 @@ int ObservationSettings::ExclusionRadius() const {
   return exclusion_radius > 0 ? exclusion_radius : ScaledRadius(raster, 7.0);
 }
 
-void NormaliseDepth(float* depth, int npix, const uint8_t* visible,
-                    const ObservationSettings& settings) {
-  // Compacted without branches: which pixels are liver is unpredictable along a row. Into a
-  // buffer of the thread's that only grows: zero-filling a fresh one cost more than selecting.
-  thread_local std::vector<float> scratch;
-  if (scratch.size() < size_t(npix)) scratch.resize(npix);
-  float* values = scratch.data();
+namespace {
+
+// The pixel loops below are compiled per instruction set (GCC's clones, chosen at load time),
+// and written so that they vectorise: branch-free, one visibility case per instantiation.
+// Their results do not depend on the instruction set: each value is one comparison,
+// conversion, product or quotient, rounded once whatever the vector width (no product is
+// fused with a sum: -ffp-contract=off).
+#if defined(__x86_64__) && defined(__GNUC__) && !defined(LAPREG_NO_SIMD_CLONES)
+#define LAPREG_PIXEL_LOOPS __attribute__((target_clones("arch=x86-64-v4", "avx2", "default")))
+#else
+#define LAPREG_PIXEL_LOOPS
+#endif
+
+// The pixels the depth statistics see: the liver's (depth > 0), where visible.
+template <bool kMasked>
+bool Seen(const float* depth, const uint8_t* visible, int i) {
+  return kMasked ? (depth[i] > 0.0f) & (visible[i] != 0) : depth[i] > 0.0f;
+}
+
+// Their count and range. Positive floats order as their bits do: the range is found on
+// integers, whose minimum and maximum vectorise (those of floats do not, for their NaNs).
+struct DepthRange {
   size_t n = 0;
+  float lo = 0, hi = 0;
+};
+template <bool kMasked>
+LAPREG_PIXEL_LOOPS DepthRange RangeOf(const float* depth, const uint8_t* visible, int npix) {
+  constexpr int32_t kNone = std::numeric_limits<int32_t>::max();
+  int32_t lo_bits = kNone, hi_bits = 0, n = 0;
   for (int i = 0; i < npix; ++i) {
-    values[n] = depth[i];
-    n += depth[i] > 0.0f && (!visible || visible[i]);
+    int32_t u;
+    std::memcpy(&u, depth + i, sizeof u);
+    const int32_t seen = -int32_t(Seen<kMasked>(depth, visible, i));  // all ones or zero
+    lo_bits = std::min(lo_bits, (u & seen) | (kNone & ~seen));
+    hi_bits = std::max(hi_bits, u & seen);
+    n -= seen;
   }
-  if (n == 0) return;
-  if (settings.depth == DepthNormalization::kPercentile) {
-    const size_t k = std::min(n - 1, size_t(std::floor(settings.depth_percentile * float(n - 1))));
-    std::nth_element(values, values + k, values + n);
-    const float scale = 1.0f / values[k];
-    for (int i = 0; i < npix; ++i) depth[i] = std::min(depth[i] * scale, 1.0f);
+  DepthRange r;
+  r.n = size_t(n);
+  std::memcpy(&r.lo, &lo_bits, sizeof r.lo);
+  std::memcpy(&r.hi, &hi_bits, sizeof r.hi);
+  return r;
+}
+
+// Bin of each pixel's value among `bins` over the range (scale = bins / (hi - lo)); `bins`
+// itself for the pixels not seen.
+template <bool kMasked>
+LAPREG_PIXEL_LOOPS void Bins(const float* depth, const uint8_t* visible, int npix, float lo,
+                             float scale, int32_t bins, int32_t* bin) {
+  for (int i = 0; i < npix; ++i) {
+    const int32_t b = std::min(int32_t((depth[i] - lo) * scale), bins - 1);
+    bin[i] = Seen<kMasked>(depth, visible, i) ? b : bins;
+  }
+}
+
+LAPREG_PIXEL_LOOPS bool AnyEqual(const int32_t* v, int n, int32_t x) {
+  int32_t any = 0;
+  for (int i = 0; i < n; ++i) any |= v[i] == x;
+  return any != 0;
+}
+
+// The k-th smallest value seen (std::nth_element's). A histogram of 1024 bins over the range
+// finds the bin that holds it, and nth_element finishes among that bin's few values: the bin
+// of a value never decreases as the value grows (a difference and a product, each rounded
+// monotonically), so the bins keep the values' order. nth_element over all of them branched on
+// every comparison and, with the compaction it needed, took a third of an observation.
+template <bool kMasked>
+float KthSmallest(const float* depth, const uint8_t* visible, int npix, const DepthRange& r,
+                  size_t k) {
+  thread_local std::vector<int32_t> bins;
+  thread_local std::vector<float> candidates;
+  candidates.clear();
+  constexpr int kBins = 1024;
+  const float scale = float(kBins) / (r.hi - r.lo);
+  if (!(r.hi > r.lo) || !std::isfinite(scale)) {  // one value, or too narrow a range to bin
+    for (int i = 0; i < npix; ++i)
+      if (Seen<kMasked>(depth, visible, i)) candidates.push_back(depth[i]);
   } else {
-    const auto [lo, hi] = std::minmax_element(values, values + n);
-    const float low = *lo, range = *hi - *lo;
+    if (bins.size() < size_t(npix)) bins.resize(npix);
+    int32_t* bin = bins.data();
+    Bins<kMasked>(depth, visible, npix, r.lo, scale, kBins, bin);
+    // Four interleaved counts: neighbouring pixels' depths fall in the same bin, and with one
+    // count each increment would wait for the previous one.
+    constexpr int kWays = 4;
+    uint32_t count[kWays][kBins + 1] = {};
+    for (int i = 0; i < npix; ++i) ++count[i % kWays][bin[i]];
+    int b = 0;
+    for (;; ++b) {
+      const size_t c = count[0][b] + count[1][b] + count[2][b] + count[3][b];
+      if (k < c) break;
+      k -= c;
+    }
+    // The bin's few pixels, found a block at a time by a test that vectorises.
+    constexpr int kBlock = 64;
+    for (int i0 = 0; i0 < npix; i0 += kBlock) {
+      const int i1 = std::min(npix, i0 + kBlock);
+      if (AnyEqual(bin + i0, i1 - i0, b))
+        for (int i = i0; i < i1; ++i)
+          if (bin[i] == b) candidates.push_back(depth[i]);
+    }
+  }
+  std::nth_element(candidates.begin(), candidates.begin() + k, candidates.end());
+  return candidates[k];
+}
+
+LAPREG_PIXEL_LOOPS void ScaleClipped(float* depth, int npix, float scale) {
+  for (int i = 0; i < npix; ++i) depth[i] = std::min(depth[i] * scale, 1.0f);
+}
+
+template <bool kMasked>
+void Normalise(float* depth, const uint8_t* visible, int npix, const ObservationSettings& s) {
+  const DepthRange r = RangeOf<kMasked>(depth, visible, npix);
+  if (r.n == 0) return;
+  if (s.depth == DepthNormalization::kPercentile) {
+    const size_t k = std::min(r.n - 1, size_t(std::floor(s.depth_percentile * float(r.n - 1))));
+    ScaleClipped(depth, npix, 1.0f / KthSmallest<kMasked>(depth, visible, npix, r, k));
+  } else {
+    const float range = r.hi - r.lo;
     for (int i = 0; i < npix; ++i)
       if (depth[i] > 0.0f)
-        depth[i] = range > 0 ? std::clamp((depth[i] - low) / range, 0.0f, 1.0f) : 1.0f;
+        depth[i] = range > 0 ? std::clamp((depth[i] - r.lo) / range, 0.0f, 1.0f) : 1.0f;
   }
+}
+
+}  // namespace
+
+void NormaliseDepth(float* depth, int npix, const uint8_t* visible,
+                    const ObservationSettings& settings) {
+  if (visible)
+    Normalise<true>(depth, visible, npix, settings);
+  else
+    Normalise<false>(depth, nullptr, npix, settings);
 }
 
 Renderer::Renderer(const Patient& patient, const ObservationSettings& settings)
