@@ -103,8 +103,10 @@ target_link_libraries(lapreg_core
   PRIVATE ${VTK_LIBRARIES})
 vtk_module_autoinit(TARGETS lapreg_core MODULES ${VTK_LIBRARIES})
 target_compile_options(lapreg_core PRIVATE -Wall -Wextra)
-# The observation's pixel loops have clones per instruction set too, rounding alike.
-set_source_files_properties(render/observation.cc PROPERTIES COMPILE_OPTIONS "-ffp-contract=off")
+# The observation's pixel loops have clones per instruction set too, rounding alike (and pass
+# vectors between always-inlined functions, as the rasteriser does).
+set_source_files_properties(render/observation.cc PROPERTIES COMPILE_OPTIONS
+                            "-ffp-contract=off;-Wno-psabi")
 if(NOT LAPREG_SIMD_CLONES)
   target_compile_definitions(lapreg_core PRIVATE LAPREG_NO_SIMD_CLONES=1)
 endif()

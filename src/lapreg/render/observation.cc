@@ -181,6 +181,72 @@ void Normalise(float* depth, const uint8_t* visible, int npix, const Observation
 
 }  // namespace
 
+namespace {
+
+// From each pixel's code: the liver and excluded masks as 0/255 bytes, the landmark channels,
+// the liver mask and the inverse depth inside it (channels 0-2, 5, 4 of `out`). Sixteen pixels
+// at a time in GCC's generic vectors: written as a plain loop, its selects stayed branches.
+typedef uint8_t Bytes16 __attribute__((vector_size(16)));
+typedef int32_t Ints16 __attribute__((vector_size(64)));
+typedef float Floats16 __attribute__((vector_size(64)));
+
+template <class V, class T>
+inline __attribute__((always_inline)) V LoadAt(const T* p) {
+  V v;
+  std::memcpy(&v, p, sizeof v);
+  return v;
+}
+template <class V, class T>
+inline __attribute__((always_inline)) void StoreAt(T* p, const V& v) {
+  std::memcpy(p, &v, sizeof v);
+}
+
+LAPREG_PIXEL_LOOPS void CodeChannels(const uint8_t* code, const float* zbuf, int npix,
+                                     uint8_t excluded_bit, uint8_t* liver, uint8_t* exclude,
+                                     float* out) {
+  float* landmark[3];
+  for (int k = 0; k < 3; ++k) landmark[k] = out + (kChLigament + k) * npix;
+  float* depth = out + kChDepth * npix;
+  float* mask = out + kChMask * npix;
+  const uint8_t not_excluded = uint8_t(~excluded_bit);
+  int i = 0;
+  for (; i + 16 <= npix; i += 16) {
+    const Bytes16 c = LoadAt<Bytes16>(code + i);
+    StoreAt(liver + i, Bytes16(c != 0));  // all ones (255) or zero per lane
+    StoreAt(exclude + i, Bytes16((c & excluded_bit) != 0));
+    const Ints16 part = __builtin_convertvector(c & not_excluded, Ints16);
+    for (int k = 0; k < 3; ++k)
+      StoreAt(landmark[k] + i, __builtin_convertvector(-(part == kLigament + k + 1), Floats16));
+    // Divided everywhere and masked by a product; |zbuf| keeps the background's product (zbuf
+    // is -1 there) at +0.
+    const Floats16 liver_pixel =
+        __builtin_convertvector(-(__builtin_convertvector(c, Ints16) != 0), Floats16);
+    StoreAt(mask + i, liver_pixel);
+    const Ints16 magnitude = LoadAt<Ints16>(zbuf + i) & 0x7fffffff;
+    Floats16 z;
+    std::memcpy(&z, &magnitude, sizeof z);
+    StoreAt(depth + i, liver_pixel * (1.0f / z));
+  }
+  for (; i < npix; ++i) {  // the same, a pixel at a time
+    const uint8_t c = code[i], part = c & not_excluded;
+    liver[i] = c ? 255 : 0;
+    exclude[i] = c & excluded_bit ? 255 : 0;
+    for (int k = 0; k < 3; ++k) landmark[k][i] = part == kLigament + k + 1 ? 1.0f : 0.0f;
+    const float liver_pixel = c ? 1.0f : 0.0f;
+    mask[i] = liver_pixel;
+    depth[i] = liver_pixel * (1.0f / std::fabs(zbuf[i]));
+  }
+}
+
+// The band outside the liver, clear of the excluded parts' dilation.
+LAPREG_PIXEL_LOOPS void Silhouette(const uint8_t* __restrict band, const uint8_t* __restrict liver,
+                                   const uint8_t* __restrict excluded, int npix,
+                                   float* __restrict out) {
+  for (int i = 0; i < npix; ++i) out[i] = (band[i] & ~(liver[i] | excluded[i])) ? 1.0f : 0.0f;
+}
+
+}  // namespace
+
 void NormaliseDepth(float* depth, int npix, const uint8_t* visible,
                     const ObservationSettings& settings) {
   if (visible)
@@ -234,45 +300,24 @@ void Renderer::FromBuffers(const int32_t* pix_to_face, const float* zbuf, float*
                            const uint8_t* visibility) const {
   const int H = height(), W = width();
   const int npix = H * W;
+  // The thread's images, allocated once.
+  thread_local cv::Mat code, liver, exclude, band, excl_dilated;
+  for (cv::Mat* m : {&code, &liver, &exclude}) m->create(H, W, CV_8U);
   // The one gather, of each pixel's code; everything after it is a branch-free loop over bytes.
-  cv::Mat code(H, W, CV_8U);
   uint8_t* cd = code.ptr<uint8_t>();
   const uint8_t* pixel_code = pixel_code_.data() + 1;  // [-1] is the background's
   for (int i = 0; i < npix; ++i) cd[i] = pixel_code[pix_to_face[i]];
   // Masks as 0/255 bytes for OpenCV's morphology.
-  cv::Mat liver(H, W, CV_8U), exclude(H, W, CV_8U);
   uint8_t* lv = liver.ptr<uint8_t>();
-  uint8_t* ex = exclude.ptr<uint8_t>();
-  for (int i = 0; i < npix; ++i) {
-    lv[i] = cd[i] ? 255 : 0;
-    ex[i] = cd[i] & kExcludedBit ? 255 : 0;
-  }
-  for (int k = 0; k < 3; ++k) {
-    float* ch = out + (kChLigament + k) * npix;
-    const uint8_t landmark = uint8_t(kLigament + k + 1);
-    for (int i = 0; i < npix; ++i) ch[i] = (cd[i] & ~kExcludedBit) == landmark ? 1.0f : 0.0f;
-  }
-  float* depth = out + kChDepth * npix;
-  float* mask = out + kChMask * npix;
-  for (int i = 0; i < npix; ++i) {
-    // Divided everywhere and masked by a product, so that it vectorises; |zbuf| keeps the
-    // background's product (zbuf is -1 there) at +0.
-    const float liver_pixel = cd[i] ? 1.0f : 0.0f;
-    mask[i] = liver_pixel;
-    depth[i] = liver_pixel * (1.0f / std::fabs(zbuf[i]));
-  }
-
+  CodeChannels(cd, zbuf, npix, kExcludedBit, lv, exclude.ptr<uint8_t>(), out);
   const int rb = settings_.BandRadius(), re = settings_.ExclusionRadius();
-  cv::Mat band, excl_dilated;
   cv::dilate(liver, band, cv::getStructuringElement(cv::MORPH_RECT, {2 * rb + 1, 2 * rb + 1}));
   cv::dilate(exclude, excl_dilated,
              cv::getStructuringElement(cv::MORPH_RECT, {2 * re + 1, 2 * re + 1}));
-  const uint8_t* bd = band.ptr<uint8_t>();
-  const uint8_t* xd = excl_dilated.ptr<uint8_t>();
-  float* sil = out + kChSilhouette * npix;
-  for (int i = 0; i < npix; ++i) sil[i] = (bd[i] & ~(lv[i] | xd[i])) ? 1.0f : 0.0f;
+  Silhouette(band.ptr<uint8_t>(), lv, excl_dilated.ptr<uint8_t>(), npix,
+             out + kChSilhouette * npix);
 
-  NormaliseDepth(depth, npix, visibility, settings_);
+  NormaliseDepth(out + kChDepth * npix, npix, visibility, settings_);
   if (visibility)
     for (int c = 0; c < kNumChannels; ++c)
       for (int i = 0; i < npix; ++i)
