@@ -9,6 +9,7 @@
 #include <opencv2/imgproc.hpp>
 
 #include "lapreg/util/errors.h"
+#include "lapreg/util/vector_memory.h"
 
 namespace lapreg {
 
@@ -190,17 +191,6 @@ typedef uint8_t Bytes16 __attribute__((vector_size(16)));
 typedef int32_t Ints16 __attribute__((vector_size(64)));
 typedef float Floats16 __attribute__((vector_size(64)));
 
-template <class V, class T>
-inline __attribute__((always_inline)) V LoadAt(const T* p) {
-  V v;
-  std::memcpy(&v, p, sizeof v);
-  return v;
-}
-template <class V, class T>
-inline __attribute__((always_inline)) void StoreAt(T* p, const V& v) {
-  std::memcpy(p, &v, sizeof v);
-}
-
 LAPREG_PIXEL_LOOPS void CodeChannels(const uint8_t* code, const float* zbuf, int npix,
                                      uint8_t excluded_bit, uint8_t* liver, uint8_t* exclude,
                                      float* out) {
@@ -211,21 +201,21 @@ LAPREG_PIXEL_LOOPS void CodeChannels(const uint8_t* code, const float* zbuf, int
   const uint8_t not_excluded = uint8_t(~excluded_bit);
   int i = 0;
   for (; i + 16 <= npix; i += 16) {
-    const Bytes16 c = LoadAt<Bytes16>(code + i);
-    StoreAt(liver + i, Bytes16(c != 0));  // all ones (255) or zero per lane
-    StoreAt(exclude + i, Bytes16((c & excluded_bit) != 0));
+    const Bytes16 c = LoadVector<Bytes16>(code + i);
+    StoreVector(liver + i, Bytes16(c != 0));  // all ones (255) or zero per lane
+    StoreVector(exclude + i, Bytes16((c & excluded_bit) != 0));
     const Ints16 part = __builtin_convertvector(c & not_excluded, Ints16);
     for (int k = 0; k < 3; ++k)
-      StoreAt(landmark[k] + i, __builtin_convertvector(-(part == kLigament + k + 1), Floats16));
+      StoreVector(landmark[k] + i, __builtin_convertvector(-(part == kLigament + k + 1), Floats16));
     // Divided everywhere and masked by a product; |zbuf| keeps the background's product (zbuf
     // is -1 there) at +0.
     const Floats16 liver_pixel =
         __builtin_convertvector(-(__builtin_convertvector(c, Ints16) != 0), Floats16);
-    StoreAt(mask + i, liver_pixel);
-    const Ints16 magnitude = LoadAt<Ints16>(zbuf + i) & 0x7fffffff;
+    StoreVector(mask + i, liver_pixel);
+    const Ints16 magnitude = LoadVector<Ints16>(zbuf + i) & 0x7fffffff;
     Floats16 z;
     std::memcpy(&z, &magnitude, sizeof z);
-    StoreAt(depth + i, liver_pixel * (1.0f / z));
+    StoreVector(depth + i, liver_pixel * (1.0f / z));
   }
   for (; i < npix; ++i) {  // the same, a pixel at a time
     const uint8_t c = code[i], part = c & not_excluded;

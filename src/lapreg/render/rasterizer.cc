@@ -12,6 +12,7 @@
 #include "lapreg/render/raster_geometry.h"
 #include "lapreg/render/surface_caps.h"
 #include "lapreg/util/errors.h"
+#include "lapreg/util/vector_memory.h"
 
 namespace lapreg {
 
@@ -77,16 +78,6 @@ typedef int32_t Ints __attribute__((vector_size(4 * kLanes)));
 // Always inlined, so that each clone of RasterizeImage compiles them for its own instruction set.
 #define LAPREG_LANES_INLINE inline __attribute__((always_inline))
 
-template <class V, class T>
-LAPREG_LANES_INLINE V Load(const T* p) {
-  V v;
-  std::memcpy(&v, p, sizeof v);
-  return v;
-}
-template <class V, class T>
-LAPREG_LANES_INLINE void Store(T* p, const V& v) {
-  std::memcpy(p, &v, sizeof v);
-}
 // The vector of at(0), ..., at(7), built in registers: through a stack array, the vector load
 // would wait for the eight stores before it (a store cannot forward to a wider load).
 template <class V = Floats, class At>
@@ -150,14 +141,14 @@ LAPREG_LANES_INLINE void DrawTriangle(const raster::Triangle& t, float z_lo, flo
       const Floats biased = shifted > zero ? shifted : zero;
       float* best = buf.best + base + xs;
       int32_t* f = buf.face + base + xs;
-      const Floats old = Load<Floats>(best);
-      const Ints old_face = Load<Ints>(f);
+      const Floats old = LoadVector<Floats>(best);
+      const Ints old_face = LoadVector<Ints>(f);
       const Ints win = cover & (z >= z_lo) & (z <= zfar) &
                        ((biased < old) | ((biased == old) & (face < old_face)));
-      Store(best, win ? biased : old);
+      StoreVector(best, win ? biased : old);
       float* depth = buf.depth + base + xs;
-      Store(depth, win ? z : Load<Floats>(depth));
-      Store(f, win ? Ints{} + face : old_face);
+      StoreVector(depth, win ? z : LoadVector<Floats>(depth));
+      StoreVector(f, win ? Ints{} + face : old_face);
     }
   }
 }
@@ -250,10 +241,10 @@ LAPREG_LANES_INLINE void DrawSmallFaces(const raster::TriangleOf<Floats>& t, Int
     // Pack the kept lanes to the front and append them.
     const int mask = AcrossLanes(keep & lane_bit, [](Ints a, Ints b) { return a | b; });
     const Ints order = ((Ints{} + int32_t(kPack.order[mask])) >> nibble_shift) & 7;
-    Store(frags->pixel + n, __builtin_shuffle(pixel, order));
-    Store(frags->biased + n, __builtin_shuffle(biased, order));
-    Store(frags->z + n, __builtin_shuffle(z, order));
-    Store(frags->face + n, __builtin_shuffle(face, order));
+    StoreVector(frags->pixel + n, __builtin_shuffle(pixel, order));
+    StoreVector(frags->biased + n, __builtin_shuffle(biased, order));
+    StoreVector(frags->z + n, __builtin_shuffle(z, order));
+    StoreVector(frags->face + n, __builtin_shuffle(face, order));
     n += __builtin_popcount(mask);
     // The next pixel centre of each box, row by row.
     dx += 1.0f;
@@ -396,17 +387,17 @@ LAPREG_LANES_INLINE void Resolve(const ImageJob& job) {
   const int npix = job.settings->height * job.settings->width;
   const Floats none = Floats{} + std::numeric_limits<float>::infinity();
   auto tile = [&](int i, Ints* face, Floats* z) {
-    const Ints hit = Load<Floats>(buf.best + i) < none;
-    *face = hit ? Load<Ints>(buf.face + i) : Ints{} - 1;
-    *z = hit ? Load<Floats>(buf.depth + i) : Floats{} - 1.0f;
+    const Ints hit = LoadVector<Floats>(buf.best + i) < none;
+    *face = hit ? LoadVector<Ints>(buf.face + i) : Ints{} - 1;
+    *z = hit ? LoadVector<Floats>(buf.depth + i) : Floats{} - 1.0f;
   };
   Ints face;
   Floats z;
   int i = 0;
   for (; i + kLanes <= npix; i += kLanes) {
     tile(i, &face, &z);
-    Store(job.pix_to_face + i, face);
-    Store(job.zbuf + i, z);
+    StoreVector(job.pix_to_face + i, face);
+    StoreVector(job.zbuf + i, z);
   }
   if (i < npix) {  // the scratch has a tile beyond the image, the outputs have not
     tile(i, &face, &z);
