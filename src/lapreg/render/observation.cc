@@ -180,10 +180,6 @@ void Normalise(float* depth, const uint8_t* visible, int npix, const Observation
   }
 }
 
-}  // namespace
-
-namespace {
-
 // From each pixel's code: the liver and excluded masks as 0/255 bytes, the landmark channels,
 // the liver mask and the inverse depth inside it (channels 0-2, 5, 4 of `out`). Sixteen pixels
 // at a time in GCC's generic vectors: written as a plain loop, its selects stayed branches.

@@ -177,6 +177,19 @@ LAPREG_LANES_INLINE uint32_t BitsAt(const float* p) {
 }
 LAPREG_LANES_INLINE void SetBitsAt(float* p, uint32_t u) { std::memcpy(p, &u, sizeof u); }
 
+// A fragment (the bits of its biased depth and of its z, its face) into pixel p of `buf` where
+// it precedes the pixel's, compared as raster::FragmentKey does on the bits of the
+// (non-negative) biased depths, and without a branch: whether a fragment wins is a coin toss.
+LAPREG_LANES_INLINE void KeepFirst(const PixelBuffers& buf, int32_t p, uint32_t biased,
+                                   uint32_t face, uint32_t z) {
+  const uint32_t old = BitsAt(buf.best + p), old_face = uint32_t(buf.face[p]);
+  const uint64_t key = uint64_t(biased) << 32 | face, old_key = uint64_t(old) << 32 | old_face;
+  const uint32_t win = -uint32_t(key < old_key);  // all ones or zero
+  SetBitsAt(buf.best + p, (biased & win) | (old & ~win));
+  buf.face[p] = int32_t((face & win) | (old_face & ~win));
+  SetBitsAt(buf.depth + p, (z & win) | (BitsAt(buf.depth + p) & ~win));
+}
+
 // Lane order for packing the set lanes of an 8-bit mask first: four bits a lane.
 struct PackTable {
   uint32_t order[256];
@@ -253,18 +266,8 @@ LAPREG_LANES_INLINE void DrawSmallFaces(const raster::TriangleOf<Floats>& t, Int
     dy = wrap ? dy + 1.0f : dy;
     pixel += one + (wrap & row_skip);
   }
-  // Compared as raster::FragmentKey does, on the bits of the (non-negative) biased depths, and
-  // without a branch: whether a fragment wins is a coin toss.
-  for (int i = 0; i < n; ++i) {
-    const int32_t p = frags->pixel[i];
-    const uint32_t b = frags->biased[i], f = uint32_t(frags->face[i]);
-    const uint32_t old = BitsAt(buf.best + p), old_face = uint32_t(buf.face[p]);
-    const uint64_t key = uint64_t(b) << 32 | f, old_key = uint64_t(old) << 32 | old_face;
-    const uint32_t win = -uint32_t(key < old_key);  // all ones or zero
-    SetBitsAt(buf.best + p, (b & win) | (old & ~win));
-    buf.face[p] = int32_t((f & win) | (old_face & ~win));
-    SetBitsAt(buf.depth + p, (frags->z[i] & win) | (BitsAt(buf.depth + p) & ~win));
-  }
+  for (int i = 0; i < n; ++i)
+    KeepFirst(buf, frags->pixel[i], frags->biased[i], uint32_t(frags->face[i]), frags->z[i]);
 }
 
 // One image: its inputs, scratch and outputs.
@@ -299,9 +302,13 @@ enum FaceClass : uint8_t {
 };
 constexpr int kNumLists = 5;
 
-// Inclusive pixel bounds.
+// Inclusive pixel bounds; empty (x1 < x0) until something is added.
 struct Box {
-  int x0, x1, y0, y1;
+  int x0 = std::numeric_limits<int>::max(), x1 = -1, y0 = std::numeric_limits<int>::max(), y1 = -1;
+  void Add(int ax0, int ax1, int ay0, int ay1) {
+    x0 = std::min(x0, ax0), x1 = std::max(x1, ax1), y0 = std::min(y0, ay0), y1 = std::max(y1, ay1);
+  }
+  bool empty() const { return x1 < x0; }
 };
 
 // Sorts the faces of an image, eight at a time and without a branch: which faces are in view,
@@ -483,7 +490,7 @@ LAPREG_LANES_INLINE void DrawThroughHoles(const ImageJob& job, const int32_t* sm
   const RasterSettings& s = *job.settings;
   const float* vs = job.vertices;
   int n = 0;
-  Box caps = {s.width, -1, s.height, -1};
+  Box caps;
   for (int i = 0; i < mesh.num_caps(); ++i) {
     CamVert c[3];
     for (int k = 0; k < 3; ++k) {
@@ -494,8 +501,7 @@ LAPREG_LANES_INLINE void DrawThroughHoles(const ImageJob& job, const int32_t* sm
     int m = raster::FaceTriangles(c, s.znear, job.camera, s.width, s.height, job.cap_tris + n);
     for (int k = n; k < n + m; ++k) {
       const raster::Triangle& t = job.cap_tris[k];
-      caps = {std::min(caps.x0, t.x0), std::max(caps.x1, t.x1), std::min(caps.y0, t.y0),
-              std::max(caps.y1, t.y1)};
+      caps.Add(t.x0, t.x1, t.y0, t.y1);
     }
     for (; m > 0; --m) job.cap_of[n++] = i;
   }
@@ -510,28 +516,24 @@ LAPREG_LANES_INLINE void DrawThroughHoles(const ImageJob& job, const int32_t* sm
   }
   const PixelBuffers& buf = job.buffers;
   const float none = std::numeric_limits<float>::infinity();
-  Box holes = {s.width, -1, s.height, -1};
+  Box holes;
   for (int y = caps.y0; y <= caps.y1; ++y)
     for (int x = caps.x0; x <= caps.x1; ++x) {
       const size_t p = size_t(y) * s.width + x;
       const bool hole = aux.best[p] < none && aux.best[p] <= buf.best[p];
       job.hole[p] = hole;
-      if (hole)
-        holes = {std::min(holes.x0, x), std::max(holes.x1, x), std::min(holes.y0, y),
-                 std::max(holes.y1, y)};
+      if (hole) holes.Add(x, x, y, y);
     }
-  if (holes.x1 < 0) return;
+  if (holes.empty()) return;
   ClearRows(aux, holes.y0, holes.y1);
   DrawFaces(job, small, num_small, large, num_large, holes, aux);
   // Where a culled face's fragment precedes the drawn one in FragmentKey's order, it wins.
   for (int y = holes.y0; y <= holes.y1; ++y)
     for (int x = holes.x0; x <= holes.x1; ++x) {
       const size_t p = size_t(y) * s.width + x;
-      if (!job.hole[p] || !(aux.best[p] < none)) continue;
-      const uint64_t key = uint64_t(BitsAt(aux.best + p)) << 32 | uint32_t(aux.face[p]);
-      const uint64_t old = uint64_t(BitsAt(buf.best + p)) << 32 | uint32_t(buf.face[p]);
-      if (key < old)
-        buf.best[p] = aux.best[p], buf.depth[p] = aux.depth[p], buf.face[p] = aux.face[p];
+      if (job.hole[p] && aux.best[p] < none)
+        KeepFirst(buf, int32_t(p), BitsAt(aux.best + p), uint32_t(aux.face[p]),
+                  BitsAt(aux.depth + p));
     }
 }
 
