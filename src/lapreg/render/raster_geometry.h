@@ -289,6 +289,25 @@ LAPREG_HD bool Culled(const CamVert c[3], int8_t cull, float znear, const Pinhol
                    cull < 0);
 }
 
+/// A test of culling in the model frame, for a whole image at once, before any vertex is
+/// projected (RasterMesh::face_planes): eye is the camera centre in the model frame; a face of
+/// plane n.x = d (unit normal n towards the side its face_cull culls it from) is turned away
+/// when n.eye - d < -margin. The caller makes margin at least kAwayCosine times the distance
+/// from the eye to any vertex, so such a face's view cosine is below -kAwayCosine: it is turned
+/// away beyond doubt, and Culled says so too but where float rounding flips the sign of a
+/// tiny screen area (then the face is still culled: see RasterMesh). +inf disables the test
+/// (never away), as do a face's zero plane and a NaN.
+struct AwayTest {
+  float eye[3];
+  float margin;
+};
+inline constexpr float kAwayCosine = 0.01f;
+
+template <class T>
+LAPREG_HD Mask<T> TurnedAway(T nx, T ny, T nz, T d, const AwayTest& a) {
+  return nx * a.eye[0] + ny * a.eye[1] + nz * a.eye[2] - d < Splat<T>(-a.margin);
+}
+
 /// Face (c[0], c[1], c[2]), in the camera frame, as the one or two triangles of its part beyond
 /// znear (two where clipping leaves a quad), set up for a width x height image; returns how many
 /// cover a pixel centre. None when the face is wholly behind znear.

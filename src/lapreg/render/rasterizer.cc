@@ -51,7 +51,61 @@ RasterMesh RasterMesh::From(const TriMesh& mesh, std::vector<uint8_t> face_prior
     r.cap_priority.push_back(group_priority[caps.group[c]]);
   }
   r.cap_cull = std::move(caps.cull);
+  // The planes in double from the float vertices, so that only their rounding to float (far
+  // below AwayTest's margin) separates them from the faces'.
+  const int nf = r.num_faces(), stride = (nf + 15) / 16 * 16;
+  r.face_planes.assign(4 * size_t(stride), 0.0f);
+  auto vertex = [&](int i) {
+    return Vec3(r.vertices[3 * i], r.vertices[3 * i + 1], r.vertices[3 * i + 2]);
+  };
+  for (int f = 0; f < nf; ++f) {
+    if (r.face_cull[f] == 0) continue;
+    const Vec3 a = vertex(r.faces[3 * f]), b = vertex(r.faces[3 * f + 1]),
+               c = vertex(r.faces[3 * f + 2]);
+    const Vec3 n = (b - a).cross(c - a);
+    if (!(n.norm() > 0)) continue;
+    const Vec3 u = n.normalized() * double(r.face_cull[f]);
+    for (int k = 0; k < 3; ++k) r.face_planes[k * size_t(stride) + f] = float(u[k]);
+    r.face_planes[3 * size_t(stride) + f] = float(u.dot(a));
+  }
+  if (r.num_vertices() > 0) {
+    Vec3 lo = vertex(0), hi = lo;
+    for (int i = 1; i < r.num_vertices(); ++i)
+      lo = lo.cwiseMin(vertex(i)), hi = hi.cwiseMax(vertex(i));
+    const Vec3 centre = 0.5 * (lo + hi);
+    double radius = 0;
+    for (int i = 0; i < r.num_vertices(); ++i)
+      radius = std::max(radius, (vertex(i) - centre).norm());
+    for (int k = 0; k < 3; ++k) r.bounds[k] = float(centre[k]);
+    // Rounded up, and wide enough for the float centre.
+    r.bounds[3] = float(radius * (1 + 1e-6) + 1e-6 * centre.norm());
+  }
   return r;
+}
+
+raster::AwayTest AwayTestFor(const RasterMesh& mesh, const float m[12], const RasterSettings& s) {
+  raster::AwayTest a{{0, 0, 0}, std::numeric_limits<float>::infinity()};
+  if (!s.backface_culling || mesh.plane_stride() < mesh.num_faces() || mesh.num_faces() == 0)
+    return a;
+  Mat3 rotation;
+  Vec3 t;
+  for (int r = 0; r < 3; ++r) {
+    for (int c = 0; c < 3; ++c) rotation(r, c) = m[4 * r + c];
+    t[r] = m[4 * r + 3];
+  }
+  // A mirroring pose would flip the screen areas' signs but not the planes' sides.
+  if (!(rotation.determinant() > 0)) return a;
+  const Vec3 centre(mesh.bounds[0], mesh.bounds[1], mesh.bounds[2]);
+  const double radius = mesh.bounds[3];
+  // Every vertex's camera z, as Transform rounds it, at least znear: the bound on z and a
+  // slack far above Transform's rounding (a few float ulps of its terms).
+  const double z_min = rotation.row(2).dot(centre) + t[2] - rotation.row(2).norm() * radius;
+  const double slack = 1e-4 * (1 + t.norm() + 3 * (centre.norm() + radius));
+  if (!(z_min >= s.znear + slack)) return a;
+  const Vec3 eye = -rotation.inverse() * t;
+  for (int k = 0; k < 3; ++k) a.eye[k] = float(eye[k]);
+  a.margin = float(raster::kAwayCosine * ((eye - centre).norm() + radius));
+  return a;
 }
 
 Intrinsics RenderIntrinsics(const Intrinsics& full, const RasterSettings& settings) {
@@ -215,6 +269,16 @@ LAPREG_LANES_INLINE int32_t AcrossLanes(Ints v, Op op) {
   return v[0];
 }
 
+// The shuffle that moves the lanes of `keep` (all ones or zero) to the front, in order, and
+// how many they are.
+LAPREG_LANES_INLINE Ints PackOrder(Ints keep, int* count) {
+  const Ints lane_bit = {1, 2, 4, 8, 16, 32, 64, 128};
+  const Ints nibble_shift = {0, 4, 8, 12, 16, 20, 24, 28};
+  const int mask = AcrossLanes(keep & lane_bit, [](Ints a, Ints b) { return a | b; });
+  *count = __builtin_popcount(mask);
+  return ((Ints{} + int32_t(kPack.order[mask])) >> nibble_shift) & 7;
+}
+
 // Lanes `todo` of t, whose boxes the classification has bounded to kWindowArea pixel centres
 // (checked again here: a larger box would overrun the fragment list).
 LAPREG_LANES_INLINE void DrawSmallFaces(const raster::TriangleOf<Floats>& t, Ints todo, Floats bias,
@@ -232,8 +296,6 @@ LAPREG_LANES_INLINE void DrawSmallFaces(const raster::TriangleOf<Floats>& t, Int
   const Floats y0 = __builtin_convertvector(y0i, Floats);
   const Floats wf = __builtin_convertvector(w, Floats);
   const Ints row_skip = buf.width - w;
-  const Ints lane_bit = {1, 2, 4, 8, 16, 32, 64, 128};
-  const Ints nibble_shift = {0, 4, 8, 12, 16, 20, 24, 28};
   Ints own[3];
   for (int k = 0; k < 3; ++k) own[k] = t.own[k];
   Floats dx = zero, dy = zero;
@@ -252,13 +314,13 @@ LAPREG_LANES_INLINE void DrawSmallFaces(const raster::TriangleOf<Floats>& t, Int
     const Floats biased = shifted > zero ? shifted : zero;
     const Ints keep = todo & (step < area) & cover & (z >= z_lo) & (z <= zfar);
     // Pack the kept lanes to the front and append them.
-    const int mask = AcrossLanes(keep & lane_bit, [](Ints a, Ints b) { return a | b; });
-    const Ints order = ((Ints{} + int32_t(kPack.order[mask])) >> nibble_shift) & 7;
+    int kept;
+    const Ints order = PackOrder(keep, &kept);
     StoreVector(frags->pixel + n, __builtin_shuffle(pixel, order));
     StoreVector(frags->biased + n, __builtin_shuffle(biased, order));
     StoreVector(frags->z + n, __builtin_shuffle(z, order));
     StoreVector(frags->face + n, __builtin_shuffle(face, order));
-    n += __builtin_popcount(mask);
+    n += kept;
     // The next pixel centre of each box, row by row.
     dx += 1.0f;
     const Ints wrap = dx == wf;
@@ -275,9 +337,12 @@ struct ImageJob {
   const RasterMesh* mesh;
   const float* m;  // [12] row-major [R | t], cam_from_model
   raster::Pinhole camera;
+  raster::AwayTest away_test;
   const RasterSettings* settings;
   float* vertices;  // [V, 6] scratch: camera x, y, z and screen x, y, 1/z
   PixelBuffers buffers;
+  int32_t* candidates;      // [F + kLanes] scratch, see SelectFaces
+  int32_t* away;            // [F + kLanes] scratch
   uint8_t* face_class;      // [F] scratch, see ClassifyFaces
   int32_t* face_list;       // [kNumLists * F] scratch
   FragmentList* fragments;  // scratch of DrawSmallFaces
@@ -311,14 +376,45 @@ struct Box {
   bool empty() const { return x1 < x0; }
 };
 
-// Sorts the faces of an image, eight at a time and without a branch: which faces are in view,
-// culled or empty is a coin toss for the branch predictor, and deciding it face by face cost as
-// much as drawing the faces that survive (about half). kSmall, kLarge: in front of znear, not
-// culled, and its box holds a pixel centre (the first tests of raster::SetupEdges, which the
-// drawn faces still pass through), with at most kWindowArea pixel centres in the box or more;
-// kCulledSmall, kCulledLarge: the same but culled, where the mesh has caps; kClip: it crosses
-// znear; kSkip: none of these.
-LAPREG_LANES_INLINE void ClassifyFaces(const ImageJob& job) {
+// The faces not turned away by the image's AwayTest into job.candidates, in order, the others
+// into job.away; returns the number of candidates. Eight faces a step, from the planes alone:
+// most back faces are rejected here before their vertices are read.
+LAPREG_LANES_INLINE int SelectFaces(const ImageJob& job, int* num_away) {
+  const RasterMesh& mesh = *job.mesh;
+  const int nf = mesh.num_faces(), stride = mesh.plane_stride();
+  const float* plane = mesh.face_planes.data();
+  const Ints lane = {0, 1, 2, 3, 4, 5, 6, 7};
+  int num_candidates = 0;
+  *num_away = 0;
+  for (int f0 = 0; f0 < nf; f0 += kLanes) {
+    const Ints face = f0 + lane, in = face < nf;
+    Ints away = {};
+    if (stride >= nf)  // else the mesh has no planes (AwayTestFor disables the test)
+      away = raster::TurnedAway(LoadVector<Floats>(plane + f0),
+                                LoadVector<Floats>(plane + stride + f0),
+                                LoadVector<Floats>(plane + 2 * stride + f0),
+                                LoadVector<Floats>(plane + 3 * stride + f0), job.away_test);
+    int n;
+    Ints order = PackOrder(in & ~away, &n);
+    StoreVector(job.candidates + num_candidates, __builtin_shuffle(face, order));
+    num_candidates += n;
+    order = PackOrder(in & away, &n);
+    StoreVector(job.away + *num_away, __builtin_shuffle(face, order));
+    *num_away += n;
+  }
+  return num_candidates;
+}
+
+// What to do with each of `faces` (n of them) into face_class, eight at a time and without a
+// branch: which faces are in view, culled or empty is a coin toss for the branch predictor,
+// and deciding it face by face cost as much as drawing the faces that survive (about half).
+// kSmall, kLarge: in front of znear, not culled, and its box holds a pixel centre (the first
+// tests of raster::SetupEdges, which the drawn faces still pass through), with at most
+// kWindowArea pixel centres in the box or more; kCulledSmall, kCulledLarge: the same but
+// culled, where the mesh has caps; kClip: it crosses znear; kSkip: none of these. `away`: the
+// faces are turned away (SelectFaces), so culled.
+LAPREG_LANES_INLINE void ClassifyFaces(const ImageJob& job, const int32_t* faces, int n, bool away,
+                                       uint8_t* face_class) {
   const RasterMesh& mesh = *job.mesh;
   const RasterSettings& s = *job.settings;
   const float* vs = job.vertices;
@@ -326,14 +422,14 @@ LAPREG_LANES_INLINE void ClassifyFaces(const ImageJob& job) {
   const int8_t* cull = mesh.face_cull.data();
   const Floats zero = {}, zn = zero + s.znear;
   const Floats x_last = zero + float(s.width - 1), y_last = zero + float(s.height - 1);
-  const int nf = mesh.num_faces();
   const Ints has_caps = Ints{} - int32_t(mesh.num_caps() > 0);
-  for (int f0 = 0; f0 < nf; f0 += kLanes) {
+  for (int i0 = 0; i0 < n; i0 += kLanes) {
+    auto face = [&](int l) { return faces[std::min(i0 + l, n - 1)]; };
     // The lanes' vertices, transposed: attribute j (camera z at 2, screen x, y) of vertex k.
     const float* vert[3][kLanes];
     int any_cull = 0;
     for (int l = 0; l < kLanes; ++l) {
-      const int f = std::min(f0 + l, nf - 1);
+      const int f = face(l);
       for (int k = 0; k < 3; ++k) vert[k][l] = vs + 6 * fi[3 * f + k];
       any_cull |= cull[f];
     }
@@ -341,9 +437,9 @@ LAPREG_LANES_INLINE void ClassifyFaces(const ImageJob& job) {
     auto gather = [&](int k, int j) { v[k][j] = Gather([&](int l) { return vert[k][l][j]; }); };
     for (int k = 0; k < 3; ++k)
       for (int j = 2; j < 5; ++j) gather(k, j);
-    Ints culled = {};
-    if (s.backface_culling && any_cull) {
-      const Ints cl = Gather<Ints>([&](int l) { return int32_t(cull[std::min(f0 + l, nf - 1)]); });
+    Ints culled = Ints{} - int32_t(away);
+    if (!away && s.backface_culling && any_cull) {
+      const Ints cl = Gather<Ints>([&](int l) { return int32_t(cull[face(l)]); });
       raster::ScreenVertOf<Floats> sv[3];  // 1/z does not matter (raster::ScreenArea)
       for (int k = 0; k < 3; ++k) sv[k] = {v[k][3], v[k][4], zero};
       culled = raster::CullsArea(raster::ScreenArea(sv[0], sv[1], sv[2]), cl > 0, cl < 0);
@@ -367,7 +463,22 @@ LAPREG_LANES_INLINE void ClassifyFaces(const ImageJob& job) {
     const Ints cls = (draw & (large & int32_t(kLarge))) |
                      (later & (int32_t(kCulledSmall) + (large & int32_t(kLarge)))) |
                      (clip & int32_t(kClip)) | (~draw & ~later & ~clip & int32_t(kSkip));
-    for (int l = 0; l < kLanes && f0 + l < nf; ++l) job.face_class[f0 + l] = uint8_t(cls[l]);
+    for (int l = 0; l < kLanes && i0 + l < n; ++l) face_class[i0 + l] = uint8_t(cls[l]);
+  }
+}
+
+// Faces (n of them) whose classes are in face_class, appended by class to the first kLists
+// lists, branch-free (in a pass of its own: inside ClassifyFaces' vector loop it was 5 %
+// slower).
+template <int kLists>
+LAPREG_LANES_INLINE void SortFaces(const int32_t* faces, const uint8_t* face_class, int n,
+                                   int32_t* const* list, int* count) {
+  for (int i = 0; i < n; ++i) {
+    const int c = face_class[i];
+    for (int k = 0; k < kLists; ++k) {
+      list[k][count[k]] = faces[i];
+      count[k] += c == k;
+    }
   }
 }
 
@@ -483,9 +594,10 @@ LAPREG_LANES_INLINE void ClearRows(const PixelBuffers& buf, int y0, int y1) {
 // that are not culled are drawn first, into job.holes, for their least biased depth; where that
 // is at most the drawn fragments', the culled faces whose boxes meet those pixels are drawn,
 // into job.holes again, and win there by FragmentKey's order. Nothing to do in most images: the
-// holes are small and seldom face the camera.
-LAPREG_LANES_INLINE void DrawThroughHoles(const ImageJob& job, const int32_t* small, int num_small,
-                                          const int32_t* large, int num_large) {
+// holes are small and seldom face the camera. The culled faces: those of lists kCulledSmall and
+// kCulledLarge, and the num_away of job.away, which are classified only here.
+LAPREG_LANES_INLINE void DrawThroughHoles(const ImageJob& job, int32_t* const* list, int* count,
+                                          int num_away) {
   const RasterMesh& mesh = *job.mesh;
   const RasterSettings& s = *job.settings;
   const float* vs = job.vertices;
@@ -525,8 +637,11 @@ LAPREG_LANES_INLINE void DrawThroughHoles(const ImageJob& job, const int32_t* sm
       if (hole) holes.Add(x, x, y, y);
     }
   if (holes.empty()) return;
+  ClassifyFaces(job, job.away, num_away, true, job.face_class);
+  SortFaces<kNumLists>(job.away, job.face_class, num_away, list, count);
   ClearRows(aux, holes.y0, holes.y1);
-  DrawFaces(job, small, num_small, large, num_large, holes, aux);
+  DrawFaces(job, list[kCulledSmall], count[kCulledSmall], list[kCulledLarge], count[kCulledLarge],
+            holes, aux);
   // Where a culled face's fragment precedes the drawn one in FragmentKey's order, it wins.
   for (int y = holes.y0; y <= holes.y1; ++y)
     for (int x = holes.x0; x <= holes.x1; ++x) {
@@ -544,29 +659,21 @@ LAPREG_LANES_INLINE void RasterizeImage(const ImageJob& job) {
   const RasterMesh& mesh = *job.mesh;
   const RasterSettings& s = *job.settings;
   const float* vs = job.vertices;
-  ClassifyFaces(job);
-  // The faces to draw, by class into lists, branch-free (in a pass of its own: inside
-  // ClassifyFaces' vector loop it was 5 % slower). Each is drawn on its own: the order of the
-  // faces does not matter (FragmentKey's), and the phases keep the small faces' single-pixel
-  // writes out of the way of the large faces' vector reads of the same pixels, which would
-  // wait for them. The culled faces' lists exist only where the mesh has caps.
+  int num_away;
+  const int num_candidates = SelectFaces(job, &num_away);
+  ClassifyFaces(job, job.candidates, num_candidates, false, job.face_class);
+  // The faces to draw, by class into lists. Each is drawn on its own: the order of the faces
+  // does not matter (FragmentKey's), and the phases keep the small faces' single-pixel writes
+  // out of the way of the large faces' vector reads of the same pixels, which would wait for
+  // them. The culled faces' lists exist only where the mesh has caps.
   const int nf = mesh.num_faces();
   int32_t* list[kNumLists];
   int count[kNumLists] = {};
   for (int c = 0; c < kNumLists; ++c) list[c] = job.face_list + c * nf;
-  auto sort = [&](auto num_lists) {
-    for (int f = 0; f < nf; ++f) {
-      const int c = job.face_class[f];
-      for (int k = 0; k < num_lists(); ++k) {
-        list[k][count[k]] = f;
-        count[k] += c == k;
-      }
-    }
-  };
   if (mesh.num_caps() > 0)
-    sort([] { return kNumLists; });
+    SortFaces<kNumLists>(job.candidates, job.face_class, num_candidates, list, count);
   else
-    sort([] { return int(kClip) + 1; });
+    SortFaces<kClip + 1>(job.candidates, job.face_class, num_candidates, list, count);
   const Box image = {0, s.width - 1, 0, s.height - 1};
   DrawFaces(job, list[kSmall], count[kSmall], list[kLarge], count[kLarge], image, job.buffers);
   // A face through znear: the one or two triangles of its part beyond, each set up on its own.
@@ -584,9 +691,8 @@ LAPREG_LANES_INLINE void RasterizeImage(const ImageJob& job) {
     for (int k = 0; k < n; ++k)
       DrawTriangle(tris[k], z_lo, s.zfar, FaceBias(job, f), f, job.buffers);
   }
-  if (count[kCulledSmall] + count[kCulledLarge] > 0)
-    DrawThroughHoles(job, list[kCulledSmall], count[kCulledSmall], list[kCulledLarge],
-                     count[kCulledLarge]);
+  if (mesh.num_caps() > 0 && count[kCulledSmall] + count[kCulledLarge] + num_away > 0)
+    DrawThroughHoles(job, list, count, num_away);
   Resolve(job);
 }
 
@@ -659,6 +765,8 @@ void RasterizeOne(const RasterMesh& mesh, const Intrinsics& cam, const Mat4& pos
   ToPoseRows(pose, m);
   const raster::Pinhole k = ToPinhole(cam);
   scratch->vertices.resize(size_t(mesh.num_vertices()) * 6);
+  scratch->candidates.resize(size_t(mesh.num_faces()) + kLanes);
+  scratch->away.resize(size_t(mesh.num_faces()) + kLanes);
   scratch->face_class.resize(mesh.num_faces());
   scratch->face_list.resize(size_t(mesh.num_faces()) * kNumLists);
   PixelBuffers holes{};
@@ -675,7 +783,8 @@ void RasterizeOne(const RasterMesh& mesh, const Intrinsics& cam, const Mat4& pos
   FragmentList fragments;
   const CodePath* forced = g_forced_path.load(std::memory_order_relaxed);
   (forced ? *forced : BestCodePath())
-      .rasterize({&mesh, m, k, &s, scratch->vertices.data(), buf, scratch->face_class.data(),
+      .rasterize({&mesh, m, k, AwayTestFor(mesh, m, s), &s, scratch->vertices.data(), buf,
+                  scratch->candidates.data(), scratch->away.data(), scratch->face_class.data(),
                   scratch->face_list.data(), &fragments, holes, scratch->hole.data(),
                   scratch->cap_tris.data(), scratch->cap_of.data(), pix_to_face, zbuf});
 }

@@ -40,6 +40,11 @@ struct RasterSettings {
 /// hole: where a cap that is not itself culled is at least as near (in biased depth) as the
 /// nearest fragment of the faces that are not culled. Caps are never drawn themselves. Open
 /// parts (strips, patches) are never culled.
+///
+/// A cullable face in front of znear is culled when its screen area has the culled sign
+/// (raster::Culled), or when the camera lies clearly behind its plane (raster::TurnedAway):
+/// the second test needs no projected vertex, so the rasteriser rejects most back faces with
+/// it before it reads their vertices; both find only faces turned away from the camera.
 struct RasterMesh {
   std::vector<float> vertices;         // [V, 3] model frame, mm
   std::vector<int32_t> faces;          // [F, 3]
@@ -49,6 +54,12 @@ struct RasterMesh {
   std::vector<int32_t> cap_faces;      // [C, 3]
   std::vector<uint8_t> cap_priority;   // [C]: the highest priority of the group it closes
   std::vector<int8_t> cap_cull;        // [C], as face_cull
+  // [4, P]: per face its unit normal's x, y, z (towards the side from which face_cull culls
+  // it), then the plane's offset d = n.p (mm); P is F rounded up to a multiple of 16 so that
+  // vector loads need no tail. Zero (never turned away) for the faces that are never culled,
+  // and for needles, whose normals float rounding may not reproduce.
+  std::vector<float> face_planes;
+  float bounds[4] = {0, 0, 0, 0};  // a ball holding every vertex: centre x, y, z, radius (mm)
 
   /// `face_group` (empty: one group) names the surface of each face for surface_caps.h.
   static RasterMesh From(const TriMesh& mesh, std::vector<uint8_t> face_priority = {},
@@ -56,6 +67,7 @@ struct RasterMesh {
   int num_vertices() const { return int(vertices.size() / 3); }
   int num_faces() const { return int(faces.size() / 3); }
   int num_caps() const { return int(cap_faces.size() / 3); }
+  int plane_stride() const { return int(face_planes.size() / 4); }  // P above
 };
 
 /// Rasteriser output, laid out like PyTorch3D's Fragments with one face per pixel.
@@ -74,6 +86,11 @@ Intrinsics RenderIntrinsics(const Intrinsics& full, const RasterSettings& settin
 /// [R | t] as raster_geometry.h's Transform reads them (row-major, 12 floats).
 raster::Pinhole ToPinhole(const Intrinsics& render_camera);
 void ToPoseRows(const Mat4& cam_from_model, float rows[12]);
+/// The model-frame culling test (raster::AwayTest) of one image, from its pose rows: disabled
+/// without culling, or where the mesh's ball is not clearly in front of znear (a face through
+/// znear is never culled).
+raster::AwayTest AwayTestFor(const RasterMesh& mesh, const float cam_from_model[12],
+                             const RasterSettings& settings);
 
 /// Rasterises `mesh` seen from each of `cam_from_model` (the nearest face wins; ties by the
 /// fragment key of raster_geometry.h). Runs in parallel over images on the CPU.
@@ -97,8 +114,9 @@ struct RasterScratch {
   std::vector<float> depth;   // its camera z
   std::vector<int32_t> face;  // its face
   // Per face:
-  std::vector<uint8_t> face_class;  // what the face loop does with it (rasterizer.cc)
-  std::vector<int32_t> face_list;   // the faces it draws, a list per class
+  std::vector<int32_t> candidates, away;  // the faces not turned away, and those turned away
+  std::vector<uint8_t> face_class;        // what the face loop does with it (rasterizer.cc)
+  std::vector<int32_t> face_list;         // the faces it draws, a list per class
   // Only for meshes with caps: the caps' and the culled faces' fragments, per pixel, whether
   // it shows a hole, and the caps' triangles.
   std::vector<float> hole_best, hole_depth;

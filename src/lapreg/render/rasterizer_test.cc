@@ -211,6 +211,54 @@ TEST(Rasterizer, BatchMatchesSingleImagesAndIsDeterministicAcrossThreads) {
                          a.pix_to_face.begin() + 4 * 128 * 128));
 }
 
+TEST(Rasterizer, TheModelFrameTestTurnsAwayMostBackFacesAndNoOtherFace) {
+  const TriMesh sphere = MakeIcosphere({0, 0, 0}, 40.f, 4);
+  const RasterMesh m = RasterMesh::From(sphere);
+  const raster::Pinhole pin = ToPinhole(Camera128());
+  const RasterSettings s = Settings128();
+  int away = 0, culled = 0;
+  for (const Mat4& pose : RandomPoses(8, 23, 0.4, 60, 300)) {
+    float rows[12];
+    ToPoseRows(pose, rows);
+    const raster::AwayTest test = AwayTestFor(m, rows, s);
+    ASSERT_TRUE(std::isfinite(test.margin));  // the sphere lies beyond znear
+    const Vec3 eye = -pose.topLeftCorner<3, 3>().transpose() * pose.topRightCorner<3, 1>();
+    for (int f = 0; f < m.num_faces(); ++f) {
+      const int stride = m.plane_stride();
+      const float* plane = m.face_planes.data() + f;
+      const bool turned =
+          raster::TurnedAway(plane[0], plane[stride], plane[2 * stride], plane[3 * stride], test);
+      raster::CamVert c[3];
+      Vec3 v[3];
+      for (int k = 0; k < 3; ++k) {
+        v[k] = sphere.vertices[sphere.faces[f][k]].cast<double>();
+        c[k] = raster::Transform(rows, float(v[k].x()), float(v[k].y()), float(v[k].z()));
+      }
+      const bool screen = raster::Culled(c, m.face_cull[f], s.znear, pin);
+      culled += screen;
+      away += turned;
+      if (turned) {
+        // Its view cosine, from the outward normal.
+        const Vec3 n = (v[1] - v[0]).cross(v[2] - v[0]).normalized();
+        EXPECT_LT(n.dot((eye - v[0]).normalized()), -0.99 * raster::kAwayCosine) << "face " << f;
+        EXPECT_TRUE(screen) << "face " << f;
+      }
+    }
+  }
+  EXPECT_GT(away, 0.95 * culled);
+  // Disabled without culling, where the ball reaches znear, and for a mirroring pose.
+  float rows[12];
+  ToPoseRows(RandomPoses(1, 1, 0.1, 40, 40)[0], rows);
+  EXPECT_TRUE(std::isinf(AwayTestFor(m, rows, s).margin));
+  ToPoseRows(RandomPoses(1, 1, 0.1, 200, 200)[0], rows);
+  RasterSettings no_culling = s;
+  no_culling.backface_culling = false;
+  EXPECT_TRUE(std::isfinite(AwayTestFor(m, rows, s).margin));
+  EXPECT_TRUE(std::isinf(AwayTestFor(m, rows, no_culling).margin));
+  for (int c = 0; c < 4; ++c) rows[c] = -rows[c];
+  EXPECT_TRUE(std::isinf(AwayTestFor(m, rows, s).margin));
+}
+
 TEST(Rasterizer, CodePathsEndWithThePlainOneAndUnknownNamesAreRefused) {
   const std::vector<std::string> paths = RasterCodePaths();
   ASSERT_FALSE(paths.empty());
