@@ -90,6 +90,7 @@ add_library(lapreg_core STATIC
   optim/cmaes.cc
   optim/cmaes_registration.cc
   render/alignment.cc
+  render/dilation.cc
   render/observation.cc
   render/picture.cc
   render/view_search.cc
@@ -147,6 +148,7 @@ if(LAPREG_BUILD_TESTS)
     net/net_test.cc
     net/networks_device_test.cc
     optim/optim_test.cc
+    render/dilation_test.cc
     render/observation_test.cc
     render/rasterizer_test.cc
     render/surface_caps_test.cc

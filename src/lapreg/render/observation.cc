@@ -6,9 +6,11 @@
 #include <cmath>
 #include <cstring>
 #include <limits>
-#include <opencv2/imgproc.hpp>
+#include <vector>
 
+#include "lapreg/render/dilation.h"
 #include "lapreg/util/errors.h"
+#include "lapreg/util/pixel_loops.h"
 #include "lapreg/util/vector_memory.h"
 
 namespace lapreg {
@@ -58,16 +60,11 @@ int ObservationSettings::ExclusionRadius() const {
 
 namespace {
 
-// The pixel loops below are compiled per instruction set (GCC's clones, chosen at load time),
-// and written so that they vectorise: branch-free, one visibility case per instantiation.
-// Their results do not depend on the instruction set: each value is one comparison,
-// conversion, product or quotient, rounded once whatever the vector width (no product is
-// fused with a sum: -ffp-contract=off).
-#if defined(__x86_64__) && defined(__GNUC__) && !defined(LAPREG_NO_SIMD_CLONES)
-#define LAPREG_PIXEL_LOOPS __attribute__((target_clones("arch=x86-64-v4", "avx2", "default")))
-#else
-#define LAPREG_PIXEL_LOOPS
-#endif
+// The pixel loops below are compiled per instruction set (LAPREG_PIXEL_LOOPS), and written so
+// that they vectorise: branch-free, one visibility case per instantiation. Their results do
+// not depend on the instruction set: each value is one comparison, conversion, product or
+// quotient, rounded once whatever the vector width (no product is fused with a sum:
+// -ffp-contract=off).
 
 // The pixels the depth statistics see: the liver's (depth > 0), where visible.
 template <bool kMasked>
@@ -287,21 +284,17 @@ void Renderer::FromBuffers(const int32_t* pix_to_face, const float* zbuf, float*
   const int H = height(), W = width();
   const int npix = H * W;
   // The thread's images, allocated once.
-  thread_local cv::Mat code, liver, exclude, band, excl_dilated;
-  for (cv::Mat* m : {&code, &liver, &exclude}) m->create(H, W, CV_8U);
+  thread_local std::vector<uint8_t> code, liver, exclude, band, excl_dilated;
+  for (auto* m : {&code, &liver, &exclude, &band, &excl_dilated}) m->resize(npix);
   // The one gather, of each pixel's code; everything after it is a branch-free loop over bytes.
-  uint8_t* cd = code.ptr<uint8_t>();
   const uint8_t* pixel_code = pixel_code_.data() + 1;  // [-1] is the background's
+  uint8_t* cd = code.data();  // not code[i] below: a byte store might change the vector
   for (int i = 0; i < npix; ++i) cd[i] = pixel_code[pix_to_face[i]];
-  // Masks as 0/255 bytes for OpenCV's morphology.
-  uint8_t* lv = liver.ptr<uint8_t>();
-  CodeChannels(cd, zbuf, npix, kExcludedBit, lv, exclude.ptr<uint8_t>(), out);
-  const int rb = settings_.BandRadius(), re = settings_.ExclusionRadius();
-  cv::dilate(liver, band, cv::getStructuringElement(cv::MORPH_RECT, {2 * rb + 1, 2 * rb + 1}));
-  cv::dilate(exclude, excl_dilated,
-             cv::getStructuringElement(cv::MORPH_RECT, {2 * re + 1, 2 * re + 1}));
-  Silhouette(band.ptr<uint8_t>(), lv, excl_dilated.ptr<uint8_t>(), npix,
-             out + kChSilhouette * npix);
+  // Masks as 0/255 bytes.
+  CodeChannels(cd, zbuf, npix, kExcludedBit, liver.data(), exclude.data(), out);
+  DilateSquare(liver.data(), H, W, settings_.BandRadius(), band.data());
+  DilateSquare(exclude.data(), H, W, settings_.ExclusionRadius(), excl_dilated.data());
+  Silhouette(band.data(), liver.data(), excl_dilated.data(), npix, out + kChSilhouette * npix);
 
   NormaliseDepth(out + kChDepth * npix, npix, visibility, settings_);
   if (visibility)
