@@ -177,33 +177,57 @@ LAPREG_LANES_INLINE void DrawTriangle(const raster::Triangle& t, float z_lo, flo
   Ints own[3];
   for (int k = 0; k < 3; ++k) own[k] = Ints{} - int32_t(t.own[k]);  // all ones or zeros
   const float x_last = float(t.x1);
+  // Locals, so that the stores below cannot be taken to change them.
+  float* const best = buf.best;
+  float* const depth = buf.depth;
+  int32_t* const faces = buf.face;
+  // The terms of the edge functions and of the inverse depth that depend on the column alone,
+  // for a chunk of eight columns from xs: the products of raster::EdgeFn::At and
+  // raster::InverseDepth, to which each row adds its own term.
+  struct Columns {
+    Floats e[3], iz;
+    Ints inside;  // columns up to x1
+  };
+  auto columns = [&](int xs) {
+    const Floats px = float(xs) + lane;
+    Columns c;
+    for (int k = 0; k < 3; ++k) c.e[k] = t.e[k].A * (px - t.e[k].ox);
+    c.iz = t.P * (px - t.v[0].x);
+    c.inside = px <= x_last;
+    return c;
+  };
+  // One chunk of row y, with the row's terms of the edge functions and the inverse depth.
+  auto chunk = [&](const Columns& c, const float row[3], float q_row, size_t pixel) {
+    const Floats w0 = c.e[0] + row[0], w1 = c.e[1] + row[1], w2 = c.e[2] + row[2];
+    const Ints cover = c.inside & raster::EdgeCovers(w0, own[0]) & raster::EdgeCovers(w1, own[1]) &
+                       raster::EdgeCovers(w2, own[2]);
+    const Floats iz = t.v[0].iz + (c.iz + q_row);  // raster::InverseDepth
+    const Floats z = 1.0f / iz;
+    const Floats shifted = z - bias;
+    const Floats biased = shifted > zero ? shifted : zero;
+    const Floats old = LoadVector<Floats>(best + pixel);
+    const Ints old_face = LoadVector<Ints>(faces + pixel);
+    const Ints win = cover & (z >= z_lo) & (z <= zfar) &
+                     ((biased < old) | ((biased == old) & (face < old_face)));
+    StoreVector(best + pixel, win ? biased : old);
+    StoreVector(depth + pixel, win ? z : LoadVector<Floats>(depth + pixel));
+    StoreVector(faces + pixel, win ? Ints{} + face : old_face);
+  };
+  // The column terms once for all rows, where they fit in a small table (faces up to 128 px
+  // wide); else chunk by chunk.
+  constexpr int kMaxChunks = 16;
+  const int num_chunks = (t.x1 - t.x0) / kLanes + 1;
+  Columns table[kMaxChunks];
+  const bool tabled = num_chunks <= kMaxChunks;
+  if (tabled)
+    for (int j = 0; j < num_chunks; ++j) table[j] = columns(t.x0 + j * kLanes);
   for (int y = t.y0; y <= t.y1; ++y) {
     const float py = float(y);
-    const float row0 = t.e[0].Row(py), row1 = t.e[1].Row(py), row2 = t.e[2].Row(py);
+    const float row[3] = {t.e[0].Row(py), t.e[1].Row(py), t.e[2].Row(py)};
     const float q_row = t.Q * (py - t.v[0].y);
-    const size_t base = size_t(y) * buf.width;
-    for (int xs = t.x0; xs <= t.x1; xs += kLanes) {
-      const Floats px = float(xs) + lane;
-      const Floats w0 = t.e[0].A * (px - t.e[0].ox) + row0;  // raster::EdgeFn::At
-      const Floats w1 = t.e[1].A * (px - t.e[1].ox) + row1;
-      const Floats w2 = t.e[2].A * (px - t.e[2].ox) + row2;
-      const Ints cover = (px <= x_last) & raster::EdgeCovers(w0, own[0]) &
-                         raster::EdgeCovers(w1, own[1]) & raster::EdgeCovers(w2, own[2]);
-      const Floats iz = t.v[0].iz + (t.P * (px - t.v[0].x) + q_row);  // raster::InverseDepth
-      const Floats z = 1.0f / iz;
-      const Floats shifted = z - bias;
-      const Floats biased = shifted > zero ? shifted : zero;
-      float* best = buf.best + base + xs;
-      int32_t* f = buf.face + base + xs;
-      const Floats old = LoadVector<Floats>(best);
-      const Ints old_face = LoadVector<Ints>(f);
-      const Ints win = cover & (z >= z_lo) & (z <= zfar) &
-                       ((biased < old) | ((biased == old) & (face < old_face)));
-      StoreVector(best, win ? biased : old);
-      float* depth = buf.depth + base + xs;
-      StoreVector(depth, win ? z : LoadVector<Floats>(depth));
-      StoreVector(f, win ? Ints{} + face : old_face);
-    }
+    const size_t base = size_t(y) * buf.width + t.x0;
+    for (int j = 0; j < num_chunks; ++j)
+      chunk(tabled ? table[j] : columns(t.x0 + j * kLanes), row, q_row, base + j * kLanes);
   }
 }
 
