@@ -56,8 +56,8 @@ struct RasterMesh {
   std::vector<int8_t> cap_cull;        // [C], as face_cull
   // [4, P]: per face its unit normal's x, y, z (towards the side from which face_cull culls
   // it), then the plane's offset d = n.p (mm); P is F rounded up to a multiple of 16 so that
-  // vector loads need no tail. Zero (never turned away) for the faces that are never culled,
-  // and for needles, whose normals float rounding may not reproduce.
+  // vector loads need no tail. Zero (never turned away) for the faces that are never culled
+  // and for degenerate ones.
   std::vector<float> face_planes;
   float bounds[4] = {0, 0, 0, 0};  // a ball holding every vertex: centre x, y, z, radius (mm)
 
