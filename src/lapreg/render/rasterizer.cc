@@ -139,6 +139,25 @@ LAPREG_LANES_INLINE V Gather(At at) {
   return V{at(0), at(1), at(2), at(3), at(4), at(5), at(6), at(7)};
 }
 
+// Attributes 2-5 (camera z, screen x, y, 1/z) of the eight vertices at v[0..7] (rows of
+// TransformVertices' buffer), as four vectors: eight loads of a row each and a transpose in
+// shuffles, where gathering the attributes one by one took four times the instructions.
+struct VertexLanes {
+  Floats z, x, y, iz;
+};
+LAPREG_LANES_INLINE VertexLanes LoadVertexLanes(const float* const v[kLanes]) {
+  Floats a[4];  // vertex l's attributes in lanes 0-3, vertex l + 4's in lanes 4-7
+  for (int l = 0; l < 4; ++l)
+    a[l] = __builtin_shuffle(LoadVector<Floats>(v[l]), LoadVector<Floats>(v[l + 4]),
+                             Ints{2, 3, 4, 5, 10, 11, 12, 13});
+  const Ints lo = {0, 8, 1, 9, 4, 12, 5, 13}, hi = {2, 10, 3, 11, 6, 14, 7, 15};
+  const Floats t0 = __builtin_shuffle(a[0], a[1], lo), t1 = __builtin_shuffle(a[0], a[1], hi);
+  const Floats t2 = __builtin_shuffle(a[2], a[3], lo), t3 = __builtin_shuffle(a[2], a[3], hi);
+  const Ints even = {0, 1, 8, 9, 4, 5, 12, 13}, odd = {2, 3, 10, 11, 6, 7, 14, 15};
+  return {__builtin_shuffle(t0, t2, even), __builtin_shuffle(t0, t2, odd),
+          __builtin_shuffle(t1, t3, even), __builtin_shuffle(t1, t3, odd)};
+}
+
 }  // namespace
 
 // raster_geometry.h's setup on vectors of faces: their conversions to and from integers.
@@ -458,9 +477,10 @@ LAPREG_LANES_INLINE void ClassifyFaces(const ImageJob& job, const int32_t* faces
       any_cull |= cull[f];
     }
     Floats v[3][5];
-    auto gather = [&](int k, int j) { v[k][j] = Gather([&](int l) { return vert[k][l][j]; }); };
-    for (int k = 0; k < 3; ++k)
-      for (int j = 2; j < 5; ++j) gather(k, j);
+    for (int k = 0; k < 3; ++k) {
+      const VertexLanes a = LoadVertexLanes(vert[k]);
+      v[k][2] = a.z, v[k][3] = a.x, v[k][4] = a.y;
+    }
     Ints culled = Ints{} - int32_t(away);
     if (!away && s.backface_culling && any_cull) {
       const Ints cl = Gather<Ints>([&](int l) { return int32_t(cull[face(l)]); });
@@ -570,10 +590,10 @@ LAPREG_LANES_INLINE void DrawFaces(const ImageJob& job, const int32_t* small, in
     for (int l = 0; l < kLanes; ++l)
       for (int k = 0; k < 3; ++k) vert[k][l] = vs + 6 * fi[3 * faces[std::min(l, lanes - 1)] + k];
     raster::ScreenVertOf<Floats> v[3];
-    for (int k = 0; k < 3; ++k)
-      v[k] = {Gather([&](int l) { return vert[k][l][3]; }),
-              Gather([&](int l) { return vert[k][l][4]; }),
-              Gather([&](int l) { return vert[k][l][5]; })};
+    for (int k = 0; k < 3; ++k) {
+      const VertexLanes a = LoadVertexLanes(vert[k]);
+      v[k] = {a.x, a.y, a.iz};
+    }
     const Ints lane = {0, 1, 2, 3, 4, 5, 6, 7};
     const Ints ok = raster::SetupEdges(v[0], v[1], v[2], s.width, s.height, t8) &
                     raster::SetupDepth(t8) & (lane < lanes);
@@ -788,7 +808,8 @@ void RasterizeOne(const RasterMesh& mesh, const Intrinsics& cam, const Mat4& pos
   float m[12];
   ToPoseRows(pose, m);
   const raster::Pinhole k = ToPinhole(cam);
-  scratch->vertices.resize(size_t(mesh.num_vertices()) * 6);
+  // Two floats beyond the last row: LoadVertexLanes reads eight from a row's start.
+  scratch->vertices.resize(size_t(mesh.num_vertices()) * 6 + 2);
   scratch->candidates.resize(size_t(mesh.num_faces()) + kLanes);
   scratch->away.resize(size_t(mesh.num_faces()) + kLanes);
   scratch->face_class.resize(mesh.num_faces());
