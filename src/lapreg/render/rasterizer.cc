@@ -419,6 +419,17 @@ struct Box {
   bool empty() const { return x1 < x0; }
 };
 
+// The vertices of the faces of the eight lanes (face(l): lane l's), vertex k's in v[k].
+template <class FaceOf>
+LAPREG_LANES_INLINE void LoadFaceVertices(const ImageJob& job, FaceOf face, VertexLanes v[3]) {
+  const int32_t* fi = job.mesh->faces.data();
+  for (int k = 0; k < 3; ++k) {
+    const float* rows[kLanes];
+    for (int l = 0; l < kLanes; ++l) rows[l] = job.vertices + 6 * fi[3 * face(l) + k];
+    v[k] = LoadVertexLanes(rows);
+  }
+}
+
 // The faces not turned away by the image's AwayTest into job.candidates, in order, the others
 // into job.away; returns the number of candidates. Eight faces a step, from the planes alone:
 // most back faces are rejected here before their vertices are read.
@@ -460,39 +471,28 @@ LAPREG_LANES_INLINE void ClassifyFaces(const ImageJob& job, const int32_t* faces
                                        uint8_t* face_class) {
   const RasterMesh& mesh = *job.mesh;
   const RasterSettings& s = *job.settings;
-  const float* vs = job.vertices;
-  const int32_t* fi = mesh.faces.data();
   const int8_t* cull = mesh.face_cull.data();
   const Floats zero = {}, zn = zero + s.znear;
   const Floats x_last = zero + float(s.width - 1), y_last = zero + float(s.height - 1);
   const Ints has_caps = Ints{} - int32_t(mesh.num_caps() > 0);
   for (int i0 = 0; i0 < n; i0 += kLanes) {
     auto face = [&](int l) { return faces[std::min(i0 + l, n - 1)]; };
-    // The lanes' vertices, transposed: attribute j (camera z at 2, screen x, y) of vertex k.
-    const float* vert[3][kLanes];
+    VertexLanes v[3];
+    LoadFaceVertices(job, face, v);
     int any_cull = 0;
-    for (int l = 0; l < kLanes; ++l) {
-      const int f = face(l);
-      for (int k = 0; k < 3; ++k) vert[k][l] = vs + 6 * fi[3 * f + k];
-      any_cull |= cull[f];
-    }
-    Floats v[3][5];
-    for (int k = 0; k < 3; ++k) {
-      const VertexLanes a = LoadVertexLanes(vert[k]);
-      v[k][2] = a.z, v[k][3] = a.x, v[k][4] = a.y;
-    }
+    for (int l = 0; l < kLanes; ++l) any_cull |= cull[face(l)];
     Ints culled = Ints{} - int32_t(away);
     if (!away && s.backface_culling && any_cull) {
       const Ints cl = Gather<Ints>([&](int l) { return int32_t(cull[face(l)]); });
       raster::ScreenVertOf<Floats> sv[3];  // 1/z does not matter (raster::ScreenArea)
-      for (int k = 0; k < 3; ++k) sv[k] = {v[k][3], v[k][4], zero};
+      for (int k = 0; k < 3; ++k) sv[k] = {v[k].x, v[k].y, zero};
       culled = raster::CullsArea(raster::ScreenArea(sv[0], sv[1], sv[2]), cl > 0, cl < 0);
     }
-    const Ints fa = v[0][2] >= zn, fb = v[1][2] >= zn, fc = v[2][2] >= zn;
-    const Floats minx = raster::Min3(v[0][3], v[1][3], v[2][3]);
-    const Floats maxx = raster::Max3(v[0][3], v[1][3], v[2][3]);
-    const Floats miny = raster::Min3(v[0][4], v[1][4], v[2][4]);
-    const Floats maxy = raster::Max3(v[0][4], v[1][4], v[2][4]);
+    const Ints fa = v[0].z >= zn, fb = v[1].z >= zn, fc = v[2].z >= zn;
+    const Floats minx = raster::Min3(v[0].x, v[1].x, v[2].x);
+    const Floats maxx = raster::Max3(v[0].x, v[1].x, v[2].x);
+    const Floats miny = raster::Min3(v[0].y, v[1].y, v[2].y);
+    const Floats maxy = raster::Max3(v[0].y, v[1].y, v[2].y);
     // As SetupEdges: the box must overlap the image (a NaN fails) and hold a pixel centre.
     const Ints in_view = (maxx >= zero) & (maxy >= zero) & (minx <= x_last) & (miny <= y_last);
     Floats x0, x1, y0, y1;
@@ -579,21 +579,16 @@ LAPREG_LANES_INLINE void DrawFaces(const ImageJob& job, const int32_t* small, in
                                    const int32_t* large, int num_large, const Box& box,
                                    const PixelBuffers& buf) {
   const RasterSettings& s = *job.settings;
-  const float* vs = job.vertices;
-  const int32_t* fi = job.mesh->faces.data();
   // A fragment's z must lie in [z_lo, zfar]; as z_lo > 0, that also makes raster::Sample's
   // test of a positive inverse depth (1/z of a negative, zero or NaN one fails it).
   const float z_lo = s.MinFragmentZ();
   // False in lanes past the end and in those whose box misses `box`.
   auto set_up = [&](const int32_t* faces, int lanes, raster::TriangleOf<Floats>* t8) {
-    const float* vert[3][kLanes];  // screen x, y and 1/z of vertex k of lane l at [3, 6)
-    for (int l = 0; l < kLanes; ++l)
-      for (int k = 0; k < 3; ++k) vert[k][l] = vs + 6 * fi[3 * faces[std::min(l, lanes - 1)] + k];
+    VertexLanes a[3];
+    LoadFaceVertices(
+        job, [&](int l) { return faces[std::min(l, lanes - 1)]; }, a);
     raster::ScreenVertOf<Floats> v[3];
-    for (int k = 0; k < 3; ++k) {
-      const VertexLanes a = LoadVertexLanes(vert[k]);
-      v[k] = {a.x, a.y, a.iz};
-    }
+    for (int k = 0; k < 3; ++k) v[k] = {a[k].x, a[k].y, a[k].iz};
     const Ints lane = {0, 1, 2, 3, 4, 5, 6, 7};
     const Ints ok = raster::SetupEdges(v[0], v[1], v[2], s.width, s.height, t8) &
                     raster::SetupDepth(t8) & (lane < lanes);
