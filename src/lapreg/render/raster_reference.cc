@@ -93,17 +93,12 @@ Fragments RasterizeDefinition(const RasterMesh& mesh, const Intrinsics& k, const
   };
   // The faces that are not culled, then the culled ones where a cap is at least as near.
   const raster::AwayTest away = AwayTestFor(mesh, m, s);
-  auto turned_away = [&](int f) {
-    const float* plane = mesh.face_planes.data() + f;
-    const int stride = mesh.plane_stride();
-    return raster::TurnedAway(plane[0], plane[stride], plane[2 * stride], plane[3 * stride], away);
-  };
   std::vector<int> culled;
   for (int f = 0; f < mesh.num_faces(); ++f) {
     CamVert c[3];
     camera(&mesh.faces[3 * f], c);
     if (s.backface_culling &&
-        (turned_away(f) || raster::Culled(c, mesh.face_cull[f], s.znear, pin)))
+        (mesh.TurnedAway(f, away) || raster::Culled(c, mesh.face_cull[f], s.znear, pin)))
       culled.push_back(f);
     else
       draw_face(f, c, nullptr);

@@ -68,6 +68,12 @@ struct RasterMesh {
   int num_faces() const { return int(faces.size() / 3); }
   int num_caps() const { return int(cap_faces.size() / 3); }
   int plane_stride() const { return int(face_planes.size() / 4); }  // P above
+  /// raster::TurnedAway for face f's plane.
+  bool TurnedAway(int f, const raster::AwayTest& test) const {
+    const float* p = face_planes.data() + f;
+    const int stride = plane_stride();
+    return raster::TurnedAway(p[0], p[stride], p[2 * stride], p[3 * stride], test);
+  }
 };
 
 /// Rasteriser output, laid out like PyTorch3D's Fragments with one face per pixel.

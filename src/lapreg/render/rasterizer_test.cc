@@ -224,10 +224,7 @@ TEST(Rasterizer, TheModelFrameTestTurnsAwayMostBackFacesAndNoOtherFace) {
     ASSERT_TRUE(std::isfinite(test.margin));  // the sphere lies beyond znear
     const Vec3 eye = -pose.topLeftCorner<3, 3>().transpose() * pose.topRightCorner<3, 1>();
     for (int f = 0; f < m.num_faces(); ++f) {
-      const int stride = m.plane_stride();
-      const float* plane = m.face_planes.data() + f;
-      const bool turned =
-          raster::TurnedAway(plane[0], plane[stride], plane[2 * stride], plane[3 * stride], test);
+      const bool turned = m.TurnedAway(f, test);
       raster::CamVert c[3];
       Vec3 v[3];
       for (int k = 0; k < 3; ++k) {
