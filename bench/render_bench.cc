@@ -7,8 +7,12 @@
 // (rotations within +-20 degrees, translations within +-50 mm).
 //
 //   build/bench/render_bench --benchmark_counters_tabular=true
+//
+// LAPREG_RASTER_PATH=avx2 (or any name of RasterCodePaths()) runs that rasteriser code path
+// instead of the best this CPU runs, to compare them on one machine.
 #include <benchmark/benchmark.h>
 
+#include <cstdlib>
 #include <map>
 #include <random>
 
@@ -38,6 +42,7 @@ void Run(benchmark::State& state, const std::string& name, bool full) {
   ObservationSettings s;
   s.raster.height = s.raster.width = int(state.range(0));
   s.raster.num_threads = int(state.range(1));
+  if (const char* path = std::getenv("LAPREG_RASTER_PATH")) ForceRasterCodePath(path);
   const Renderer renderer(*patient, s);
   const std::vector<Mat4> poses = Poses(*patient->reference_pose, 64);
   std::vector<float> obs(poses.size() * kNumChannels * s.raster.height * s.raster.width);
