@@ -178,11 +178,13 @@ void Normalise(float* depth, const uint8_t* visible, int npix, const Observation
 }
 
 // From each pixel's code: the liver and excluded masks as 0/255 bytes, the landmark channels,
-// the liver mask and the inverse depth inside it (channels 0-2, 5, 4 of `out`). Sixteen pixels
-// at a time in GCC's generic vectors: written as a plain loop, its selects stayed branches.
-typedef uint8_t Bytes16 __attribute__((vector_size(16)));
-typedef int32_t Ints16 __attribute__((vector_size(64)));
-typedef float Floats16 __attribute__((vector_size(64)));
+// the liver mask and the inverse depth inside it (channels 0-2, 5, 4 of `out`). Eight pixels
+// at a time in GCC's generic vectors of the width every clone has (written as a plain loop,
+// its selects stayed branches; in vectors of sixteen 32-bit lanes the AVX2 clone fell back to
+// bytes one at a time). A float channel's 1.0 or 0 is the bits of 1.0 masked by the test.
+typedef uint8_t Bytes8 __attribute__((vector_size(8)));
+typedef int32_t Ints8 __attribute__((vector_size(32)));
+typedef float Floats8 __attribute__((vector_size(32)));
 
 LAPREG_PIXEL_LOOPS void CodeChannels(const uint8_t* code, const float* zbuf, int npix,
                                      uint8_t excluded_bit, uint8_t* liver, uint8_t* exclude,
@@ -191,33 +193,31 @@ LAPREG_PIXEL_LOOPS void CodeChannels(const uint8_t* code, const float* zbuf, int
   for (int k = 0; k < 3; ++k) landmark[k] = out + (kChLigament + k) * npix;
   float* depth = out + kChDepth * npix;
   float* mask = out + kChMask * npix;
-  const uint8_t not_excluded = uint8_t(~excluded_bit);
+  const int32_t not_excluded = uint8_t(~excluded_bit);
+  constexpr int32_t kOneBits = 0x3f800000;  // 1.0f
   int i = 0;
-  for (; i + 16 <= npix; i += 16) {
-    const Bytes16 c = LoadVector<Bytes16>(code + i);
-    StoreVector(liver + i, Bytes16(c != 0));  // all ones (255) or zero per lane
-    StoreVector(exclude + i, Bytes16((c & excluded_bit) != 0));
-    const Ints16 part = __builtin_convertvector(c & not_excluded, Ints16);
-    for (int k = 0; k < 3; ++k)
-      StoreVector(landmark[k] + i, __builtin_convertvector(-(part == kLigament + k + 1), Floats16));
-    // Divided everywhere and masked by a product; |zbuf| keeps the background's product (zbuf
-    // is -1 there) at +0.
-    const Floats16 liver_pixel =
-        __builtin_convertvector(-(__builtin_convertvector(c, Ints16) != 0), Floats16);
-    StoreVector(mask + i, liver_pixel);
-    const Ints16 magnitude = LoadVector<Ints16>(zbuf + i) & 0x7fffffff;
-    Floats16 z;
+  for (; i + 8 <= npix; i += 8) {
+    const Bytes8 c = LoadVector<Bytes8>(code + i);
+    StoreVector(liver + i, Bytes8(c != 0));  // all ones (255) or zero per lane
+    StoreVector(exclude + i, Bytes8((c & excluded_bit) != 0));
+    const Ints8 wide = __builtin_convertvector(c, Ints8);
+    const Ints8 part = wide & not_excluded;
+    for (int k = 0; k < 3; ++k) StoreVector(landmark[k] + i, (part == kLigament + k + 1) & kOneBits);
+    const Ints8 liver_pixel = wide != 0;
+    StoreVector(mask + i, liver_pixel & kOneBits);
+    // 1/|z| everywhere (zbuf is -1 on the background), kept on the liver.
+    const Ints8 magnitude = LoadVector<Ints8>(zbuf + i) & 0x7fffffff;
+    Floats8 z;
     std::memcpy(&z, &magnitude, sizeof z);
-    StoreVector(depth + i, liver_pixel * (1.0f / z));
+    StoreVector(depth + i, liver_pixel & Ints8(1.0f / z));
   }
   for (; i < npix; ++i) {  // the same, a pixel at a time
     const uint8_t c = code[i], part = c & not_excluded;
     liver[i] = c ? 255 : 0;
     exclude[i] = c & excluded_bit ? 255 : 0;
     for (int k = 0; k < 3; ++k) landmark[k][i] = part == kLigament + k + 1 ? 1.0f : 0.0f;
-    const float liver_pixel = c ? 1.0f : 0.0f;
-    mask[i] = liver_pixel;
-    depth[i] = liver_pixel * (1.0f / std::fabs(zbuf[i]));
+    mask[i] = c ? 1.0f : 0.0f;
+    depth[i] = c ? 1.0f / std::fabs(zbuf[i]) : 0.0f;
   }
 }
 
