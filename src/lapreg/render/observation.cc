@@ -98,13 +98,18 @@ LAPREG_PIXEL_LOOPS DepthRange RangeOf(const float* depth, const uint8_t* visible
 }
 
 // Bin of each pixel's value among `bins` over the range (scale = bins / (hi - lo)); `bins`
-// itself for the pixels not seen.
+// itself for the pixels not seen. In masks, not a select, which the AVX2 clone compiled to a
+// branch; the position is clamped before the conversion, which so stays in range for the
+// pixels not seen too (for those seen it lies in [0, bins]).
 template <bool kMasked>
 LAPREG_PIXEL_LOOPS void Bins(const float* depth, const uint8_t* visible, int npix, float lo,
                              float scale, int32_t bins, int32_t* bin) {
+  const float top = float(bins - 1);
   for (int i = 0; i < npix; ++i) {
-    const int32_t b = std::min(int32_t((depth[i] - lo) * scale), bins - 1);
-    bin[i] = Seen<kMasked>(depth, visible, i) ? b : bins;
+    const float x = (depth[i] - lo) * scale;
+    const int32_t b = int32_t(std::min(std::max(x, 0.0f), top));
+    const int32_t seen = -int32_t(Seen<kMasked>(depth, visible, i));  // all ones or zero
+    bin[i] = (b & seen) | (bins & ~seen);
   }
 }
 
