@@ -207,7 +207,8 @@ LAPREG_PIXEL_LOOPS void CodeChannels(const uint8_t* code, const float* zbuf, int
     StoreVector(exclude + i, Bytes8((c & excluded_bit) != 0));
     const Ints8 wide = __builtin_convertvector(c, Ints8);
     const Ints8 part = wide & not_excluded;
-    for (int k = 0; k < 3; ++k) StoreVector(landmark[k] + i, (part == kLigament + k + 1) & kOneBits);
+    for (int k = 0; k < 3; ++k)
+      StoreVector(landmark[k] + i, (part == kLigament + k + 1) & kOneBits);
     const Ints8 liver_pixel = wide != 0;
     StoreVector(mask + i, liver_pixel & kOneBits);
     // 1/|z| everywhere (zbuf is -1 on the background), kept on the liver.

@@ -226,12 +226,22 @@ LAPREG_HD bool Setup(const ScreenVert& a, const ScreenVert& b, const ScreenVert&
 }
 
 /// Whether a pixel centre of edge value w lies on the edge's interior side: beyond it, or on it
-/// when the triangle owns the edge. A NaN is on neither side. On a float with a bool `own`, or
-/// on a vector with a mask (a select, not a branch: coverage of a pixel-sized triangle is a
-/// coin toss for the branch predictor).
+/// when the triangle owns the edge. A NaN is on neither side. One comparison with a threshold
+/// per edge (CoverThreshold: w > -denorm_min is w >= 0, w > 0 is itself), where the two
+/// comparisons and a select of w >= 0 or w > 0 took three instructions; on vectors, with an
+/// edge's threshold per lane made once per triangle. It needs denormals as IEEE has them (the
+/// CPU rasteriser clears a caller's denormals-are-zero mode while it runs).
+template <class T, class M>
+LAPREG_HD T CoverThreshold(M own) {
+  return own ? Splat<T>(-0x1p-149f) : Splat<T>(0.0f);
+}
+template <class T>
+LAPREG_HD Mask<T> EdgeCoversAbove(T w, T threshold) {
+  return w > threshold;
+}
 template <class T, class M>
 LAPREG_HD M EdgeCovers(T w, M own) {
-  return own ? M(w >= Splat<T>(0.0f)) : M(w > Splat<T>(0.0f));
+  return EdgeCoversAbove(w, CoverThreshold<T>(own));
 }
 
 /// Coverage from the three edge values at a pixel: inside, or on an edge the triangle owns.

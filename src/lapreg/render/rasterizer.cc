@@ -1,6 +1,9 @@
 #include "lapreg/render/rasterizer.h"
 
 #include <omp.h>
+#if defined(__SSE__)
+#include <xmmintrin.h>
+#endif
 
 #include <algorithm>
 #include <atomic>
@@ -193,8 +196,8 @@ LAPREG_LANES_INLINE void DrawTriangle(const raster::Triangle& t, float z_lo, flo
                                       int face, const PixelBuffers& buf) {
   const Floats lane = {0, 1, 2, 3, 4, 5, 6, 7};
   const Floats zero = {};
-  Ints own[3];
-  for (int k = 0; k < 3; ++k) own[k] = Ints{} - int32_t(t.own[k]);  // all ones or zeros
+  Floats above[3];  // raster::CoverThreshold of each edge
+  for (int k = 0; k < 3; ++k) above[k] = Floats{} + raster::CoverThreshold<float>(t.own[k]);
   const float x_last = float(t.x1);
   // Locals, so that the stores below cannot be taken to change them.
   float* const best = buf.best;
@@ -218,8 +221,9 @@ LAPREG_LANES_INLINE void DrawTriangle(const raster::Triangle& t, float z_lo, flo
   // One chunk of row y, with the row's terms of the edge functions and the inverse depth.
   auto chunk = [&](const Columns& c, const float row[3], float q_row, size_t pixel) {
     const Floats w0 = c.e[0] + row[0], w1 = c.e[1] + row[1], w2 = c.e[2] + row[2];
-    const Ints cover = c.inside & raster::EdgeCovers(w0, own[0]) & raster::EdgeCovers(w1, own[1]) &
-                       raster::EdgeCovers(w2, own[2]);
+    const Ints cover = c.inside & raster::EdgeCoversAbove(w0, above[0]) &
+                       raster::EdgeCoversAbove(w1, above[1]) &
+                       raster::EdgeCoversAbove(w2, above[2]);
     const Floats iz = t.v[0].iz + (c.iz + q_row);  // raster::InverseDepth
     const Floats z = 1.0f / iz;
     const Floats shifted = z - bias;
@@ -339,8 +343,8 @@ LAPREG_LANES_INLINE void DrawSmallFaces(const raster::TriangleOf<Floats>& t, Int
   const Floats y0 = __builtin_convertvector(y0i, Floats);
   const Floats wf = __builtin_convertvector(w, Floats);
   const Ints row_skip = buf.width - w;
-  Ints own[3];
-  for (int k = 0; k < 3; ++k) own[k] = t.own[k];
+  Floats above[3];  // raster::CoverThreshold of each lane's edges
+  for (int k = 0; k < 3; ++k) above[k] = raster::CoverThreshold<Floats>(t.own[k]);
   Floats dx = zero, dy = zero;
   Ints pixel = y0i * buf.width + x0i;
   int n = 0;
@@ -348,8 +352,9 @@ LAPREG_LANES_INLINE void DrawSmallFaces(const raster::TriangleOf<Floats>& t, Int
     const Floats px = x0 + dx, py = y0 + dy;
     Floats e[3];
     for (int k = 0; k < 3; ++k) e[k] = t.e[k].At(px, t.e[k].Row(py));  // raster::EdgeFn::At
-    const Ints cover = raster::EdgeCovers(e[0], own[0]) & raster::EdgeCovers(e[1], own[1]) &
-                       raster::EdgeCovers(e[2], own[2]);  // raster::Covers
+    const Ints cover = raster::EdgeCoversAbove(e[0], above[0]) &
+                       raster::EdgeCoversAbove(e[1], above[1]) &
+                       raster::EdgeCoversAbove(e[2], above[2]);  // raster::Covers
     const Floats iz =
         t.v[0].iz + (t.P * (px - t.v[0].x) + t.Q * (py - t.v[0].y));  // raster::InverseDepth
     const Floats z = 1.0f / iz;
@@ -790,9 +795,31 @@ void ForceRasterCodePath(const std::string& name) {
   FailInput("raster code path", "'" + name + "' is not compiled in or not run by this CPU");
 }
 
+namespace {
+// IEEE denormals for the duration of one image, whatever the caller's mode
+// (raster::CoverThreshold compares with the least denormal; LibTorch's set_flush_denormal, for
+// one, sets denormals-are-zero and flush-to-zero), so that its Fragments do not depend on it.
+class IeeeDenormals {
+ public:
+#if defined(__SSE__)
+  IeeeDenormals() : saved_(_mm_getcsr()) {
+    if (saved_ & kFlushBits) _mm_setcsr(saved_ & ~kFlushBits);
+  }
+  ~IeeeDenormals() {
+    if (saved_ & kFlushBits) _mm_setcsr(saved_);
+  }
+
+ private:
+  static constexpr unsigned kFlushBits = 0x8040;  // MXCSR's flush-to-zero, denormals-are-zero
+  unsigned saved_;
+#endif
+};
+}  // namespace
+
 void RasterizeOne(const RasterMesh& mesh, const Intrinsics& cam, const Mat4& pose,
                   const RasterSettings& s, int32_t* pix_to_face, float* zbuf,
                   RasterScratch* scratch) {
+  const IeeeDenormals ieee_denormals;
   const int npix = s.width * s.height;
   const float none = std::numeric_limits<float>::infinity();
   scratch->best.assign(size_t(npix) + kLanes, none);

@@ -99,7 +99,8 @@ raster::AwayTest AwayTestFor(const RasterMesh& mesh, const float cam_from_model[
                              const RasterSettings& settings);
 
 /// Rasterises `mesh` seen from each of `cam_from_model` (the nearest face wins; ties by the
-/// fragment key of raster_geometry.h). Runs in parallel over images on the CPU.
+/// fragment key of raster_geometry.h). Runs in parallel over images on the CPU, with IEEE
+/// denormals whatever the calling thread's flush-to-zero mode (restored after each image).
 Fragments Rasterize(const RasterMesh& mesh, const Intrinsics& render_camera,
                     const std::vector<Mat4>& cam_from_model, const RasterSettings& settings);
 

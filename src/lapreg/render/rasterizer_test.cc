@@ -5,7 +5,11 @@
 #include <algorithm>
 #include <cmath>
 #include <cstring>
+#include <limits>
 #include <random>
+#if defined(__SSE__)
+#include <xmmintrin.h>
+#endif
 
 #include "lapreg/model/shapes.h"
 #include "lapreg/render/raster_geometry.h"
@@ -302,6 +306,64 @@ TEST(Rasterizer, EqualsItsDefinitionBitForBitOnSoupsSliversAndCoincidentFaces) {
       ExpectEqualsDefinition(sphere, Camera128(), RandomPoses(8, 11, 0.4, 40, 280), Settings128()),
       0.1);
 }
+
+TEST(RasterGeometry, EdgeCoversByOneThresholdIsTheOwnershipRule) {
+  // w >= 0 on an owned edge, w > 0 on the other: at the floats where the two could differ
+  // (signed zeros, the least denormals, NaN, infinities) and at random bit patterns.
+  std::vector<float> w = {0.0f,
+                          -0.0f,
+                          0x1p-149f,
+                          -0x1p-149f,
+                          0x1p-148f,
+                          -0x1p-148f,
+                          std::numeric_limits<float>::min(),
+                          -std::numeric_limits<float>::min(),
+                          std::numeric_limits<float>::infinity(),
+                          -std::numeric_limits<float>::infinity(),
+                          std::numeric_limits<float>::quiet_NaN(),
+                          1.0f,
+                          -1.0f};
+  std::mt19937 rng(5);
+  for (int i = 0; i < 100000; ++i) {
+    const uint32_t bits = uint32_t(rng());
+    float f;
+    std::memcpy(&f, &bits, sizeof f);
+    w.push_back(f);
+  }
+  int owned_zero = 0;
+  for (float x : w) {
+    EXPECT_EQ(raster::EdgeCovers(x, true), x >= 0.0f) << x;
+    EXPECT_EQ(raster::EdgeCovers(x, false), x > 0.0f) << x;
+    owned_zero += raster::EdgeCovers(x, true) && x == 0.0f;
+  }
+  EXPECT_EQ(owned_zero, 2);  // +0 and -0 lie on an owned edge
+}
+
+#if defined(__SSE__)
+TEST(Rasterizer, FragmentsDoNotDependOnTheCallersDenormalMode) {
+  // Flush-to-zero and denormals-are-zero (as torch.set_flush_denormal sets them) would make the
+  // least denormal that CoverThreshold compares with a zero, and pixels on an edge its
+  // triangle does not own covered twice; the rasteriser runs with IEEE denormals whatever the
+  // caller's mode, and gives the caller's mode back.
+  // A grid whose edges run through pixel centres (as in the test of shared edges above).
+  const RasterMesh m = RasterMesh::From(Square(31.5f, 100.f, 9));
+  std::vector<Mat4> poses = RandomPoses(3, 2, 0.3, -20, 20);
+  poses.push_back(Mat4::Identity());
+  RasterSettings s = Settings128();
+  s.num_threads = 1;  // the mode is per thread
+  const Fragments ieee = Rasterize(m, Camera128(), poses, s);
+  const unsigned saved = _mm_getcsr();
+  _mm_setcsr(saved | 0x8040);
+  const Fragments flushed = Rasterize(m, Camera128(), poses, s);
+  const unsigned after = _mm_getcsr();
+  _mm_setcsr(saved);
+  EXPECT_EQ(after, saved | 0x8040);
+  EXPECT_EQ(flushed.pix_to_face, ieee.pix_to_face);
+  EXPECT_EQ(std::memcmp(flushed.zbuf.data(), ieee.zbuf.data(), ieee.zbuf.size() * sizeof(float)),
+            0);
+  EXPECT_GT(Covered(ieee), 1000);
+}
+#endif
 
 TEST(Rasterizer, IntrinsicsScaleKeepsPixelEdgesAligned) {
   Intrinsics full;
