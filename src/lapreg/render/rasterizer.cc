@@ -2,7 +2,7 @@
 
 #include <omp.h>
 #if defined(__SSE__)
-#include <xmmintrin.h>
+#include <pmmintrin.h>
 #endif
 
 #include <algorithm>
@@ -810,7 +810,7 @@ class IeeeDenormals {
   }
 
  private:
-  static constexpr unsigned kFlushBits = 0x8040;  // MXCSR's flush-to-zero, denormals-are-zero
+  static constexpr unsigned kFlushBits = _MM_FLUSH_ZERO_MASK | _MM_DENORMALS_ZERO_MASK;
   unsigned saved_;
 #endif
 };

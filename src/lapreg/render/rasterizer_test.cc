@@ -8,7 +8,7 @@
 #include <limits>
 #include <random>
 #if defined(__SSE__)
-#include <xmmintrin.h>
+#include <pmmintrin.h>
 #endif
 
 #include "lapreg/model/shapes.h"
@@ -342,8 +342,8 @@ TEST(RasterGeometry, EdgeCoversByOneThresholdIsTheOwnershipRule) {
 #if defined(__SSE__)
 TEST(Rasterizer, FragmentsDoNotDependOnTheCallersDenormalMode) {
   // Flush-to-zero and denormals-are-zero (as torch.set_flush_denormal sets them) would make the
-  // least denormal that CoverThreshold compares with a zero, and pixels on an edge its
-  // triangle does not own covered twice; the rasteriser runs with IEEE denormals whatever the
+  // least denormal that CoverThreshold compares with a zero, and pixels exactly on a shared
+  // edge covered by neither triangle; the rasteriser runs with IEEE denormals whatever the
   // caller's mode, and gives the caller's mode back.
   // A grid whose edges run through pixel centres (as in the test of shared edges above).
   const RasterMesh m = RasterMesh::From(Square(31.5f, 100.f, 9));
@@ -352,12 +352,13 @@ TEST(Rasterizer, FragmentsDoNotDependOnTheCallersDenormalMode) {
   RasterSettings s = Settings128();
   s.num_threads = 1;  // the mode is per thread
   const Fragments ieee = Rasterize(m, Camera128(), poses, s);
+  constexpr unsigned kFlushBits = _MM_FLUSH_ZERO_MASK | _MM_DENORMALS_ZERO_MASK;
   const unsigned saved = _mm_getcsr();
-  _mm_setcsr(saved | 0x8040);
+  _mm_setcsr(saved | kFlushBits);
   const Fragments flushed = Rasterize(m, Camera128(), poses, s);
   const unsigned after = _mm_getcsr();
   _mm_setcsr(saved);
-  EXPECT_EQ(after, saved | 0x8040);
+  EXPECT_EQ(after, saved | kFlushBits);
   EXPECT_EQ(flushed.pix_to_face, ieee.pix_to_face);
   EXPECT_EQ(std::memcmp(flushed.zbuf.data(), ieee.zbuf.data(), ieee.zbuf.size() * sizeof(float)),
             0);
