@@ -189,9 +189,8 @@ void Normalise(float* depth, const uint8_t* visible, int npix, const Observation
 // bytes one at a time). A float channel's 1.0 or 0 is the bits of 1.0 masked by the test.
 typedef uint8_t Bytes8 __attribute__((vector_size(8)));
 typedef int32_t Ints8 __attribute__((vector_size(32)));
-typedef float Floats8 __attribute__((vector_size(32)));
 
-LAPREG_PIXEL_LOOPS void CodeChannels(const uint8_t* code, const float* zbuf, int npix,
+LAPREG_PIXEL_LOOPS void CodeChannels(const uint8_t* code, const float* inverse_depth, int npix,
                                      uint8_t excluded_bit, uint8_t* liver, uint8_t* exclude,
                                      float* out) {
   float* landmark[3];
@@ -211,11 +210,7 @@ LAPREG_PIXEL_LOOPS void CodeChannels(const uint8_t* code, const float* zbuf, int
       StoreVector(landmark[k] + i, (part == kLigament + k + 1) & kOneBits);
     const Ints8 liver_pixel = wide != 0;
     StoreVector(mask + i, liver_pixel & kOneBits);
-    // 1/|z| everywhere (zbuf is -1 on the background), kept on the liver.
-    const Ints8 magnitude = LoadVector<Ints8>(zbuf + i) & 0x7fffffff;
-    Floats8 z;
-    std::memcpy(&z, &magnitude, sizeof z);
-    StoreVector(depth + i, liver_pixel & Ints8(1.0f / z));
+    StoreVector(depth + i, liver_pixel & LoadVector<Ints8>(inverse_depth + i));
   }
   for (; i < npix; ++i) {  // the same, a pixel at a time
     const uint8_t c = code[i], part = c & not_excluded;
@@ -223,7 +218,7 @@ LAPREG_PIXEL_LOOPS void CodeChannels(const uint8_t* code, const float* zbuf, int
     exclude[i] = c & excluded_bit ? 255 : 0;
     for (int k = 0; k < 3; ++k) landmark[k][i] = part == kLigament + k + 1 ? 1.0f : 0.0f;
     mask[i] = c ? 1.0f : 0.0f;
-    depth[i] = c ? 1.0f / std::fabs(zbuf[i]) : 0.0f;
+    depth[i] = c ? inverse_depth[i] : 0.0f;
   }
 }
 
@@ -274,18 +269,19 @@ void Renderer::Observe(const std::vector<Mat4>& poses, float* out,
 #pragma omp parallel num_threads(threads)
   {
     std::vector<int32_t> pix_to_face(npix);
-    std::vector<float> zbuf(npix);
+    std::vector<float> inverse_depth(npix);
     RasterScratch scratch;
 #pragma omp for schedule(dynamic)
     for (int b = 0; b < int(poses.size()); ++b) {
-      RasterizeOne(mesh_, camera_, poses[b], r, pix_to_face.data(), zbuf.data(), &scratch);
-      FromBuffers(pix_to_face.data(), zbuf.data(), out + size_t(b) * kNumChannels * npix,
+      RasterizeOne(mesh_, camera_, poses[b], r, pix_to_face.data(), inverse_depth.data(), &scratch,
+                   DepthOutput::kInverseZ);
+      FromBuffers(pix_to_face.data(), inverse_depth.data(), out + size_t(b) * kNumChannels * npix,
                   visibility);
     }
   }
 }
 
-void Renderer::FromBuffers(const int32_t* pix_to_face, const float* zbuf, float* out,
+void Renderer::FromBuffers(const int32_t* pix_to_face, const float* inverse_depth, float* out,
                            const uint8_t* visibility) const {
   const int H = height(), W = width();
   const int npix = H * W;
@@ -297,7 +293,7 @@ void Renderer::FromBuffers(const int32_t* pix_to_face, const float* zbuf, float*
   uint8_t* cd = code.data();  // not code[i] below: a byte store might change the vector
   for (int i = 0; i < npix; ++i) cd[i] = pixel_code[pix_to_face[i]];
   // Masks as 0/255 bytes.
-  CodeChannels(cd, zbuf, npix, kExcludedBit, liver.data(), exclude.data(), out);
+  CodeChannels(cd, inverse_depth, npix, kExcludedBit, liver.data(), exclude.data(), out);
   DilateSquare(liver.data(), H, W, settings_.BandRadius(), band.data());
   DilateSquare(exclude.data(), H, W, settings_.ExclusionRadius(), excl_dilated.data());
   Silhouette(band.data(), liver.data(), excl_dilated.data(), npix, out + kChSilhouette * npix);

@@ -94,7 +94,7 @@ class Renderer {
                const uint8_t* visibility = nullptr) const;
 
  private:
-  void FromBuffers(const int32_t* pix_to_face, const float* zbuf, float* out,
+  void FromBuffers(const int32_t* pix_to_face, const float* inverse_depth, float* out,
                    const uint8_t* visibility) const;
 
   ObservationSettings settings_;

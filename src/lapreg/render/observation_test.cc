@@ -111,9 +111,14 @@ TEST(Observation, EqualsItsDefinitionFromTheFragments) {
         expect[kChDepth] = liver ? std::min(1.0f / f.zbuf[i] * scale, 1.0f) : 0.0f;
         expect[kChSilhouette] =
             !liver && near(i, rb, [&](int j) { return part(j) >= 0; }) && !near(i, re, excluded);
+        // The depth channel is the rasteriser's 1/z, which the zbuf's division rounds once
+        // more, and its percentile with it: within a few ulps of 1.
         for (int c = 0; c < kNumChannels; ++c)
-          ASSERT_EQ(ch.at(c, i), shown ? expect[c] : 0.0f)
-              << ChannelName(c) << " at pixel " << i << " of " << W << "x" << H;
+          if (c == kChDepth)
+            ASSERT_NEAR(ch.at(c, i), shown ? expect[c] : 0.0f, 5e-7f) << "at pixel " << i;
+          else
+            ASSERT_EQ(ch.at(c, i), shown ? expect[c] : 0.0f)
+                << ChannelName(c) << " at pixel " << i << " of " << W << "x" << H;
       }
     }
   }

@@ -262,6 +262,22 @@ LAPREG_HD bool Sample(const Triangle& t, float px, float py, float* iz) {
   return *iz > 0.0f;
 }
 
+/// The inverse depths that make fragments, [1/zfar, 1/z_lo] (RasterSettings::Window): tested
+/// on 1/z itself, so that no fragment needs a division (one per pixel tested had cost a tenth
+/// of the CPU rasteriser's time); only the winners' depths are divided out.
+struct DepthWindow {
+  float iz_min, iz_max;
+};
+template <class T>
+LAPREG_HD Mask<T> InWindow(T iz, const DepthWindow& w) {
+  return (iz >= Splat<T>(w.iz_min)) & (iz <= Splat<T>(w.iz_max));
+}
+
+/// A fragment of t at pixel centre (px, py): covered, and its inverse depth *iz in the window.
+LAPREG_HD bool FragmentAt(const Triangle& t, float px, float py, const DepthWindow& w, float* iz) {
+  return Sample(t, px, py, iz) && InWindow(*iz, w);
+}
+
 /// Point where the segment p-q crosses z = znear, computed in a canonical order of its ends so
 /// that both triangles sharing the segment get the same point.
 LAPREG_HD CamVert NearCrossing(CamVert p, CamVert q, float znear) {
@@ -332,19 +348,26 @@ LAPREG_HD int FaceTriangles(const CamVert c[3], float znear, const Pinhole& k, i
   return n;
 }
 
-/// Sort key of a fragment: nearer biased depth first, then lower face index, so the winner
-/// does not depend on the order in which faces are drawn (threads, atomics). Depth is biased
-/// towards the camera by the face's priority times the coincidence tolerance: where two parts
-/// share a surface, the higher priority owns the pixel.
-LAPREG_HD uint64_t FragmentKey(float z, float bias, int face) {
-  float biased = z - bias;
-  if (biased < 0.0f) biased = 0.0f;  // non-negative floats order like their bit patterns
+/// The depth order of fragments: the larger biased inverse depth 1/z (1 + bias/z) is nearer.
+/// The bias (mm, >= 0; the face's priority times the coincidence tolerance) moves a face
+/// towards the camera by bias mm to first order (1/(z - bias) = 1/z (1 + bias/z + ...)): where
+/// two parts share a surface, the higher priority owns the pixel. Zero bias leaves 1/z as it is.
+template <class T, class B>
+LAPREG_HD T BiasedInverseDepth(T iz, B bias) {
+  return iz * (1.0f + bias * iz);
+}
+
+/// Sort key of a fragment of biased inverse depth `biased` (> 0): nearer first, then lower face
+/// index, so the winner does not depend on the order in which faces are drawn (threads,
+/// atomics). Positive floats order like their bit patterns; the complement puts the larger
+/// (nearer) first.
+LAPREG_HD uint64_t FragmentKey(float biased, int face) {
   union {
     float f;
     uint32_t u;
   } bits;
   bits.f = biased;
-  return (uint64_t(bits.u) << 32) | uint32_t(face);
+  return (uint64_t(~bits.u) << 32) | uint32_t(face);
 }
 inline constexpr uint64_t kEmptyKey = ~uint64_t{0};
 

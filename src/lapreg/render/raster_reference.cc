@@ -3,7 +3,6 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
-#include <limits>
 
 #include "lapreg/render/raster_geometry.h"
 
@@ -25,7 +24,8 @@ Fragments RasterizeReference(const RasterMesh& mesh, const Intrinsics& k, const 
   for (int y = 0; y < s.height; ++y)
     for (int x = 0; x < s.width; ++x) {
       const Vec3 dir((x - k.cx) / k.fx, (y - k.cy) / k.fy, 1.0);  // z = t along this ray
-      double best = std::numeric_limits<double>::infinity();
+      // The nearest by BiasedInverseDepth's order: the largest biased 1/t.
+      double best = 0, best_t = 0;
       int best_face = -1;
       for (int f = 0; f < mesh.num_faces(); ++f) {
         const Vec3& a = cam[mesh.faces[3 * f]];
@@ -41,13 +41,13 @@ Fragments RasterizeReference(const RasterMesh& mesh, const Intrinsics& k, const 
         if (v < 0 || u + v > 1) continue;
         const double t = e2.dot(q) / det;
         if (t < s.znear || t > s.zfar) continue;
-        const double key = t - s.coincident_tolerance_mm * mesh.face_priority[f];
-        if (key < best) best = key, best_face = f;
+        const double bias = s.coincident_tolerance_mm * mesh.face_priority[f];
+        const double key = (1 + bias / t) / t;
+        if (key > best) best = key, best_t = t, best_face = f;
       }
       if (best_face >= 0) {
         out.pix_to_face[size_t(y) * s.width + x] = best_face;
-        out.zbuf[size_t(y) * s.width + x] =
-            float(best + s.coincident_tolerance_mm * mesh.face_priority[best_face]);
+        out.zbuf[size_t(y) * s.width + x] = float(best_t);
       }
     }
   return out;
@@ -62,14 +62,14 @@ Fragments RasterizeDefinition(const RasterMesh& mesh, const Intrinsics& k, const
   float m[12];
   ToPoseRows(pose, m);
   const raster::Pinhole pin = ToPinhole(k);
-  const float z_lo = s.MinFragmentZ();
+  const raster::DepthWindow window = s.Window();
   auto camera = [&](const int32_t* face, CamVert c[3]) {
     for (int i = 0; i < 3; ++i) {
       const float* v = &mesh.vertices[3 * face[i]];
       c[i] = raster::Transform(m, v[0], v[1], v[2]);
     }
   };
-  // Calls fragment(pixel, z) for every fragment of face c in [z_lo, zfar].
+  // Calls fragment(pixel, iz) for every fragment of face c (raster::FragmentAt).
   auto draw = [&](const CamVert c[3], auto fragment) {
     raster::Triangle tris[2];
     const int n = raster::FaceTriangles(c, s.znear, pin, s.width, s.height, tris);
@@ -78,17 +78,16 @@ Fragments RasterizeDefinition(const RasterMesh& mesh, const Intrinsics& k, const
       for (int y = t.y0; y <= t.y1; ++y)
         for (int x = t.x0; x <= t.x1; ++x) {
           float iz;
-          if (!raster::Sample(t, float(x), float(y), &iz)) continue;
-          const float z = 1.0f / iz;
-          if (z >= z_lo && z <= s.zfar) fragment(size_t(y) * s.width + x, z);
+          if (raster::FragmentAt(t, float(x), float(y), window, &iz))
+            fragment(size_t(y) * s.width + x, iz);
         }
     }
   };
   auto draw_face = [&](int f, const CamVert c[3], const std::vector<char>* only) {
     const float bias = s.coincident_tolerance_mm * float(mesh.face_priority[f]);
-    draw(c, [&](size_t p, float z) {
-      const uint64_t key = raster::FragmentKey(z, bias, f);
-      if ((!only || (*only)[p]) && key < keys[p]) keys[p] = key, depth[p] = z;
+    draw(c, [&](size_t p, float iz) {
+      const uint64_t key = raster::FragmentKey(raster::BiasedInverseDepth(iz, bias), f);
+      if ((!only || (*only)[p]) && key < keys[p]) keys[p] = key, depth[p] = 1.0f / iz;
     });
   };
   // The faces that are not culled, then the culled ones where a cap is at least as near.
@@ -111,8 +110,9 @@ Fragments RasterizeDefinition(const RasterMesh& mesh, const Intrinsics& k, const
       camera(&mesh.cap_faces[3 * i], c);
       if (raster::Culled(c, mesh.cap_cull[i], s.znear, pin)) continue;
       const float bias = s.coincident_tolerance_mm * float(mesh.cap_priority[i]);
-      draw(c, [&](size_t p, float z) {
-        cap[p] = std::min(cap[p], uint32_t(raster::FragmentKey(z, bias, 0) >> 32));
+      draw(c, [&](size_t p, float iz) {
+        const uint64_t key = raster::FragmentKey(raster::BiasedInverseDepth(iz, bias), 0);
+        cap[p] = std::min(cap[p], uint32_t(key >> 32));
       });
     }
     std::vector<char> hole(npix);

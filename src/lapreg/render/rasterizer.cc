@@ -178,8 +178,8 @@ namespace {
 // Per-image pixel buffers of the scratch, H*W plus one tile: the last tile of the last row
 // reaches past the image.
 struct PixelBuffers {
-  float* best;
-  float* depth;
+  float* best;  // raster::BiasedInverseDepth of the winning fragment; 0 = none yet
+  float* iz;    // its inverse depth
   int32_t* face;
   int width;
 };
@@ -190,18 +190,17 @@ struct PixelBuffers {
 // shared edges keep their no-gap, no-overlap guarantee. Branch-free within a row: whether a
 // pixel near an edge is covered is a coin toss for the branch predictor.
 //
-// The winner of a pixel is the fragment of least biased depth, then of lowest face
+// The winner of a pixel is the fragment of largest biased inverse depth, then of lowest face
 // (raster::FragmentKey's order), whatever the order in which faces are drawn.
-LAPREG_LANES_INLINE void DrawTriangle(const raster::Triangle& t, float z_lo, float zfar, float bias,
-                                      int face, const PixelBuffers& buf) {
+LAPREG_LANES_INLINE void DrawTriangle(const raster::Triangle& t, const raster::DepthWindow& window,
+                                      float bias, int face, const PixelBuffers& buf) {
   const Floats lane = {0, 1, 2, 3, 4, 5, 6, 7};
-  const Floats zero = {};
   Floats above[3];  // raster::CoverThreshold of each edge
   for (int k = 0; k < 3; ++k) above[k] = Floats{} + raster::CoverThreshold<float>(t.own[k]);
   const float x_last = float(t.x1);
   // Locals, so that the stores below cannot be taken to change them.
   float* const best = buf.best;
-  float* const depth = buf.depth;
+  float* const inverse_depth = buf.iz;
   int32_t* const faces = buf.face;
   // The terms of the edge functions and of the inverse depth that depend on the column alone,
   // for a chunk of eight columns from xs: the products of raster::EdgeFn::At and
@@ -225,15 +224,13 @@ LAPREG_LANES_INLINE void DrawTriangle(const raster::Triangle& t, float z_lo, flo
                        raster::EdgeCoversAbove(w1, above[1]) &
                        raster::EdgeCoversAbove(w2, above[2]);
     const Floats iz = t.v[0].iz + (c.iz + q_row);  // raster::InverseDepth
-    const Floats z = 1.0f / iz;
-    const Floats shifted = z - bias;
-    const Floats biased = shifted > zero ? shifted : zero;
+    const Floats biased = raster::BiasedInverseDepth(iz, bias);
     const Floats old = LoadVector<Floats>(best + pixel);
     const Ints old_face = LoadVector<Ints>(faces + pixel);
-    const Ints win = cover & (z >= z_lo) & (z <= zfar) &
-                     ((biased < old) | ((biased == old) & (face < old_face)));
+    const Ints win = cover & raster::InWindow(iz, window) &
+                     ((biased > old) | ((biased == old) & (face < old_face)));
     StoreVector(best + pixel, win ? biased : old);
-    StoreVector(depth + pixel, win ? z : LoadVector<Floats>(depth + pixel));
+    StoreVector(inverse_depth + pixel, win ? iz : LoadVector<Floats>(inverse_depth + pixel));
     StoreVector(faces + pixel, win ? Ints{} + face : old_face);
   };
   // The column terms once for all rows, where they fit in a small table (faces up to 128 px
@@ -266,7 +263,7 @@ struct FragmentList {
   static constexpr int kCapacity = kLanes * kWindowArea + kLanes;  // one vector of slack
   int32_t pixel[kCapacity];
   uint32_t biased[kCapacity];  // the bits of the floats
-  uint32_t z[kCapacity];
+  uint32_t iz[kCapacity];
   int32_t face[kCapacity];
 };
 
@@ -278,17 +275,18 @@ LAPREG_LANES_INLINE uint32_t BitsAt(const float* p) {
 }
 LAPREG_LANES_INLINE void SetBitsAt(float* p, uint32_t u) { std::memcpy(p, &u, sizeof u); }
 
-// A fragment (the bits of its biased depth and of its z, its face) into pixel p of `buf` where
-// it precedes the pixel's, compared as raster::FragmentKey does on the bits of the
-// (non-negative) biased depths, and without a branch: whether a fragment wins is a coin toss.
+// A fragment (the bits of its biased inverse depth and of its inverse depth, its face) into
+// pixel p of `buf` where it precedes the pixel's, compared as raster::FragmentKey does on the
+// bits of the (non-negative) biased inverse depths, and without a branch: whether a fragment
+// wins is a coin toss.
 LAPREG_LANES_INLINE void KeepFirst(const PixelBuffers& buf, int32_t p, uint32_t biased,
-                                   uint32_t face, uint32_t z) {
+                                   uint32_t face, uint32_t iz) {
   const uint32_t old = BitsAt(buf.best + p), old_face = uint32_t(buf.face[p]);
-  const uint64_t key = uint64_t(biased) << 32 | face, old_key = uint64_t(old) << 32 | old_face;
+  const uint64_t key = uint64_t(~biased) << 32 | face, old_key = uint64_t(~old) << 32 | old_face;
   const uint32_t win = -uint32_t(key < old_key);  // all ones or zero
   SetBitsAt(buf.best + p, (biased & win) | (old & ~win));
   buf.face[p] = int32_t((face & win) | (old_face & ~win));
-  SetBitsAt(buf.depth + p, (z & win) | (BitsAt(buf.depth + p) & ~win));
+  SetBitsAt(buf.iz + p, (iz & win) | (BitsAt(buf.iz + p) & ~win));
 }
 
 // Lane order for packing the set lanes of an 8-bit mask first: four bits a lane.
@@ -329,8 +327,8 @@ LAPREG_LANES_INLINE Ints PackOrder(Ints keep, int* count) {
 // Lanes `todo` of t, whose boxes the classification has bounded to kWindowArea pixel centres
 // (checked again here: a larger box would overrun the fragment list).
 LAPREG_LANES_INLINE void DrawSmallFaces(const raster::TriangleOf<Floats>& t, Ints todo, Floats bias,
-                                        Ints face, float z_lo, float zfar, const PixelBuffers& buf,
-                                        FragmentList* frags) {
+                                        Ints face, const raster::DepthWindow& window,
+                                        const PixelBuffers& buf, FragmentList* frags) {
   const Ints one = Ints{} + 1;
   // The other lanes' bounds are meaningless; zero, they cannot overflow below.
   const Ints x0i = todo & t.x0, x1i = todo & t.x1, y0i = todo & t.y0, y1i = todo & t.y1;
@@ -357,16 +355,14 @@ LAPREG_LANES_INLINE void DrawSmallFaces(const raster::TriangleOf<Floats>& t, Int
                        raster::EdgeCoversAbove(e[2], above[2]);  // raster::Covers
     const Floats iz =
         t.v[0].iz + (t.P * (px - t.v[0].x) + t.Q * (py - t.v[0].y));  // raster::InverseDepth
-    const Floats z = 1.0f / iz;
-    const Floats shifted = z - bias;
-    const Floats biased = shifted > zero ? shifted : zero;
-    const Ints keep = todo & (step < area) & cover & (z >= z_lo) & (z <= zfar);
+    const Floats biased = raster::BiasedInverseDepth(iz, bias);
+    const Ints keep = todo & (step < area) & cover & raster::InWindow(iz, window);
     // Pack the kept lanes to the front and append them.
     int kept;
     const Ints order = PackOrder(keep, &kept);
     StoreVector(frags->pixel + n, __builtin_shuffle(pixel, order));
     StoreVector(frags->biased + n, __builtin_shuffle(biased, order));
-    StoreVector(frags->z + n, __builtin_shuffle(z, order));
+    StoreVector(frags->iz + n, __builtin_shuffle(iz, order));
     StoreVector(frags->face + n, __builtin_shuffle(face, order));
     n += kept;
     // The next pixel centre of each box, row by row.
@@ -377,7 +373,7 @@ LAPREG_LANES_INLINE void DrawSmallFaces(const raster::TriangleOf<Floats>& t, Int
     pixel += one + (wrap & row_skip);
   }
   for (int i = 0; i < n; ++i)
-    KeepFirst(buf, frags->pixel[i], frags->biased[i], uint32_t(frags->face[i]), frags->z[i]);
+    KeepFirst(buf, frags->pixel[i], frags->biased[i], uint32_t(frags->face[i]), frags->iz[i]);
 }
 
 // One image: its inputs, scratch and outputs.
@@ -400,7 +396,8 @@ struct ImageJob {
   raster::Triangle* cap_tris;  // [2 C] scratch
   int32_t* cap_of;             // [2 C] scratch: the cap of each
   int32_t* pix_to_face;        // [H, W] output
-  float* zbuf;                 // [H, W] output
+  float* depth;                // [H, W] output, as depth_output says
+  DepthOutput depth_output;
 };
 
 // What the face loop does with a face; also the index of the list it goes to. Culled faces
@@ -548,28 +545,33 @@ LAPREG_LANES_INLINE void TransformVertices(const ImageJob& job) {
   }
 }
 
-// The winners into the caller's buffers; -1 where no face won.
+// The winners into the caller's buffers: the face or -1, and camera z (-1 where no face won)
+// or the inverse depth (0 there), as job.depth_output asks.
 LAPREG_LANES_INLINE void Resolve(const ImageJob& job) {
   const PixelBuffers& buf = job.buffers;
   const int npix = job.settings->height * job.settings->width;
-  const Floats none = Floats{} + std::numeric_limits<float>::infinity();
-  auto tile = [&](int i, Ints* face, Floats* z) {
-    const Ints hit = LoadVector<Floats>(buf.best + i) < none;
+  const bool inverse = job.depth_output == DepthOutput::kInverseZ;
+  auto tile = [&](int i, Ints* face, Floats* depth) {
+    const Ints hit = LoadVector<Floats>(buf.best + i) > 0.0f;
+    const Floats iz = LoadVector<Floats>(buf.iz + i);
     *face = hit ? LoadVector<Ints>(buf.face + i) : Ints{} - 1;
-    *z = hit ? LoadVector<Floats>(buf.depth + i) : Floats{} - 1.0f;
+    if (inverse)
+      *depth = hit ? iz : Floats{};
+    else
+      *depth = hit ? 1.0f / iz : Floats{} - 1.0f;
   };
   Ints face;
-  Floats z;
+  Floats depth;
   int i = 0;
   for (; i + kLanes <= npix; i += kLanes) {
-    tile(i, &face, &z);
+    tile(i, &face, &depth);
     StoreVector(job.pix_to_face + i, face);
-    StoreVector(job.zbuf + i, z);
+    StoreVector(job.depth + i, depth);
   }
   if (i < npix) {  // the scratch has a tile beyond the image, the outputs have not
-    tile(i, &face, &z);
+    tile(i, &face, &depth);
     std::memcpy(job.pix_to_face + i, &face, (npix - i) * sizeof(int32_t));
-    std::memcpy(job.zbuf + i, &z, (npix - i) * sizeof(float));
+    std::memcpy(job.depth + i, &depth, (npix - i) * sizeof(float));
   }
 }
 
@@ -584,9 +586,9 @@ LAPREG_LANES_INLINE void DrawFaces(const ImageJob& job, const int32_t* small, in
                                    const int32_t* large, int num_large, const Box& box,
                                    const PixelBuffers& buf) {
   const RasterSettings& s = *job.settings;
-  // A fragment's z must lie in [z_lo, zfar]; as z_lo > 0, that also makes raster::Sample's
-  // test of a positive inverse depth (1/z of a negative, zero or NaN one fails it).
-  const float z_lo = s.MinFragmentZ();
+  // raster::FragmentAt: as the window's least inverse depth is positive, it also makes
+  // raster::Sample's test of a positive one (a NaN fails it too).
+  const raster::DepthWindow window = s.Window();
   // False in lanes past the end and in those whose box misses `box`.
   auto set_up = [&](const int32_t* faces, int lanes, raster::TriangleOf<Floats>* t8) {
     VertexLanes a[3];
@@ -606,7 +608,7 @@ LAPREG_LANES_INLINE void DrawFaces(const ImageJob& job, const int32_t* small, in
     const Ints ok = set_up(faces, lanes, &t8);
     auto face = [&](int l) { return faces[std::min(l, lanes - 1)]; };
     DrawSmallFaces(t8, ok, Gather([&](int l) { return FaceBias(job, face(l)); }),
-                   Gather<Ints>(face), z_lo, s.zfar, buf, job.fragments);
+                   Gather<Ints>(face), window, buf, job.fragments);
   }
   for (int i0 = 0; i0 < num_large; i0 += kLanes) {
     const int lanes = std::min(kLanes, num_large - i0);
@@ -623,20 +625,20 @@ LAPREG_LANES_INLINE void DrawFaces(const ImageJob& job, const int32_t* small, in
       }
       t.P = t8.P[l], t.Q = t8.Q[l];
       t.x0 = t8.x0[l], t.x1 = t8.x1[l], t.y0 = t8.y0[l], t.y1 = t8.y1[l];
-      DrawTriangle(t, z_lo, s.zfar, FaceBias(job, faces[l]), faces[l], buf);
+      DrawTriangle(t, window, FaceBias(job, faces[l]), faces[l], buf);
     }
   }
 }
 
 // Rows y0..y1 of `buf` emptied.
 LAPREG_LANES_INLINE void ClearRows(const PixelBuffers& buf, int y0, int y1) {
-  std::fill(buf.best + size_t(y0) * buf.width, buf.best + size_t(y1 + 1) * buf.width,
-            std::numeric_limits<float>::infinity());
+  std::fill(buf.best + size_t(y0) * buf.width, buf.best + size_t(y1 + 1) * buf.width, 0.0f);
 }
 
 // The culled faces at the pixels where the camera may see through a hole (RasterMesh): the caps
-// that are not culled are drawn first, into job.holes, for their least biased depth; where that
-// is at most the drawn fragments', the culled faces whose boxes meet those pixels are drawn,
+// that are not culled are drawn first, into job.holes, for their largest biased inverse depth;
+// where that is at least the drawn fragments', the culled faces whose boxes meet those pixels
+// are drawn,
 // into job.holes again, and win there by FragmentKey's order. Nothing to do in most images: the
 // holes are small and seldom face the camera. The culled faces: those of lists kCulledSmall and
 // kCulledLarge, and the num_away of job.away, which are classified only here.
@@ -664,19 +666,17 @@ LAPREG_LANES_INLINE void DrawThroughHoles(const ImageJob& job, int32_t* const* l
   if (n == 0) return;
   const PixelBuffers& aux = job.holes;
   ClearRows(aux, caps.y0, caps.y1);
-  const float z_lo = s.MinFragmentZ();
   for (int k = 0; k < n; ++k) {
     const int cap = job.cap_of[k];
-    DrawTriangle(job.cap_tris[k], z_lo, s.zfar,
+    DrawTriangle(job.cap_tris[k], s.Window(),
                  s.coincident_tolerance_mm * float(mesh.cap_priority[cap]), cap, aux);
   }
   const PixelBuffers& buf = job.buffers;
-  const float none = std::numeric_limits<float>::infinity();
   Box holes;
   for (int y = caps.y0; y <= caps.y1; ++y)
     for (int x = caps.x0; x <= caps.x1; ++x) {
       const size_t p = size_t(y) * s.width + x;
-      const bool hole = aux.best[p] < none && aux.best[p] <= buf.best[p];
+      const bool hole = aux.best[p] > 0.0f && aux.best[p] >= buf.best[p];
       job.hole[p] = hole;
       if (hole) holes.Add(x, x, y, y);
     }
@@ -690,9 +690,8 @@ LAPREG_LANES_INLINE void DrawThroughHoles(const ImageJob& job, int32_t* const* l
   for (int y = holes.y0; y <= holes.y1; ++y)
     for (int x = holes.x0; x <= holes.x1; ++x) {
       const size_t p = size_t(y) * s.width + x;
-      if (job.hole[p] && aux.best[p] < none)
-        KeepFirst(buf, int32_t(p), BitsAt(aux.best + p), uint32_t(aux.face[p]),
-                  BitsAt(aux.depth + p));
+      if (job.hole[p] && aux.best[p] > 0.0f)
+        KeepFirst(buf, int32_t(p), BitsAt(aux.best + p), uint32_t(aux.face[p]), BitsAt(aux.iz + p));
     }
 }
 
@@ -722,7 +721,6 @@ LAPREG_LANES_INLINE void RasterizeImage(const ImageJob& job) {
   DrawFaces(job, list[kSmall], count[kSmall], list[kLarge], count[kLarge], image, job.buffers);
   // A face through znear: the one or two triangles of its part beyond, each set up on its own.
   const int32_t* fi = mesh.faces.data();
-  const float z_lo = s.MinFragmentZ();
   for (int i = 0; i < count[kClip]; ++i) {
     const int f = list[kClip][i];
     CamVert c[3];
@@ -732,8 +730,7 @@ LAPREG_LANES_INLINE void RasterizeImage(const ImageJob& job) {
     }
     raster::Triangle tris[2];
     const int n = raster::FaceTriangles(c, s.znear, job.camera, s.width, s.height, tris);
-    for (int k = 0; k < n; ++k)
-      DrawTriangle(tris[k], z_lo, s.zfar, FaceBias(job, f), f, job.buffers);
+    for (int k = 0; k < n; ++k) DrawTriangle(tris[k], s.Window(), FaceBias(job, f), f, job.buffers);
   }
   if (mesh.num_caps() > 0 && count[kCulledSmall] + count[kCulledLarge] + num_away > 0)
     DrawThroughHoles(job, list, count, num_away);
@@ -817,16 +814,14 @@ class IeeeDenormals {
 }  // namespace
 
 void RasterizeOne(const RasterMesh& mesh, const Intrinsics& cam, const Mat4& pose,
-                  const RasterSettings& s, int32_t* pix_to_face, float* zbuf,
-                  RasterScratch* scratch) {
+                  const RasterSettings& s, int32_t* pix_to_face, float* depth,
+                  RasterScratch* scratch, DepthOutput depth_output) {
   const IeeeDenormals ieee_denormals;
   const int npix = s.width * s.height;
-  const float none = std::numeric_limits<float>::infinity();
-  scratch->best.assign(size_t(npix) + kLanes, none);
-  scratch->depth.resize(size_t(npix) + kLanes);
+  scratch->best.assign(size_t(npix) + kLanes, 0.0f);
+  scratch->iz.resize(size_t(npix) + kLanes);
   scratch->face.resize(size_t(npix) + kLanes);
-  const PixelBuffers buf{scratch->best.data(), scratch->depth.data(), scratch->face.data(),
-                         s.width};
+  const PixelBuffers buf{scratch->best.data(), scratch->iz.data(), scratch->face.data(), s.width};
   float m[12];
   ToPoseRows(pose, m);
   const raster::Pinhole k = ToPinhole(cam);
@@ -839,12 +834,12 @@ void RasterizeOne(const RasterMesh& mesh, const Intrinsics& cam, const Mat4& pos
   PixelBuffers holes{};
   if (mesh.num_caps() > 0) {
     scratch->hole_best.resize(size_t(npix) + kLanes);
-    scratch->hole_depth.resize(size_t(npix) + kLanes);
+    scratch->hole_iz.resize(size_t(npix) + kLanes);
     scratch->hole_face.resize(size_t(npix) + kLanes);
     scratch->hole.resize(npix);
     scratch->cap_tris.resize(2 * size_t(mesh.num_caps()));
     scratch->cap_of.resize(2 * size_t(mesh.num_caps()));
-    holes = {scratch->hole_best.data(), scratch->hole_depth.data(), scratch->hole_face.data(),
+    holes = {scratch->hole_best.data(), scratch->hole_iz.data(), scratch->hole_face.data(),
              s.width};
   }
   FragmentList fragments;
@@ -853,7 +848,8 @@ void RasterizeOne(const RasterMesh& mesh, const Intrinsics& cam, const Mat4& pos
       .rasterize({&mesh, m, k, AwayTestFor(mesh, m, s), &s, scratch->vertices.data(), buf,
                   scratch->candidates.data(), scratch->away.data(), scratch->face_class.data(),
                   scratch->face_list.data(), &fragments, holes, scratch->hole.data(),
-                  scratch->cap_tris.data(), scratch->cap_of.data(), pix_to_face, zbuf});
+                  scratch->cap_tris.data(), scratch->cap_of.data(), pix_to_face, depth,
+                  depth_output});
 }
 
 Fragments Rasterize(const RasterMesh& mesh, const Intrinsics& cam,

@@ -19,7 +19,7 @@ struct RasterSettings {
   int width = 128;                       // render columns
   float znear = 1.0f;                    // mm; triangles are clipped to z >= znear
   float zfar = 10000.0f;                 // mm; fragments beyond are discarded
-  float coincident_tolerance_mm = 0.1f;  // depth bias per priority level (see FragmentKey)
+  float coincident_tolerance_mm = 0.1f;  // depth bias per priority level (BiasedInverseDepth)
   bool backface_culling = true;          // skip back faces of closed surfaces (exact, see below)
   int num_threads = 0;                   // CPU threads; 0 = all available
 
@@ -28,6 +28,8 @@ struct RasterSettings {
   /// The least camera z a fragment may have: znear less rounding. Fragments at exactly znear
   /// come only from clipping; they are kept, those rounded below are not.
   float MinFragmentZ() const { return znear * (1.0f - 1e-6f); }
+  /// The inverse depths of fragments: 1/z from 1/zfar to 1/MinFragmentZ().
+  raster::DepthWindow Window() const { return {1.0f / zfar, 1.0f / MinFragmentZ()}; }
 };
 
 /// A mesh as the rasteriser reads it: flat arrays, a priority per face (0 = lowest), which
@@ -98,9 +100,10 @@ void ToPoseRows(const Mat4& cam_from_model, float rows[12]);
 raster::AwayTest AwayTestFor(const RasterMesh& mesh, const float cam_from_model[12],
                              const RasterSettings& settings);
 
-/// Rasterises `mesh` seen from each of `cam_from_model` (the nearest face wins; ties by the
-/// fragment key of raster_geometry.h). Runs in parallel over images on the CPU, with IEEE
-/// denormals whatever the calling thread's flush-to-zero mode (restored after each image).
+/// Rasterises `mesh` seen from each of `cam_from_model` (the nearest face wins, biased by
+/// priority; ties by the fragment key of raster_geometry.h). Runs in parallel over images on the
+/// CPU, with IEEE denormals whatever the calling thread's flush-to-zero mode (restored after each
+/// image).
 Fragments Rasterize(const RasterMesh& mesh, const Intrinsics& render_camera,
                     const std::vector<Mat4>& cam_from_model, const RasterSettings& settings);
 
@@ -117,8 +120,8 @@ void ForceRasterCodePath(const std::string& path);
 struct RasterScratch {
   std::vector<float> vertices;  // [V, 6]: camera x, y, z and screen x, y, 1/z
   // Per pixel, H*W plus one SIMD tile:
-  std::vector<float> best;    // biased depth of the winning fragment; +inf = none yet
-  std::vector<float> depth;   // its camera z
+  std::vector<float> best;    // biased inverse depth of the winning fragment; 0 = none yet
+  std::vector<float> iz;      // its inverse depth 1/z (1/mm)
   std::vector<int32_t> face;  // its face
   // Per face:
   std::vector<int32_t> candidates, away;  // the faces not turned away, and those turned away
@@ -126,16 +129,21 @@ struct RasterScratch {
   std::vector<int32_t> face_list;         // the faces it draws, a list per class
   // Only for meshes with caps: the caps' and the culled faces' fragments, per pixel, whether
   // it shows a hole, and the caps' triangles.
-  std::vector<float> hole_best, hole_depth;
+  std::vector<float> hole_best, hole_iz;
   std::vector<int32_t> hole_face;
   std::vector<uint8_t> hole;
   std::vector<raster::Triangle> cap_tris;
   std::vector<int32_t> cap_of;
 };
 
+/// What RasterizeOne writes per pixel beside the face: camera z as Fragments::zbuf has it (-1 on
+/// the background), or the inverse depth 1/z (1/mm; 0 on the background), which the rasteriser
+/// holds and so needs no division.
+enum class DepthOutput { kZ, kInverseZ };
+
 /// One image into caller buffers of H*W entries each.
 void RasterizeOne(const RasterMesh& mesh, const Intrinsics& render_camera, const Mat4& pose,
-                  const RasterSettings& settings, int32_t* pix_to_face, float* zbuf,
-                  RasterScratch* scratch);
+                  const RasterSettings& settings, int32_t* pix_to_face, float* depth,
+                  RasterScratch* scratch, DepthOutput depth_output = DepthOutput::kZ);
 
 }  // namespace lapreg

@@ -1,10 +1,10 @@
 // Kernels: (1) one thread per (image, face) sets the face up and draws its pixels with an
 // atomicMin on the 64-bit fragment key, so the winner is the CPU's (key order, not arrival
 // order); where the mesh has caps (RasterMesh), (2) one thread per (image, cap) draws the caps'
-// least biased depth, (3) one thread per pixel marks the pixels where that is at most the
-// drawn fragments', and (1) again draws the culled faces there; (4) one thread per pixel turns
-// the winning key into pix_to_face and recomputes the winner's exact depth with the same
-// functions. Compiled with -fmad=false so that the float arithmetic rounds as the CPU's does.
+// nearest key (its upper half, their biased depth), (3) one thread per pixel marks the pixels
+// where that is at least as near as the drawn fragments', and (1) again draws the culled faces
+// there; (4) one thread per pixel turns the winning key into pix_to_face and recomputes the
+// winner's exact depth with the same functions. Compiled with -fmad=false so that the float arithmetic rounds as the CPU's does.
 #include <cuda_runtime.h>
 
 #include <stdexcept>
@@ -34,9 +34,10 @@ struct RasterParams {           // shared by the kernels; device pointers
   const float* poses;  // [B, 12] row-major [R | t]
   int num_faces, num_caps, batch, height, width;
   raster::Pinhole k;
-  float znear, zfar, z_lo, tolerance;
+  float znear, tolerance;
+  raster::DepthWindow window;
   unsigned long long* keys;  // [B, H, W]
-  unsigned int* cap_bits;    // [B, H, W] where there are caps: their least biased depth's bits
+  unsigned int* cap_bits;    // [B, H, W] where there are caps: their nearest key's upper half
   uint8_t* hole;             // [B, H, W] where there are caps: whether culled faces show
   int32_t* pix_to_face;      // [B, H, W]
   float* zbuf;               // [B, H, W]
@@ -51,7 +52,7 @@ __device__ void CameraFace(const RasterParams& p, int b, const int32_t* face, Ca
   }
 }
 
-// Calls fragment(pixel of image b, z) for each fragment of face c in [z_lo, zfar].
+// Calls fragment(pixel, iz) for each fragment of face c (raster::FragmentAt).
 template <class Fragment>
 __device__ void DrawFace(const RasterParams& p, const CamVert c[3], Fragment fragment) {
   raster::Triangle tris[2];
@@ -60,9 +61,8 @@ __device__ void DrawFace(const RasterParams& p, const CamVert c[3], Fragment fra
     for (int y = tris[t].y0; y <= tris[t].y1; ++y)
       for (int x = tris[t].x0; x <= tris[t].x1; ++x) {
         float iz;
-        if (!raster::Sample(tris[t], float(x), float(y), &iz)) continue;
-        const float z = 1.0f / iz;
-        if (z >= p.z_lo && z <= p.zfar) fragment((size_t)y * p.width + x, z);
+        if (raster::FragmentAt(tris[t], float(x), float(y), p.window, &iz))
+          fragment((size_t)y * p.width + x, iz);
       }
 }
 
@@ -76,9 +76,10 @@ __global__ void DrawKernel(RasterParams p, bool culled) {
   if (culled != (p.backface_culling && raster::Culled(c, p.cull[f], p.znear, p.k))) return;
   const float bias = p.tolerance * float(p.priority[f]);
   const size_t image = (size_t)b * p.height * p.width;
-  DrawFace(p, c, [&](size_t i, float z) {
+  DrawFace(p, c, [&](size_t i, float iz) {
     if (!culled || p.hole[image + i])
-      atomicMin(p.keys + image + i, (unsigned long long)raster::FragmentKey(z, bias, f));
+      atomicMin(p.keys + image + i,
+                (unsigned long long)raster::FragmentKey(raster::BiasedInverseDepth(iz, bias), f));
   });
 }
 
@@ -91,8 +92,9 @@ __global__ void CapKernel(RasterParams p) {
   if (raster::Culled(c, p.cap_cull[cap], p.znear, p.k)) return;
   const float bias = p.tolerance * float(p.cap_priority[cap]);
   const size_t image = (size_t)b * p.height * p.width;
-  DrawFace(p, c, [&](size_t i, float z) {
-    atomicMin(p.cap_bits + image + i, (unsigned int)(raster::FragmentKey(z, bias, 0) >> 32));
+  DrawFace(p, c, [&](size_t i, float iz) {
+    const uint64_t key = raster::FragmentKey(raster::BiasedInverseDepth(iz, bias), 0);
+    atomicMin(p.cap_bits + image + i, (unsigned int)(key >> 32));
   });
 }
 
@@ -265,8 +267,7 @@ Fragments CudaRasterizer::Rasterize(const Intrinsics& cam, const std::vector<Mat
   p.width = out.width;
   p.k = ToPinhole(cam);
   p.znear = s.settings.znear;
-  p.zfar = s.settings.zfar;
-  p.z_lo = s.settings.MinFragmentZ();
+  p.window = s.settings.Window();
   p.tolerance = s.settings.coincident_tolerance_mm;
   p.keys = s.keys;
   p.cap_bits = s.cap_bits;
