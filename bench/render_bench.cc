@@ -8,6 +8,8 @@
 //
 //   build/bench/render_bench --benchmark_counters_tabular=true
 //
+// BM_NormaliseDepth_liver4k times the depth channel's normalisation alone, per image.
+//
 // LAPREG_RASTER_PATH=avx2 (or any name of RasterCodePaths()) runs that rasteriser code path
 // instead of the best this CPU runs, to compare them on one machine.
 #include <benchmark/benchmark.h>
@@ -71,6 +73,36 @@ void Args(benchmark::internal::Benchmark* b) {
   void BM_Observation_##patient(benchmark::State& s) { Run(s, #patient, true); } \
   BENCHMARK(BM_Fragments_##patient)->Apply(Args);                                \
   BENCHMARK(BM_Observation_##patient)->Apply(Args);
+
+// The depth channel's normalisation alone (its 95th percentile), on the planes of the same
+// poses at 128 px: the one stage of an observation whose cost depends on the data.
+void BM_NormaliseDepth_liver4k(benchmark::State& state) {
+  const Patient* patient = GetPatient("liver4k");
+  if (!patient) {
+    state.SkipWithError("../shared/data is absent");
+    return;
+  }
+  const ObservationSettings s = ObservationSettings::Square(128);
+  const Renderer renderer(*patient, s);
+  const std::vector<Mat4> poses = Poses(*patient->reference_pose, 64);
+  const int npix = s.raster.height * s.raster.width;
+  // Channel 4 before its normalisation: 1/z on the liver mask, zero elsewhere.
+  const Fragments f = renderer.Rasterize(poses);
+  std::vector<float> planes(f.pix_to_face.size());
+  for (size_t i = 0; i < planes.size(); ++i)
+    planes[i] = f.pix_to_face[i] >= 0 ? 1.0f / f.zbuf[i] : 0.0f;
+  std::vector<float> depth(npix);
+  size_t b = 0;
+  for (auto _ : state) {
+    std::copy_n(planes.begin() + b * npix, npix, depth.begin());
+    NormaliseDepth(depth.data(), npix, nullptr, s);
+    benchmark::DoNotOptimize(depth.data());
+    b = (b + 1) % poses.size();
+  }
+  state.counters["per_s"] =
+      benchmark::Counter(double(state.iterations()), benchmark::Counter::kIsRate);
+}
+BENCHMARK(BM_NormaliseDepth_liver4k)->Unit(benchmark::kMicrosecond);
 
 LAPREG_RENDER_BENCH(patient4)
 LAPREG_RENDER_BENCH(liver4k)

@@ -140,10 +140,14 @@ float KthSmallest(const float* depth, const uint8_t* visible, int npix, const De
     int32_t* bin = bins.data();
     Bins<kMasked>(depth, visible, npix, r.lo, scale, kBins, bin);
     // Four interleaved counts: neighbouring pixels' depths fall in the same bin, and with one
-    // count each increment would wait for the previous one.
+    // count each increment would wait for the previous one. Four pixels a step, each into its
+    // own: a pixel's count found from i % 4 took three more instructions than its increment.
     constexpr int kWays = 4;
     uint32_t count[kWays][kBins + 1] = {};
-    for (int i = 0; i < npix; ++i) ++count[i % kWays][bin[i]];
+    int step = 0;
+    for (; step + kWays <= npix; step += kWays)
+      for (int w = 0; w < kWays; ++w) ++count[w][bin[step + w]];
+    for (int i = step; i < npix; ++i) ++count[i % kWays][bin[i]];
     int b = 0;
     for (;; ++b) {
       const size_t c = count[0][b] + count[1][b] + count[2][b] + count[3][b];
