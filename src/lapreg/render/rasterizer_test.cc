@@ -300,6 +300,13 @@ TEST(Rasterizer, EqualsItsDefinitionBitForBitOnSoupsSliversAndCoincidentFaces) {
     Intrinsics k = Camera128().Scaled(size, size);
     EXPECT_GT(ExpectEqualsDefinition(m, k, poses, s), 0.2);
   }
+  // Images narrower than a chunk of eight pixels, whose chunks reach into the next rows.
+  for (const auto [h, w] : {std::pair{7, 3}, std::pair{9, 4}, std::pair{6, 5}}) {
+    RasterSettings s = Settings128();
+    s.height = h, s.width = w;
+    s.znear = 30.0f;
+    EXPECT_GT(ExpectEqualsDefinition(m, Camera128().Scaled(w, h), poses, s), 0.2);
+  }
   // A closed sphere, culled, close enough that some poses clip it.
   const RasterMesh sphere = RasterMesh::From(MakeIcosphere({0, 0, 0}, 40.f, 4));
   EXPECT_GT(
