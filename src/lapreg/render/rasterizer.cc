@@ -638,10 +638,9 @@ LAPREG_LANES_INLINE void ClearRows(const PixelBuffers& buf, int y0, int y1) {
 // The culled faces at the pixels where the camera may see through a hole (RasterMesh): the caps
 // that are not culled are drawn first, into job.holes, for their largest biased inverse depth;
 // where that is at least the drawn fragments', the culled faces whose boxes meet those pixels
-// are drawn,
-// into job.holes again, and win there by FragmentKey's order. Nothing to do in most images: the
-// holes are small and seldom face the camera. The culled faces: those of lists kCulledSmall and
-// kCulledLarge, and the num_away of job.away, which are classified only here.
+// are drawn, into job.holes again, and win there by FragmentKey's order. Nothing to do in most
+// images: the holes are small and seldom face the camera. The culled faces: those of lists
+// kCulledSmall and kCulledLarge, and the num_away of job.away, which are classified only here.
 LAPREG_LANES_INLINE void DrawThroughHoles(const ImageJob& job, int32_t* const* list, int* count,
                                           int num_away) {
   const RasterMesh& mesh = *job.mesh;

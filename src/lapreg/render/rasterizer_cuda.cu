@@ -4,7 +4,8 @@
 // nearest key (its upper half, their biased depth), (3) one thread per pixel marks the pixels
 // where that is at least as near as the drawn fragments', and (1) again draws the culled faces
 // there; (4) one thread per pixel turns the winning key into pix_to_face and recomputes the
-// winner's exact depth with the same functions. Compiled with -fmad=false so that the float arithmetic rounds as the CPU's does.
+// winner's exact depth with the same functions. Compiled with -fmad=false so that the float
+// arithmetic rounds as the CPU's does.
 #include <cuda_runtime.h>
 
 #include <stdexcept>
