@@ -274,15 +274,20 @@ LAPREG_LANES_INLINE uint32_t BitsAt(const float* p) {
   return u;
 }
 LAPREG_LANES_INLINE void SetBitsAt(float* p, uint32_t u) { std::memcpy(p, &u, sizeof u); }
+LAPREG_LANES_INLINE float FromBits(uint32_t u) {
+  float f;
+  std::memcpy(&f, &u, sizeof f);
+  return f;
+}
 
 // A fragment (the bits of its biased inverse depth and of its inverse depth, its face) into
-// pixel p of `buf` where it precedes the pixel's, compared as raster::FragmentKey does on the
-// bits of the (non-negative) biased inverse depths, and without a branch: whether a fragment
-// wins is a coin toss.
+// pixel p of `buf` where it precedes the pixel's by raster::FragmentKey, and without a branch:
+// whether a fragment wins is a coin toss.
 LAPREG_LANES_INLINE void KeepFirst(const PixelBuffers& buf, int32_t p, uint32_t biased,
                                    uint32_t face, uint32_t iz) {
   const uint32_t old = BitsAt(buf.best + p), old_face = uint32_t(buf.face[p]);
-  const uint64_t key = uint64_t(~biased) << 32 | face, old_key = uint64_t(~old) << 32 | old_face;
+  const uint64_t key = raster::FragmentKey(FromBits(biased), int(face));
+  const uint64_t old_key = raster::FragmentKey(FromBits(old), int(old_face));
   const uint32_t win = -uint32_t(key < old_key);  // all ones or zero
   SetBitsAt(buf.best + p, (biased & win) | (old & ~win));
   buf.face[p] = int32_t((face & win) | (old_face & ~win));
@@ -382,6 +387,7 @@ struct ImageJob {
   const float* m;  // [12] row-major [R | t], cam_from_model
   raster::Pinhole camera;
   raster::AwayTest away_test;
+  raster::DepthWindow window;  // the settings' Window(), made once per image
   const RasterSettings* settings;
   float* vertices;  // [V, 6] scratch: camera x, y, z and screen x, y, 1/z
   PixelBuffers buffers;
@@ -588,7 +594,7 @@ LAPREG_LANES_INLINE void DrawFaces(const ImageJob& job, const int32_t* small, in
   const RasterSettings& s = *job.settings;
   // raster::FragmentAt: as the window's least inverse depth is positive, it also makes
   // raster::Sample's test of a positive one (a NaN fails it too).
-  const raster::DepthWindow window = s.Window();
+  const raster::DepthWindow& window = job.window;
   // False in lanes past the end and in those whose box misses `box`.
   auto set_up = [&](const int32_t* faces, int lanes, raster::TriangleOf<Floats>* t8) {
     VertexLanes a[3];
@@ -667,7 +673,7 @@ LAPREG_LANES_INLINE void DrawThroughHoles(const ImageJob& job, int32_t* const* l
   ClearRows(aux, caps.y0, caps.y1);
   for (int k = 0; k < n; ++k) {
     const int cap = job.cap_of[k];
-    DrawTriangle(job.cap_tris[k], s.Window(),
+    DrawTriangle(job.cap_tris[k], job.window,
                  s.coincident_tolerance_mm * float(mesh.cap_priority[cap]), cap, aux);
   }
   const PixelBuffers& buf = job.buffers;
@@ -729,7 +735,7 @@ LAPREG_LANES_INLINE void RasterizeImage(const ImageJob& job) {
     }
     raster::Triangle tris[2];
     const int n = raster::FaceTriangles(c, s.znear, job.camera, s.width, s.height, tris);
-    for (int k = 0; k < n; ++k) DrawTriangle(tris[k], s.Window(), FaceBias(job, f), f, job.buffers);
+    for (int k = 0; k < n; ++k) DrawTriangle(tris[k], job.window, FaceBias(job, f), f, job.buffers);
   }
   if (mesh.num_caps() > 0 && count[kCulledSmall] + count[kCulledLarge] + num_away > 0)
     DrawThroughHoles(job, list, count, num_away);
@@ -844,10 +850,25 @@ void RasterizeOne(const RasterMesh& mesh, const Intrinsics& cam, const Mat4& pos
   FragmentList fragments;
   const CodePath* forced = g_forced_path.load(std::memory_order_relaxed);
   (forced ? *forced : BestCodePath())
-      .rasterize({&mesh, m, k, AwayTestFor(mesh, m, s), &s, scratch->vertices.data(), buf,
-                  scratch->candidates.data(), scratch->away.data(), scratch->face_class.data(),
-                  scratch->face_list.data(), &fragments, holes, scratch->hole.data(),
-                  scratch->cap_tris.data(), scratch->cap_of.data(), pix_to_face, depth,
+      .rasterize({&mesh,
+                  m,
+                  k,
+                  AwayTestFor(mesh, m, s),
+                  s.Window(),
+                  &s,
+                  scratch->vertices.data(),
+                  buf,
+                  scratch->candidates.data(),
+                  scratch->away.data(),
+                  scratch->face_class.data(),
+                  scratch->face_list.data(),
+                  &fragments,
+                  holes,
+                  scratch->hole.data(),
+                  scratch->cap_tris.data(),
+                  scratch->cap_of.data(),
+                  pix_to_face,
+                  depth,
                   depth_output});
 }
 
