@@ -186,14 +186,45 @@ void Normalise(float* depth, const uint8_t* visible, int npix, const Observation
   }
 }
 
+// Each pixel's code from its winner, 0 (the background's) where it has none.
+//
+// Where the faces' codes come in a few runs of consecutive faces (a patient's parts are merged
+// one after another), eight pixels at a time by comparing the face with the runs' first faces:
+// a gather of the code, a pixel at a time, had cost more than the channels made from it.
+typedef uint8_t Bytes8 __attribute__((vector_size(8)));
+typedef int32_t Ints8 __attribute__((vector_size(32)));
+typedef float Floats8 __attribute__((vector_size(32)));
+
+LAPREG_PIXEL_LOOPS void CodesFromRuns(const float* best, const int32_t* face,
+                                      const int32_t* first_face, const int32_t* run_code, int runs,
+                                      int npix, uint8_t* code) {
+  auto codes = [&](const Ints8& hit, const Ints8& f) {
+    Ints8 c = Ints8{} + run_code[0];
+    for (int r = 1; r < runs; ++r) c = f >= first_face[r] ? run_code[r] : c;
+    return __builtin_convertvector(c & hit, Bytes8);
+  };
+  int i = 0;
+  for (; i + 8 <= npix; i += 8)
+    StoreVector(code + i, codes(LoadVector<Floats8>(best + i) > 0.0f, LoadVector<Ints8>(face + i)));
+  for (; i < npix; ++i) code[i] = codes(Ints8{} - (best[i] > 0.0f), Ints8{} + face[i])[0];
+}
+
+// The same from a code per face (pixel_code[-1]: the background's), for any mesh. Without a
+// branch: the test of a winner compiled to one mispredicted at every edge of the liver.
+LAPREG_PIXEL_LOOPS void CodesFromTable(const float* __restrict best, const int32_t* __restrict face,
+                                       const uint8_t* __restrict pixel_code, int npix,
+                                       uint8_t* __restrict code) {
+  for (int i = 0; i < npix; ++i) {
+    const int32_t hit = -int32_t(best[i] > 0.0f);  // all ones or zero
+    code[i] = pixel_code[(face[i] & hit) | ~hit];
+  }
+}
+
 // From each pixel's code: the liver and excluded masks as 0/255 bytes, the landmark channels,
 // the liver mask and the inverse depth inside it (channels 0-2, 5, 4 of `out`). Eight pixels
 // at a time in GCC's generic vectors of the width every clone has (written as a plain loop,
 // its selects stayed branches; in vectors of sixteen 32-bit lanes the AVX2 clone fell back to
 // bytes one at a time). A float channel's 1.0 or 0 is the bits of 1.0 masked by the test.
-typedef uint8_t Bytes8 __attribute__((vector_size(8)));
-typedef int32_t Ints8 __attribute__((vector_size(32)));
-
 LAPREG_PIXEL_LOOPS void CodeChannels(const uint8_t* code, const float* inverse_depth, int npix,
                                      uint8_t excluded_bit, uint8_t* liver, uint8_t* exclude,
                                      float* out) {
@@ -259,6 +290,14 @@ Renderer::Renderer(const Patient& patient, const ObservationSettings& settings)
     const bool excluded = patient.components[c].is_landmark || c >= kFirstExtraPart;
     pixel_code_[f + 1] = uint8_t(c + 1) | (excluded ? kExcludedBit : 0);
   }
+  for (size_t f = 0; f < patient.face_component.size(); ++f)
+    if (f == 0 || pixel_code_[f + 1] != pixel_code_[f]) {
+      run_first_face_.push_back(int32_t(f));
+      run_code_.push_back(pixel_code_[f + 1]);
+    }
+  // A run costs CodesFromRuns three instructions per eight pixels; the table about eleven a
+  // pixel.
+  if (run_code_.size() > 16) run_first_face_.clear(), run_code_.clear();
 }
 
 Fragments Renderer::Rasterize(const std::vector<Mat4>& poses) const {
@@ -272,30 +311,31 @@ void Renderer::Observe(const std::vector<Mat4>& poses, float* out,
   const int threads = r.num_threads > 0 ? r.num_threads : omp_get_max_threads();
 #pragma omp parallel num_threads(threads)
   {
-    std::vector<int32_t> pix_to_face(npix);
-    std::vector<float> inverse_depth(npix);
     RasterScratch scratch;
 #pragma omp for schedule(dynamic)
     for (int b = 0; b < int(poses.size()); ++b) {
-      RasterizeOne(mesh_, camera_, poses[b], r, pix_to_face.data(), inverse_depth.data(), &scratch,
-                   DepthOutput::kInverseZ);
-      FromBuffers(pix_to_face.data(), inverse_depth.data(), out + size_t(b) * kNumChannels * npix,
-                  visibility);
+      RasterizeOne(mesh_, camera_, poses[b], r, &scratch);
+      FromWinners(scratch, out + size_t(b) * kNumChannels * npix, visibility);
     }
   }
 }
 
-void Renderer::FromBuffers(const int32_t* pix_to_face, const float* inverse_depth, float* out,
+void Renderer::FromWinners(const RasterScratch& winners, float* out,
                            const uint8_t* visibility) const {
   const int H = height(), W = width();
   const int npix = H * W;
   // The thread's images, allocated once.
   thread_local std::vector<uint8_t> code, liver, exclude, band, excl_dilated;
   for (auto* m : {&code, &liver, &exclude, &band, &excl_dilated}) m->resize(npix);
-  // The one gather, of each pixel's code; everything after it is a branch-free loop over bytes.
-  const uint8_t* pixel_code = pixel_code_.data() + 1;  // [-1] is the background's
-  uint8_t* cd = code.data();  // not code[i] below: a byte store might change the vector
-  for (int i = 0; i < npix; ++i) cd[i] = pixel_code[pix_to_face[i]];
+  // Each pixel's code; everything after it is a branch-free loop over bytes.
+  uint8_t* cd = code.data();
+  if (!run_code_.empty())
+    CodesFromRuns(winners.best.data(), winners.face.data(), run_first_face_.data(),
+                  run_code_.data(), int(run_code_.size()), npix, cd);
+  else  // pixel_code_[0] is the background's
+    CodesFromTable(winners.best.data(), winners.face.data(), pixel_code_.data() + 1, npix, cd);
+  // Where the code is not 0 the pixel has a winner, so its inverse depth is the image's.
+  const float* inverse_depth = winners.iz.data();
   // Masks as 0/255 bytes.
   CodeChannels(cd, inverse_depth, npix, kExcludedBit, liver.data(), exclude.data(), out);
   DilateSquare(liver.data(), H, W, settings_.BandRadius(), band.data());

@@ -94,8 +94,8 @@ class Renderer {
                const uint8_t* visibility = nullptr) const;
 
  private:
-  void FromBuffers(const int32_t* pix_to_face, const float* inverse_depth, float* out,
-                   const uint8_t* visibility) const;
+  // The observation from one image's winners (RasterScratch).
+  void FromWinners(const RasterScratch& winners, float* out, const uint8_t* visibility) const;
 
   ObservationSettings settings_;
   Intrinsics camera_;
@@ -104,6 +104,9 @@ class Renderer {
   // Per face + 1 (0: background): component + 1, with kExcludedBit for the landmarks and extra
   // parts that the silhouette keeps clear of.
   std::vector<uint8_t> pixel_code_;
+  // The codes as runs of consecutive faces (a patient's parts are merged one after another):
+  // faces from run_first_face_[r] on have run_code_[r]. Empty where there are more than 16.
+  std::vector<int32_t> run_first_face_, run_code_;
   static constexpr uint8_t kExcludedBit = 0x80;
 };
 

@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <numeric>
 #include <random>
 
 #include "lapreg/cli/commands.h"
@@ -61,67 +62,83 @@ TEST(Observation, PhantomReferenceViewHasEveryChannelAndConsistentMasks) {
   EXPECT_NEAR(double(depth_one) / mask, 0.05, 0.01);
 }
 
+// The phantom with its faces in a random order, so that its parts' faces no longer come one
+// part after another (the renderer then reads each face's part from a table).
+Patient Shuffled(const Patient& p) {
+  std::vector<int> order(p.mesh.faces.size());
+  std::iota(order.begin(), order.end(), 0);
+  std::shuffle(order.begin(), order.end(), std::mt19937(7));
+  Patient q = p;
+  for (size_t i = 0; i < order.size(); ++i) {
+    q.mesh.faces[i] = p.mesh.faces[order[i]];
+    q.face_component[i] = p.face_component[order[i]];
+  }
+  return q;
+}
+
 TEST(Observation, EqualsItsDefinitionFromTheFragments) {
   // Every channel against a pixel-by-pixel reading of the header's definition, from the
   // Fragments: at sizes that are not multiples of the vector width, with and without a
-  // visibility mask.
-  const Patient& p = PhantomPatient();
+  // visibility mask, with the parts' faces in runs and shuffled.
+  const Patient shuffled = Shuffled(PhantomPatient());
   std::mt19937 rng(4);
   std::uniform_real_distribution<double> u(-1, 1);
-  for (const auto [H, W] : {std::pair{45, 37}, std::pair{128, 128}}) {
-    ObservationSettings s;
-    s.raster.height = H, s.raster.width = W;
-    const Renderer r(p, s);
-    const Mat4 pose =
-        Se3Exp((Vec6() << 10 * u(rng), 10 * u(rng), 10 * u(rng), 0.1 * u(rng), 0.1 * u(rng), 0)
-                   .finished()) *
-        *p.reference_pose;
-    std::vector<uint8_t> vis(size_t(H) * W);
-    for (auto& v : vis) v = u(rng) < 0.6;
-    for (const uint8_t* visible : {(const uint8_t*)nullptr, (const uint8_t*)vis.data()}) {
-      const Channels ch = Observe(r, pose, visible);
-      const Fragments f = r.Rasterize({pose});
-      const int npix = H * W;
-      auto part = [&](int i) {
-        return f.pix_to_face[i] < 0 ? -1 : p.face_component[f.pix_to_face[i]];
-      };
-      auto excluded = [&](int i) {
-        const int c = part(i);
-        return c >= 0 && (p.components[c].is_landmark || c >= kFirstExtraPart);
-      };
-      std::vector<float> depths;
-      for (int i = 0; i < npix; ++i)
-        if (part(i) >= 0 && (!visible || visible[i])) depths.push_back(1.0f / f.zbuf[i]);
-      ASSERT_FALSE(depths.empty());
-      std::sort(depths.begin(), depths.end());
-      const float scale = 1.0f / depths[size_t(std::floor(0.95f * float(depths.size() - 1)))];
-      const int rb = s.BandRadius(), re = s.ExclusionRadius();
-      auto near = [&](int i, int radius, auto pred) {
-        const int y = i / W, x = i % W;
-        for (int yy = std::max(0, y - radius); yy <= std::min(H - 1, y + radius); ++yy)
-          for (int xx = std::max(0, x - radius); xx <= std::min(W - 1, x + radius); ++xx)
-            if (pred(yy * W + xx)) return true;
-        return false;
-      };
-      for (int i = 0; i < npix; ++i) {
-        const bool shown = !visible || visible[i], liver = part(i) >= 0;
-        float expect[kNumChannels];
-        for (int k = 0; k < 3; ++k) expect[kChLigament + k] = part(i) == kLigament + k;
-        expect[kChMask] = liver;
-        expect[kChDepth] = liver ? std::min(1.0f / f.zbuf[i] * scale, 1.0f) : 0.0f;
-        expect[kChSilhouette] =
-            !liver && near(i, rb, [&](int j) { return part(j) >= 0; }) && !near(i, re, excluded);
-        // The depth channel is the rasteriser's 1/z, which the zbuf's division rounds once
-        // more, and its percentile with it: within a few ulps of 1.
-        for (int c = 0; c < kNumChannels; ++c)
-          if (c == kChDepth)
-            ASSERT_NEAR(ch.at(c, i), shown ? expect[c] : 0.0f, 5e-7f) << "at pixel " << i;
-          else
-            ASSERT_EQ(ch.at(c, i), shown ? expect[c] : 0.0f)
-                << ChannelName(c) << " at pixel " << i << " of " << W << "x" << H;
+  for (const Patient* patient : {&PhantomPatient(), &shuffled})
+    for (const auto [H, W] : {std::pair{45, 37}, std::pair{128, 128}}) {
+      const Patient& p = *patient;
+      ObservationSettings s;
+      s.raster.height = H, s.raster.width = W;
+      const Renderer r(p, s);
+      const Mat4 pose =
+          Se3Exp((Vec6() << 10 * u(rng), 10 * u(rng), 10 * u(rng), 0.1 * u(rng), 0.1 * u(rng), 0)
+                     .finished()) *
+          *p.reference_pose;
+      std::vector<uint8_t> vis(size_t(H) * W);
+      for (auto& v : vis) v = u(rng) < 0.6;
+      for (const uint8_t* visible : {(const uint8_t*)nullptr, (const uint8_t*)vis.data()}) {
+        const Channels ch = Observe(r, pose, visible);
+        const Fragments f = r.Rasterize({pose});
+        const int npix = H * W;
+        auto part = [&](int i) {
+          return f.pix_to_face[i] < 0 ? -1 : p.face_component[f.pix_to_face[i]];
+        };
+        auto excluded = [&](int i) {
+          const int c = part(i);
+          return c >= 0 && (p.components[c].is_landmark || c >= kFirstExtraPart);
+        };
+        std::vector<float> depths;
+        for (int i = 0; i < npix; ++i)
+          if (part(i) >= 0 && (!visible || visible[i])) depths.push_back(1.0f / f.zbuf[i]);
+        ASSERT_FALSE(depths.empty());
+        std::sort(depths.begin(), depths.end());
+        const float scale = 1.0f / depths[size_t(std::floor(0.95f * float(depths.size() - 1)))];
+        const int rb = s.BandRadius(), re = s.ExclusionRadius();
+        auto near = [&](int i, int radius, auto pred) {
+          const int y = i / W, x = i % W;
+          for (int yy = std::max(0, y - radius); yy <= std::min(H - 1, y + radius); ++yy)
+            for (int xx = std::max(0, x - radius); xx <= std::min(W - 1, x + radius); ++xx)
+              if (pred(yy * W + xx)) return true;
+          return false;
+        };
+        for (int i = 0; i < npix; ++i) {
+          const bool shown = !visible || visible[i], liver = part(i) >= 0;
+          float expect[kNumChannels];
+          for (int k = 0; k < 3; ++k) expect[kChLigament + k] = part(i) == kLigament + k;
+          expect[kChMask] = liver;
+          expect[kChDepth] = liver ? std::min(1.0f / f.zbuf[i] * scale, 1.0f) : 0.0f;
+          expect[kChSilhouette] =
+              !liver && near(i, rb, [&](int j) { return part(j) >= 0; }) && !near(i, re, excluded);
+          // The depth channel is the rasteriser's 1/z, which the zbuf's division rounds once
+          // more, and its percentile with it: within a few ulps of 1.
+          for (int c = 0; c < kNumChannels; ++c)
+            if (c == kChDepth)
+              ASSERT_NEAR(ch.at(c, i), shown ? expect[c] : 0.0f, 5e-7f) << "at pixel " << i;
+            else
+              ASSERT_EQ(ch.at(c, i), shown ? expect[c] : 0.0f)
+                  << ChannelName(c) << " at pixel " << i << " of " << W << "x" << H;
+        }
       }
     }
-  }
 }
 
 TEST(Observation, SilhouetteIsTheOuterBandAwayFromLandmarks) {

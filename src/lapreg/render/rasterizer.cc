@@ -11,6 +11,7 @@
 #include <cstring>
 #include <iterator>
 #include <limits>
+#include <stdexcept>
 
 #include "lapreg/render/raster_geometry.h"
 #include "lapreg/render/surface_caps.h"
@@ -401,9 +402,8 @@ struct ImageJob {
   uint8_t* hole;               // [H, W] scratch
   raster::Triangle* cap_tris;  // [2 C] scratch
   int32_t* cap_of;             // [2 C] scratch: the cap of each
-  int32_t* pix_to_face;        // [H, W] output
-  float* depth;                // [H, W] output, as depth_output says
-  DepthOutput depth_output;
+  int32_t* pix_to_face;        // [H, W] output, or null
+  float* zbuf;                 // [H, W] output, or null
 };
 
 // What the face loop does with a face; also the index of the list it goes to. Culled faces
@@ -551,33 +551,27 @@ LAPREG_LANES_INLINE void TransformVertices(const ImageJob& job) {
   }
 }
 
-// The winners into the caller's buffers: the face or -1, and camera z (-1 where no face won)
-// or the inverse depth (0 there), as job.depth_output asks.
+// The winners into the caller's buffers: the face or -1, and camera z or -1.
 LAPREG_LANES_INLINE void Resolve(const ImageJob& job) {
   const PixelBuffers& buf = job.buffers;
   const int npix = job.settings->height * job.settings->width;
-  const bool inverse = job.depth_output == DepthOutput::kInverseZ;
-  auto tile = [&](int i, Ints* face, Floats* depth) {
+  auto tile = [&](int i, Ints* face, Floats* z) {
     const Ints hit = LoadVector<Floats>(buf.best + i) > 0.0f;
-    const Floats iz = LoadVector<Floats>(buf.iz + i);
     *face = hit ? LoadVector<Ints>(buf.face + i) : Ints{} - 1;
-    if (inverse)
-      *depth = hit ? iz : Floats{};
-    else
-      *depth = hit ? 1.0f / iz : Floats{} - 1.0f;
+    *z = hit ? 1.0f / LoadVector<Floats>(buf.iz + i) : Floats{} - 1.0f;
   };
   Ints face;
-  Floats depth;
+  Floats z;
   int i = 0;
   for (; i + kLanes <= npix; i += kLanes) {
-    tile(i, &face, &depth);
+    tile(i, &face, &z);
     StoreVector(job.pix_to_face + i, face);
-    StoreVector(job.depth + i, depth);
+    StoreVector(job.zbuf + i, z);
   }
   if (i < npix) {  // the scratch has a tile beyond the image, the outputs have not
-    tile(i, &face, &depth);
+    tile(i, &face, &z);
     std::memcpy(job.pix_to_face + i, &face, (npix - i) * sizeof(int32_t));
-    std::memcpy(job.depth + i, &depth, (npix - i) * sizeof(float));
+    std::memcpy(job.zbuf + i, &z, (npix - i) * sizeof(float));
   }
 }
 
@@ -739,7 +733,7 @@ LAPREG_LANES_INLINE void RasterizeImage(const ImageJob& job) {
   }
   if (mesh.num_caps() > 0 && count[kCulledSmall] + count[kCulledLarge] + num_away > 0)
     DrawThroughHoles(job, list, count, num_away);
-  Resolve(job);
+  if (job.pix_to_face) Resolve(job);
 }
 
 // The code paths, best first, each with the test of whether this CPU runs it. (Explicit
@@ -819,8 +813,10 @@ class IeeeDenormals {
 }  // namespace
 
 void RasterizeOne(const RasterMesh& mesh, const Intrinsics& cam, const Mat4& pose,
-                  const RasterSettings& s, int32_t* pix_to_face, float* depth,
-                  RasterScratch* scratch, DepthOutput depth_output) {
+                  const RasterSettings& s, RasterScratch* scratch, int32_t* pix_to_face,
+                  float* zbuf) {
+  if (!pix_to_face != !zbuf)
+    throw std::invalid_argument("RasterizeOne: pix_to_face and zbuf are given together or not");
   const IeeeDenormals ieee_denormals;
   const int npix = s.width * s.height;
   scratch->best.assign(size_t(npix) + kLanes, 0.0f);
@@ -850,26 +846,10 @@ void RasterizeOne(const RasterMesh& mesh, const Intrinsics& cam, const Mat4& pos
   FragmentList fragments;
   const CodePath* forced = g_forced_path.load(std::memory_order_relaxed);
   (forced ? *forced : BestCodePath())
-      .rasterize({&mesh,
-                  m,
-                  k,
-                  AwayTestFor(mesh, m, s),
-                  s.Window(),
-                  &s,
-                  scratch->vertices.data(),
-                  buf,
-                  scratch->candidates.data(),
-                  scratch->away.data(),
-                  scratch->face_class.data(),
-                  scratch->face_list.data(),
-                  &fragments,
-                  holes,
-                  scratch->hole.data(),
-                  scratch->cap_tris.data(),
-                  scratch->cap_of.data(),
-                  pix_to_face,
-                  depth,
-                  depth_output});
+      .rasterize({&mesh, m, k, AwayTestFor(mesh, m, s), s.Window(), &s, scratch->vertices.data(),
+                  buf, scratch->candidates.data(), scratch->away.data(), scratch->face_class.data(),
+                  scratch->face_list.data(), &fragments, holes, scratch->hole.data(),
+                  scratch->cap_tris.data(), scratch->cap_of.data(), pix_to_face, zbuf});
 }
 
 Fragments Rasterize(const RasterMesh& mesh, const Intrinsics& cam,
@@ -888,8 +868,8 @@ Fragments Rasterize(const RasterMesh& mesh, const Intrinsics& cam,
     RasterScratch scratch;
 #pragma omp for schedule(dynamic)
     for (int b = 0; b < out.batch; ++b)
-      RasterizeOne(mesh, cam, cam_from_model[b], s, out.pix_to_face.data() + b * npix,
-                   out.zbuf.data() + b * npix, &scratch);
+      RasterizeOne(mesh, cam, cam_from_model[b], s, &scratch, out.pix_to_face.data() + b * npix,
+                   out.zbuf.data() + b * npix);
   }
   return out;
 }

@@ -116,11 +116,13 @@ std::vector<std::string> RasterCodePaths();
 void ForceRasterCodePath(const std::string& path);
 
 /// Working memory of RasterizeOne, kept by the caller between images so that the inner loop of
-/// environments allocates nothing.
+/// environments allocates nothing. After RasterizeOne it holds the image's winners: pixel i has
+/// one where best[i] > 0, of face face[i] at inverse depth iz[i] (1/mm); where best[i] is 0 (the
+/// background), face[i] and iz[i] are left from earlier images.
 struct RasterScratch {
   std::vector<float> vertices;  // [V, 6]: camera x, y, z and screen x, y, 1/z
   // Per pixel, H*W plus one SIMD tile:
-  std::vector<float> best;    // biased inverse depth of the winning fragment; 0 = none yet
+  std::vector<float> best;    // biased inverse depth of the winning fragment; 0 = none
   std::vector<float> iz;      // its inverse depth 1/z (1/mm)
   std::vector<int32_t> face;  // its face
   // Per face:
@@ -136,14 +138,11 @@ struct RasterScratch {
   std::vector<int32_t> cap_of;
 };
 
-/// What RasterizeOne writes per pixel beside the face: camera z as Fragments::zbuf has it (-1 on
-/// the background), or the inverse depth 1/z (1/mm; 0 on the background), which the rasteriser
-/// holds and so needs no division.
-enum class DepthOutput { kZ, kInverseZ };
-
-/// One image into caller buffers of H*W entries each.
+/// One image, its winners into `scratch` (see RasterScratch) and, where pix_to_face and zbuf
+/// are given (H*W entries each), written out as Fragments has them. A caller that reads the
+/// winners once, as the observation does, reads them from the scratch and spares that pass.
 void RasterizeOne(const RasterMesh& mesh, const Intrinsics& render_camera, const Mat4& pose,
-                  const RasterSettings& settings, int32_t* pix_to_face, float* depth,
-                  RasterScratch* scratch, DepthOutput depth_output = DepthOutput::kZ);
+                  const RasterSettings& settings, RasterScratch* scratch,
+                  int32_t* pix_to_face = nullptr, float* zbuf = nullptr);
 
 }  // namespace lapreg
