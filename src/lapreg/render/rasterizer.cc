@@ -132,6 +132,7 @@ namespace {
 constexpr int kLanes = 8;
 typedef float Floats __attribute__((vector_size(4 * kLanes)));
 typedef int32_t Ints __attribute__((vector_size(4 * kLanes)));
+typedef uint8_t Bytes __attribute__((vector_size(kLanes)));
 
 // Always inlined, so that each clone of RasterizeImage compiles them for its own instruction set.
 #define LAPREG_LANES_INLINE inline __attribute__((always_inline))
@@ -185,24 +186,20 @@ struct PixelBuffers {
   int width;
 };
 
-// Large faces and clipped ones: every pixel centre of the bounding box gets the exact test of
-// raster_geometry.h, eight consecutive pixels of a row at a time, with the same operations in
+// Large faces, clipped ones and caps: every pixel centre of the bounding box gets the exact test
+// of raster_geometry.h, eight consecutive pixels of a row at a time, with the same operations in
 // the same order as the scalar functions: the result is bit-identical to raster::Sample, and
 // shared edges keep their no-gap, no-overlap guarantee. Branch-free within a row: whether a
-// pixel near an edge is covered is a coin toss for the branch predictor.
-//
-// The winner of a pixel is the fragment of largest biased inverse depth, then of lowest face
-// (raster::FragmentKey's order), whatever the order in which faces are drawn.
+// pixel near an edge is covered is a coin toss for the branch predictor. Each chunk's fragments
+// go to keep(pixel, in, biased, iz): the chunk's first pixel (in images `width` wide), the lanes
+// that hold a fragment, their biased and their plain inverse depths (KeepNearest, MarkHoles).
+template <class Keep>
 LAPREG_LANES_INLINE void DrawTriangle(const raster::Triangle& t, const raster::DepthWindow& window,
-                                      float bias, int face, const PixelBuffers& buf) {
+                                      float bias, int width, const Keep& keep) {
   const Floats lane = {0, 1, 2, 3, 4, 5, 6, 7};
   Floats above[3];  // raster::CoverThreshold of each edge
   for (int k = 0; k < 3; ++k) above[k] = Floats{} + raster::CoverThreshold<float>(t.own[k]);
   const float x_last = float(t.x1);
-  // Locals, so that the stores below cannot be taken to change them.
-  float* const best = buf.best;
-  float* const inverse_depth = buf.iz;
-  int32_t* const faces = buf.face;
   // The terms of the edge functions and of the inverse depth that depend on the column alone,
   // for a chunk of eight columns from xs: the products of raster::EdgeFn::At and
   // raster::InverseDepth, to which each row adds its own term.
@@ -225,14 +222,7 @@ LAPREG_LANES_INLINE void DrawTriangle(const raster::Triangle& t, const raster::D
                        raster::EdgeCoversAbove(w1, above[1]) &
                        raster::EdgeCoversAbove(w2, above[2]);
     const Floats iz = t.v[0].iz + (c.iz + q_row);  // raster::InverseDepth
-    const Floats biased = raster::BiasedInverseDepth(iz, bias);
-    const Floats old = LoadVector<Floats>(best + pixel);
-    const Ints old_face = LoadVector<Ints>(faces + pixel);
-    const Ints win = cover & raster::InWindow(iz, window) &
-                     ((biased > old) | ((biased == old) & (face < old_face)));
-    StoreVector(best + pixel, win ? biased : old);
-    StoreVector(inverse_depth + pixel, win ? iz : LoadVector<Floats>(inverse_depth + pixel));
-    StoreVector(faces + pixel, win ? Ints{} + face : old_face);
+    keep(pixel, cover & raster::InWindow(iz, window), raster::BiasedInverseDepth(iz, bias), iz);
   };
   // The column terms once for all rows, where they fit in a small table (faces up to 128 px
   // wide); else chunk by chunk.
@@ -246,11 +236,32 @@ LAPREG_LANES_INLINE void DrawTriangle(const raster::Triangle& t, const raster::D
     const float py = float(y);
     const float row[3] = {t.e[0].Row(py), t.e[1].Row(py), t.e[2].Row(py)};
     const float q_row = t.Q * (py - t.v[0].y);
-    const size_t base = size_t(y) * buf.width + t.x0;
+    const size_t base = size_t(y) * width + t.x0;
     for (int j = 0; j < num_chunks; ++j)
       chunk(tabled ? table[j] : columns(t.x0 + j * kLanes), row, q_row, base + j * kLanes);
   }
 }
+
+// DrawTriangle's fragments of `face` into `buf`: the winner of a pixel is the fragment of
+// largest biased inverse depth, then of lowest face (raster::FragmentKey's order), whatever the
+// order in which faces are drawn.
+struct KeepNearest {
+  // Copies, so that the stores below cannot be taken to change them.
+  float* best;
+  float* inverse_depth;
+  int32_t* faces;
+  int32_t face;
+  KeepNearest(const PixelBuffers& buf, int32_t face)
+      : best(buf.best), inverse_depth(buf.iz), faces(buf.face), face(face) {}
+  LAPREG_LANES_INLINE void operator()(size_t pixel, Ints in, Floats biased, Floats iz) const {
+    const Floats old = LoadVector<Floats>(best + pixel);
+    const Ints old_face = LoadVector<Ints>(faces + pixel);
+    const Ints win = in & ((biased > old) | ((biased == old) & (face < old_face)));
+    StoreVector(best + pixel, win ? biased : old);
+    StoreVector(inverse_depth + pixel, win ? iz : LoadVector<Floats>(inverse_depth + pixel));
+    StoreVector(faces + pixel, win ? Ints{} + face : old_face);
+  }
+};
 
 // Small faces, eight at a time, a face a lane: at 128 px most faces' boxes hold at most a
 // handful of pixel centres, so drawing them row by row (above) tests eight pixels for every one
@@ -398,12 +409,10 @@ struct ImageJob {
   int32_t* face_list;       // [kNumLists * F] scratch
   FragmentList* fragments;  // scratch of DrawSmallFaces
   // Only where the mesh has caps (DrawThroughHoles):
-  PixelBuffers holes;          // the caps' depths, then the culled faces' fragments
-  uint8_t* hole;               // [H, W] scratch
-  raster::Triangle* cap_tris;  // [2 C] scratch
-  int32_t* cap_of;             // [2 C] scratch: the cap of each
-  int32_t* pix_to_face;        // [H, W] output, or null
-  float* zbuf;                 // [H, W] output, or null
+  PixelBuffers holes;    // the caps' depths, then the culled faces' fragments
+  uint8_t* hole;         // [H, W] plus one tile, scratch, all zero between images
+  int32_t* pix_to_face;  // [H, W] output, or null
+  float* zbuf;           // [H, W] output, or null
 };
 
 // What the face loop does with a face; also the index of the list it goes to. Culled faces
@@ -625,7 +634,7 @@ LAPREG_LANES_INLINE void DrawFaces(const ImageJob& job, const int32_t* small, in
       }
       t.P = t8.P[l], t.Q = t8.Q[l];
       t.x0 = t8.x0[l], t.x1 = t8.x1[l], t.y0 = t8.y0[l], t.y1 = t8.y1[l];
-      DrawTriangle(t, window, FaceBias(job, faces[l]), faces[l], buf);
+      DrawTriangle(t, window, FaceBias(job, faces[l]), buf.width, KeepNearest(buf, faces[l]));
     }
   }
 }
@@ -635,19 +644,33 @@ LAPREG_LANES_INLINE void ClearRows(const PixelBuffers& buf, int y0, int y1) {
   std::fill(buf.best + size_t(y0) * buf.width, buf.best + size_t(y1 + 1) * buf.width, 0.0f);
 }
 
-// The culled faces at the pixels where the camera may see through a hole (RasterMesh): the caps
-// that are not culled are drawn first, into job.holes, for their largest biased inverse depth;
-// where that is at least the drawn fragments', the culled faces whose boxes meet those pixels
-// are drawn, into job.holes again, and win there by FragmentKey's order. Nothing to do in most
-// images: the holes are small and seldom face the camera. The culled faces: those of lists
-// kCulledSmall and kCulledLarge, and the num_away of job.away, which are classified only here.
+// DrawTriangle's fragments of a cap: they mark the pixels (0xff in `hole`) where they are at
+// least as near, biased, as the drawn fragment in `best`, and the lanes that marked one in `any`.
+struct MarkHoles {
+  const float* best;
+  uint8_t* hole;
+  Ints* any;
+  LAPREG_LANES_INLINE void operator()(size_t pixel, Ints in, Floats biased, Floats) const {
+    const Ints mark = in & (biased >= LoadVector<Floats>(best + pixel));
+    StoreVector(hole + pixel,
+                LoadVector<Bytes>(hole + pixel) | __builtin_convertvector(mark, Bytes));
+    *any |= mark;
+  }
+};
+
+// The culled faces at the pixels where the camera may see through a hole (RasterMesh): where a
+// cap that is not culled is at least as near, biased, as the drawn fragments (job.hole marks
+// them), the culled faces whose boxes meet those pixels are drawn into job.holes, and win there
+// by FragmentKey's order. Nothing to do in most images: the holes are small and seldom face the
+// camera. The culled faces: those of lists kCulledSmall and kCulledLarge, and the num_away of
+// job.away, which are classified only here. job.hole is all zero before and after.
 LAPREG_LANES_INLINE void DrawThroughHoles(const ImageJob& job, int32_t* const* list, int* count,
                                           int num_away) {
   const RasterMesh& mesh = *job.mesh;
   const RasterSettings& s = *job.settings;
   const float* vs = job.vertices;
-  int n = 0;
-  Box caps;
+  const PixelBuffers& buf = job.buffers;
+  Box holes;  // the boxes of the cap triangles that mark a pixel
   for (int i = 0; i < mesh.num_caps(); ++i) {
     CamVert c[3];
     for (int k = 0; k < 3; ++k) {
@@ -655,33 +678,20 @@ LAPREG_LANES_INLINE void DrawThroughHoles(const ImageJob& job, int32_t* const* l
       c[k] = {v[0], v[1], v[2]};
     }
     if (raster::Culled(c, mesh.cap_cull[i], s.znear, job.camera)) continue;
-    int m = raster::FaceTriangles(c, s.znear, job.camera, s.width, s.height, job.cap_tris + n);
-    for (int k = n; k < n + m; ++k) {
-      const raster::Triangle& t = job.cap_tris[k];
-      caps.Add(t.x0, t.x1, t.y0, t.y1);
+    raster::Triangle tris[2];
+    const int n = raster::FaceTriangles(c, s.znear, job.camera, s.width, s.height, tris);
+    const float bias = s.coincident_tolerance_mm * float(mesh.cap_priority[i]);
+    for (int k = 0; k < n; ++k) {
+      Ints any = {};
+      DrawTriangle(tris[k], job.window, bias, s.width, MarkHoles{buf.best, job.hole, &any});
+      if (AcrossLanes(any, [](Ints a, Ints b) { return a | b; }))
+        holes.Add(tris[k].x0, tris[k].x1, tris[k].y0, tris[k].y1);
     }
-    for (; m > 0; --m) job.cap_of[n++] = i;
   }
-  if (n == 0) return;
-  const PixelBuffers& aux = job.holes;
-  ClearRows(aux, caps.y0, caps.y1);
-  for (int k = 0; k < n; ++k) {
-    const int cap = job.cap_of[k];
-    DrawTriangle(job.cap_tris[k], job.window,
-                 s.coincident_tolerance_mm * float(mesh.cap_priority[cap]), cap, aux);
-  }
-  const PixelBuffers& buf = job.buffers;
-  Box holes;
-  for (int y = caps.y0; y <= caps.y1; ++y)
-    for (int x = caps.x0; x <= caps.x1; ++x) {
-      const size_t p = size_t(y) * s.width + x;
-      const bool hole = aux.best[p] > 0.0f && aux.best[p] >= buf.best[p];
-      job.hole[p] = hole;
-      if (hole) holes.Add(x, x, y, y);
-    }
   if (holes.empty()) return;
   ClassifyFaces(job, job.away, num_away, true, job.face_class);
   SortFaces<kNumLists>(job.away, job.face_class, num_away, list, count);
+  const PixelBuffers& aux = job.holes;
   ClearRows(aux, holes.y0, holes.y1);
   DrawFaces(job, list[kCulledSmall], count[kCulledSmall], list[kCulledLarge], count[kCulledLarge],
             holes, aux);
@@ -691,6 +701,7 @@ LAPREG_LANES_INLINE void DrawThroughHoles(const ImageJob& job, int32_t* const* l
       const size_t p = size_t(y) * s.width + x;
       if (job.hole[p] && aux.best[p] > 0.0f)
         KeepFirst(buf, int32_t(p), BitsAt(aux.best + p), uint32_t(aux.face[p]), BitsAt(aux.iz + p));
+      job.hole[p] = 0;
     }
 }
 
@@ -729,7 +740,8 @@ LAPREG_LANES_INLINE void RasterizeImage(const ImageJob& job) {
     }
     raster::Triangle tris[2];
     const int n = raster::FaceTriangles(c, s.znear, job.camera, s.width, s.height, tris);
-    for (int k = 0; k < n; ++k) DrawTriangle(tris[k], job.window, FaceBias(job, f), f, job.buffers);
+    for (int k = 0; k < n; ++k)
+      DrawTriangle(tris[k], job.window, FaceBias(job, f), s.width, KeepNearest(job.buffers, f));
   }
   if (mesh.num_caps() > 0 && count[kCulledSmall] + count[kCulledLarge] + num_away > 0)
     DrawThroughHoles(job, list, count, num_away);
@@ -837,9 +849,7 @@ void RasterizeOne(const RasterMesh& mesh, const Intrinsics& cam, const Mat4& pos
     scratch->hole_best.resize(size_t(npix) + kLanes);
     scratch->hole_iz.resize(size_t(npix) + kLanes);
     scratch->hole_face.resize(size_t(npix) + kLanes);
-    scratch->hole.resize(npix);
-    scratch->cap_tris.resize(2 * size_t(mesh.num_caps()));
-    scratch->cap_of.resize(2 * size_t(mesh.num_caps()));
+    scratch->hole.resize(size_t(npix) + kLanes);  // new entries zero, as the old ones are
     holes = {scratch->hole_best.data(), scratch->hole_iz.data(), scratch->hole_face.data(),
              s.width};
   }
@@ -848,8 +858,8 @@ void RasterizeOne(const RasterMesh& mesh, const Intrinsics& cam, const Mat4& pos
   (forced ? *forced : BestCodePath())
       .rasterize({&mesh, m, k, AwayTestFor(mesh, m, s), s.Window(), &s, scratch->vertices.data(),
                   buf, scratch->candidates.data(), scratch->away.data(), scratch->face_class.data(),
-                  scratch->face_list.data(), &fragments, holes, scratch->hole.data(),
-                  scratch->cap_tris.data(), scratch->cap_of.data(), pix_to_face, zbuf});
+                  scratch->face_list.data(), &fragments, holes, scratch->hole.data(), pix_to_face,
+                  zbuf});
 }
 
 Fragments Rasterize(const RasterMesh& mesh, const Intrinsics& cam,

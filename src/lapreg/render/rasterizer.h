@@ -129,13 +129,11 @@ struct RasterScratch {
   std::vector<int32_t> candidates, away;  // the faces not turned away, and those turned away
   std::vector<uint8_t> face_class;        // what the face loop does with it (rasterizer.cc)
   std::vector<int32_t> face_list;         // the faces it draws, a list per class
-  // Only for meshes with caps: the caps' and the culled faces' fragments, per pixel, whether
-  // it shows a hole, and the caps' triangles.
+  // Only for meshes with caps: the culled faces' fragments, and per pixel whether it shows a
+  // hole (all zero between images).
   std::vector<float> hole_best, hole_iz;
   std::vector<int32_t> hole_face;
   std::vector<uint8_t> hole;
-  std::vector<raster::Triangle> cap_tris;
-  std::vector<int32_t> cap_of;
 };
 
 /// One image, its winners into `scratch` (see RasterScratch) and, where pix_to_face and zbuf
