@@ -10,6 +10,7 @@
 
 #include "lapreg/render/dilation.h"
 #include "lapreg/util/errors.h"
+#include "lapreg/util/lanes.h"
 #include "lapreg/util/pixel_loops.h"
 #include "lapreg/util/vector_memory.h"
 
@@ -60,110 +61,119 @@ int ObservationSettings::ExclusionRadius() const {
 
 namespace {
 
+using namespace lanes;
+
 // The pixel loops below are compiled per instruction set (LAPREG_PIXEL_LOOPS), and written so
 // that they vectorise: branch-free, one visibility case per instantiation. Their results do
 // not depend on the instruction set: each value is one comparison, conversion, product or
 // quotient, rounded once whatever the vector width (no product is fused with a sum:
 // -ffp-contract=off).
 
-// The pixels the depth statistics see: the liver's (depth > 0), where visible.
+// The depth statistics are those of the values the liver's visible pixels hold, packed into a
+// list (CodeChannels, SeenValues): the background is most of an image.
+
+// The values of a depth plane that the statistics see (> 0, where visible) packed into `seen`
+// (room for npix plus eight); how many.
 template <bool kMasked>
-bool Seen(const float* depth, const uint8_t* visible, int i) {
-  return kMasked ? (depth[i] > 0.0f) & (visible[i] != 0) : depth[i] > 0.0f;
+LAPREG_PIXEL_LOOPS int SeenValues(const float* depth, const uint8_t* visible, int npix,
+                                  float* seen) {
+  int n = 0, i = 0;
+  for (; i + kLanes <= npix; i += kLanes) {
+    const Floats d = LoadVector<Floats>(depth + i);
+    Ints shown = d > 0.0f;
+    if (kMasked) shown &= __builtin_convertvector(LoadVector<Bytes>(visible + i), Ints) != 0;
+    int k;
+    StoreVector(seen + n, __builtin_shuffle(d, PackOrder(shown, &k)));
+    n += k;
+  }
+  for (; i < npix; ++i) {
+    seen[n] = depth[i];
+    n += depth[i] > 0.0f && (!kMasked || visible[i]);
+  }
+  return n;
 }
 
-// Their count and range. Positive floats order as their bits do: the range is found on
-// integers, whose minimum and maximum vectorise (those of floats do not, for their NaNs).
+// Their range. Positive floats order as their bits do: the range is found on integers, whose
+// minimum and maximum vectorise (those of floats do not, for their NaNs).
 struct DepthRange {
-  size_t n = 0;
   float lo = 0, hi = 0;
 };
-template <bool kMasked>
-LAPREG_PIXEL_LOOPS DepthRange RangeOf(const float* depth, const uint8_t* visible, int npix) {
-  constexpr int32_t kNone = std::numeric_limits<int32_t>::max();
-  int32_t lo_bits = kNone, hi_bits = 0, n = 0;
-  for (int i = 0; i < npix; ++i) {
+LAPREG_PIXEL_LOOPS DepthRange RangeOf(const float* values, int n) {
+  int32_t lo_bits = std::numeric_limits<int32_t>::max(), hi_bits = 0;
+  for (int i = 0; i < n; ++i) {
     int32_t u;
-    std::memcpy(&u, depth + i, sizeof u);
-    const int32_t seen = -int32_t(Seen<kMasked>(depth, visible, i));  // all ones or zero
-    lo_bits = std::min(lo_bits, (u & seen) | (kNone & ~seen));
-    hi_bits = std::max(hi_bits, u & seen);
-    n -= seen;
+    std::memcpy(&u, values + i, sizeof u);
+    lo_bits = std::min(lo_bits, u);
+    hi_bits = std::max(hi_bits, u);
   }
   DepthRange r;
-  r.n = size_t(n);
   std::memcpy(&r.lo, &lo_bits, sizeof r.lo);
   std::memcpy(&r.hi, &hi_bits, sizeof r.hi);
   return r;
 }
 
-// Bin of each pixel's value among `bins` over the range (scale = bins / (hi - lo)); `bins`
-// itself for the pixels not seen. In masks, not a select, which the AVX2 clone compiled to a
-// branch; the position is clamped before the conversion, which so stays in range for the
-// pixels not seen too (for those seen it lies in [0, bins]).
-template <bool kMasked>
-LAPREG_PIXEL_LOOPS void Bins(const float* depth, const uint8_t* visible, int npix, float lo,
-                             float scale, int32_t bins, int32_t* bin) {
+// Bin of each value among `bins` over the range (scale = bins / (hi - lo)), clamped before
+// the conversion, which so stays in range.
+LAPREG_PIXEL_LOOPS void Bins(const float* values, int n, float lo, float scale, int32_t bins,
+                             int32_t* bin) {
   const float top = float(bins - 1);
-  for (int i = 0; i < npix; ++i) {
-    const float x = (depth[i] - lo) * scale;
-    const int32_t b = int32_t(std::min(std::max(x, 0.0f), top));
-    const int32_t seen = -int32_t(Seen<kMasked>(depth, visible, i));  // all ones or zero
-    bin[i] = (b & seen) | (bins & ~seen);
+  for (int i = 0; i < n; ++i)
+    bin[i] = int32_t(std::min(std::max((values[i] - lo) * scale, 0.0f), top));
+}
+
+// The values of bin b packed to the front of `out` (which has room for n plus eight); how many.
+LAPREG_PIXEL_LOOPS int ValuesInBin(const float* values, const int32_t* bin, int n, int32_t b,
+                                   float* out) {
+  int m = 0, i = 0;
+  for (; i + kLanes <= n; i += kLanes) {
+    int k;
+    const Ints order = PackOrder(LoadVector<Ints>(bin + i) == b, &k);
+    StoreVector(out + m, __builtin_shuffle(LoadVector<Floats>(values + i), order));
+    m += k;
   }
+  for (; i < n; ++i) {
+    out[m] = values[i];
+    m += bin[i] == b;
+  }
+  return m;
 }
 
-LAPREG_PIXEL_LOOPS bool AnyEqual(const int32_t* v, int n, int32_t x) {
-  int32_t any = 0;
-  for (int i = 0; i < n; ++i) any |= v[i] == x;
-  return any != 0;
-}
-
-// The k-th smallest value seen (std::nth_element's). A histogram of 1024 bins over the range
-// finds the bin that holds it, and nth_element finishes among that bin's few values: the bin
-// of a value never decreases as the value grows (a difference and a product, each rounded
-// monotonically), so the bins keep the values' order. nth_element over all of them branched on
-// every comparison and, with the compaction it needed, took a third of an observation.
-template <bool kMasked>
-float KthSmallest(const float* depth, const uint8_t* visible, int npix, const DepthRange& r,
-                  size_t k) {
+// The k-th smallest of values[0..n), n > 0 (std::nth_element's). A histogram of 1024 bins over
+// the range finds the bin that holds it, and nth_element finishes among that bin's few values:
+// the bin of a value never decreases as the value grows (a difference and a product, each
+// rounded monotonically), so the bins keep the values' order. nth_element over all of them
+// branched on every comparison and took a third of an observation.
+float KthSmallest(const float* values, int n, const DepthRange& r, size_t k) {
   thread_local std::vector<int32_t> bins;
   thread_local std::vector<float> candidates;
-  candidates.clear();
+  if (candidates.size() < size_t(n) + kLanes) candidates.resize(size_t(n) + kLanes);
   constexpr int kBins = 1024;
   const float scale = float(kBins) / (r.hi - r.lo);
+  int m = n;
   if (!(r.hi > r.lo) || !std::isfinite(scale)) {  // one value, or too narrow a range to bin
-    for (int i = 0; i < npix; ++i)
-      if (Seen<kMasked>(depth, visible, i)) candidates.push_back(depth[i]);
+    std::copy(values, values + n, candidates.begin());
   } else {
-    if (bins.size() < size_t(npix)) bins.resize(npix);
+    if (bins.size() < size_t(n)) bins.resize(n);
     int32_t* bin = bins.data();
-    Bins<kMasked>(depth, visible, npix, r.lo, scale, kBins, bin);
+    Bins(values, n, r.lo, scale, kBins, bin);
     // Four interleaved counts: neighbouring pixels' depths fall in the same bin, and with one
-    // count each increment would wait for the previous one. Four pixels a step, each into its
-    // own: a pixel's count found from i % 4 took three more instructions than its increment.
+    // count each increment would wait for the previous one. Four values a step, each into its
+    // own: a value's count found from i % 4 took three more instructions than its increment.
     constexpr int kWays = 4;
-    uint32_t count[kWays][kBins + 1] = {};
+    uint32_t count[kWays][kBins] = {};
     int step = 0;
-    for (; step + kWays <= npix; step += kWays)
+    for (; step + kWays <= n; step += kWays)
       for (int w = 0; w < kWays; ++w) ++count[w][bin[step + w]];
-    for (int i = step; i < npix; ++i) ++count[i % kWays][bin[i]];
+    for (int i = step; i < n; ++i) ++count[i % kWays][bin[i]];
     int b = 0;
     for (;; ++b) {
       const size_t c = count[0][b] + count[1][b] + count[2][b] + count[3][b];
       if (k < c) break;
       k -= c;
     }
-    // The bin's few pixels, found a block at a time by a test that vectorises.
-    constexpr int kBlock = 64;
-    for (int i0 = 0; i0 < npix; i0 += kBlock) {
-      const int i1 = std::min(npix, i0 + kBlock);
-      if (AnyEqual(bin + i0, i1 - i0, b))
-        for (int i = i0; i < i1; ++i)
-          if (bin[i] == b) candidates.push_back(depth[i]);
-    }
+    m = ValuesInBin(values, bin, n, b, candidates.data());
   }
-  std::nth_element(candidates.begin(), candidates.begin() + k, candidates.end());
+  std::nth_element(candidates.begin(), candidates.begin() + k, candidates.begin() + m);
   return candidates[k];
 }
 
@@ -171,13 +181,14 @@ LAPREG_PIXEL_LOOPS void ScaleClipped(float* depth, int npix, float scale) {
   for (int i = 0; i < npix; ++i) depth[i] = std::min(depth[i] * scale, 1.0f);
 }
 
-template <bool kMasked>
-void Normalise(float* depth, const uint8_t* visible, int npix, const ObservationSettings& s) {
-  const DepthRange r = RangeOf<kMasked>(depth, visible, npix);
-  if (r.n == 0) return;
+// The depth plane normalised by the statistics of `values` (n of them, those of its pixels
+// that the statistics see).
+void Normalise(float* depth, int npix, const float* values, int n, const ObservationSettings& s) {
+  if (n == 0) return;
+  const DepthRange r = RangeOf(values, n);
   if (s.depth == DepthNormalization::kPercentile) {
-    const size_t k = std::min(r.n - 1, size_t(std::floor(s.depth_percentile * float(r.n - 1))));
-    ScaleClipped(depth, npix, 1.0f / KthSmallest<kMasked>(depth, visible, npix, r, k));
+    const size_t k = std::min(size_t(n) - 1, size_t(std::floor(s.depth_percentile * float(n - 1))));
+    ScaleClipped(depth, npix, 1.0f / KthSmallest(values, n, r, k));
   } else {
     const float range = r.hi - r.lo;
     for (int i = 0; i < npix; ++i)
@@ -191,22 +202,18 @@ void Normalise(float* depth, const uint8_t* visible, int npix, const Observation
 // Where the faces' codes come in a few runs of consecutive faces (a patient's parts are merged
 // one after another), eight pixels at a time by comparing the face with the runs' first faces:
 // a gather of the code, a pixel at a time, had cost more than the channels made from it.
-typedef uint8_t Bytes8 __attribute__((vector_size(8)));
-typedef int32_t Ints8 __attribute__((vector_size(32)));
-typedef float Floats8 __attribute__((vector_size(32)));
-
 LAPREG_PIXEL_LOOPS void CodesFromRuns(const float* best, const int32_t* face,
                                       const int32_t* first_face, const int32_t* run_code, int runs,
                                       int npix, uint8_t* code) {
-  auto codes = [&](const Ints8& hit, const Ints8& f) {
-    Ints8 c = Ints8{} + run_code[0];
+  auto codes = [&](const Ints& hit, const Ints& f) {
+    Ints c = Ints{} + run_code[0];
     for (int r = 1; r < runs; ++r) c = f >= first_face[r] ? run_code[r] : c;
-    return __builtin_convertvector(c & hit, Bytes8);
+    return __builtin_convertvector(c & hit, Bytes);
   };
   int i = 0;
-  for (; i + 8 <= npix; i += 8)
-    StoreVector(code + i, codes(LoadVector<Floats8>(best + i) > 0.0f, LoadVector<Ints8>(face + i)));
-  for (; i < npix; ++i) code[i] = codes(Ints8{} - (best[i] > 0.0f), Ints8{} + face[i])[0];
+  for (; i + kLanes <= npix; i += kLanes)
+    StoreVector(code + i, codes(LoadVector<Floats>(best + i) > 0.0f, LoadVector<Ints>(face + i)));
+  for (; i < npix; ++i) code[i] = codes(Ints{} - (best[i] > 0.0f), Ints{} + face[i])[0];
 }
 
 // The same from a code per face (pixel_code[-1]: the background's), for any mesh. Without a
@@ -235,17 +242,17 @@ LAPREG_PIXEL_LOOPS void CodeChannels(const uint8_t* code, const float* inverse_d
   const int32_t not_excluded = uint8_t(~excluded_bit);
   constexpr int32_t kOneBits = 0x3f800000;  // 1.0f
   int i = 0;
-  for (; i + 8 <= npix; i += 8) {
-    const Bytes8 c = LoadVector<Bytes8>(code + i);
-    StoreVector(liver + i, Bytes8(c != 0));  // all ones (255) or zero per lane
-    StoreVector(exclude + i, Bytes8((c & excluded_bit) != 0));
-    const Ints8 wide = __builtin_convertvector(c, Ints8);
-    const Ints8 part = wide & not_excluded;
+  for (; i + kLanes <= npix; i += kLanes) {
+    const Bytes c = LoadVector<Bytes>(code + i);
+    StoreVector(liver + i, Bytes(c != 0));  // all ones (255) or zero per lane
+    StoreVector(exclude + i, Bytes((c & excluded_bit) != 0));
+    const Ints wide = __builtin_convertvector(c, Ints);
+    const Ints part = wide & not_excluded;
     for (int k = 0; k < 3; ++k)
       StoreVector(landmark[k] + i, (part == kLigament + k + 1) & kOneBits);
-    const Ints8 liver_pixel = wide != 0;
+    const Ints liver_pixel = wide != 0;
     StoreVector(mask + i, liver_pixel & kOneBits);
-    StoreVector(depth + i, liver_pixel & LoadVector<Ints8>(inverse_depth + i));
+    StoreVector(depth + i, liver_pixel & LoadVector<Ints>(inverse_depth + i));
   }
   for (; i < npix; ++i) {  // the same, a pixel at a time
     const uint8_t c = code[i], part = c & not_excluded;
@@ -268,10 +275,11 @@ LAPREG_PIXEL_LOOPS void Silhouette(const uint8_t* __restrict band, const uint8_t
 
 void NormaliseDepth(float* depth, int npix, const uint8_t* visible,
                     const ObservationSettings& settings) {
-  if (visible)
-    Normalise<true>(depth, visible, npix, settings);
-  else
-    Normalise<false>(depth, nullptr, npix, settings);
+  thread_local std::vector<float> seen;
+  if (seen.size() < size_t(npix) + kLanes) seen.resize(size_t(npix) + kLanes);
+  const int n = visible ? SeenValues<true>(depth, visible, npix, seen.data())
+                        : SeenValues<false>(depth, nullptr, npix, seen.data());
+  Normalise(depth, npix, seen.data(), n, settings);
 }
 
 Renderer::Renderer(const Patient& patient, const ObservationSettings& settings)
@@ -341,7 +349,6 @@ void Renderer::FromWinners(const RasterScratch& winners, float* out,
   DilateSquare(liver.data(), H, W, settings_.BandRadius(), band.data());
   DilateSquare(exclude.data(), H, W, settings_.ExclusionRadius(), excl_dilated.data());
   Silhouette(band.data(), liver.data(), excl_dilated.data(), npix, out + kChSilhouette * npix);
-
   NormaliseDepth(out + kChDepth * npix, npix, visibility, settings_);
   if (visibility)
     for (int c = 0; c < kNumChannels; ++c)

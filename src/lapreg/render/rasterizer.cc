@@ -16,6 +16,7 @@
 #include "lapreg/render/raster_geometry.h"
 #include "lapreg/render/surface_caps.h"
 #include "lapreg/util/errors.h"
+#include "lapreg/util/lanes.h"
 #include "lapreg/util/vector_memory.h"
 
 namespace lapreg {
@@ -128,14 +129,8 @@ void ToPoseRows(const Mat4& cam_from_model, float rows[12]) {
 namespace {
 
 // Eight lanes at a time (vertices, faces, pixels of a row), in GCC's generic vectors: the
-// compiler emits AVX2 or pairs of SSE2 instructions, per clone of RasterizeImage below.
-constexpr int kLanes = 8;
-typedef float Floats __attribute__((vector_size(4 * kLanes)));
-typedef int32_t Ints __attribute__((vector_size(4 * kLanes)));
-typedef uint8_t Bytes __attribute__((vector_size(kLanes)));
-
-// Always inlined, so that each clone of RasterizeImage compiles them for its own instruction set.
-#define LAPREG_LANES_INLINE inline __attribute__((always_inline))
+// compiler emits AVX-512, AVX2 or pairs of SSE2 instructions, per clone of RasterizeImage below.
+using namespace lanes;
 
 // The vector of at(0), ..., at(7), built in registers: through a stack array, the vector load
 // would wait for the eight stores before it (a store cannot forward to a wider load).
@@ -304,41 +299,6 @@ LAPREG_LANES_INLINE void KeepFirst(const PixelBuffers& buf, int32_t p, uint32_t 
   SetBitsAt(buf.best + p, (biased & win) | (old & ~win));
   buf.face[p] = int32_t((face & win) | (old_face & ~win));
   SetBitsAt(buf.iz + p, (iz & win) | (BitsAt(buf.iz + p) & ~win));
-}
-
-// Lane order for packing the set lanes of an 8-bit mask first: four bits a lane.
-struct PackTable {
-  uint32_t order[256];
-  constexpr PackTable() : order() {
-    for (int m = 0; m < 256; ++m) {
-      uint32_t o = 0;
-      int n = 0;
-      for (int l = 0; l < kLanes; ++l)
-        if (m >> l & 1) o |= uint32_t(l) << (4 * n++);
-      order[m] = o;
-    }
-  }
-};
-constexpr PackTable kPack;
-
-// op(op(v[0], v[1]), ...) over the eight lanes, in three vector steps (op associative and
-// commutative).
-template <class Op>
-LAPREG_LANES_INLINE int32_t AcrossLanes(Ints v, Op op) {
-  v = op(v, __builtin_shuffle(v, Ints{4, 5, 6, 7, 0, 1, 2, 3}));
-  v = op(v, __builtin_shuffle(v, Ints{2, 3, 0, 1, 6, 7, 4, 5}));
-  v = op(v, __builtin_shuffle(v, Ints{1, 0, 3, 2, 5, 4, 7, 6}));
-  return v[0];
-}
-
-// The shuffle that moves the lanes of `keep` (all ones or zero) to the front, in order, and
-// how many they are.
-LAPREG_LANES_INLINE Ints PackOrder(Ints keep, int* count) {
-  const Ints lane_bit = {1, 2, 4, 8, 16, 32, 64, 128};
-  const Ints nibble_shift = {0, 4, 8, 12, 16, 20, 24, 28};
-  const int mask = AcrossLanes(keep & lane_bit, [](Ints a, Ints b) { return a | b; });
-  *count = __builtin_popcount(mask);
-  return ((Ints{} + int32_t(kPack.order[mask])) >> nibble_shift) & 7;
 }
 
 // Lanes `todo` of t, whose boxes the classification has bounded to kWindowArea pixel centres

@@ -1,0 +1,52 @@
+// Eight-lane vectors in GCC's generic vector types, and the operations across their lanes that
+// the rasteriser's and the observation's loops share. Always inlined (LAPREG_LANES_INLINE), so
+// that each per-instruction-set clone of a caller compiles them for its own instruction set.
+#pragma once
+
+#include <cstdint>
+
+#define LAPREG_LANES_INLINE inline __attribute__((always_inline))
+
+namespace lapreg::lanes {
+
+constexpr int kLanes = 8;
+typedef float Floats __attribute__((vector_size(4 * kLanes)));
+typedef int32_t Ints __attribute__((vector_size(4 * kLanes)));
+typedef uint8_t Bytes __attribute__((vector_size(kLanes)));
+
+// Lane order for packing the set lanes of an 8-bit mask first: four bits a lane.
+struct PackTable {
+  uint32_t order[256];
+  constexpr PackTable() : order() {
+    for (int m = 0; m < 256; ++m) {
+      uint32_t o = 0;
+      int n = 0;
+      for (int l = 0; l < kLanes; ++l)
+        if (m >> l & 1) o |= uint32_t(l) << (4 * n++);
+      order[m] = o;
+    }
+  }
+};
+inline constexpr PackTable kPack;
+
+// op(op(v[0], v[1]), ...) over the eight lanes, in three vector steps (op associative and
+// commutative).
+template <class Op>
+LAPREG_LANES_INLINE int32_t AcrossLanes(Ints v, Op op) {
+  v = op(v, __builtin_shuffle(v, Ints{4, 5, 6, 7, 0, 1, 2, 3}));
+  v = op(v, __builtin_shuffle(v, Ints{2, 3, 0, 1, 6, 7, 4, 5}));
+  v = op(v, __builtin_shuffle(v, Ints{1, 0, 3, 2, 5, 4, 7, 6}));
+  return v[0];
+}
+
+// The shuffle that moves the lanes of `keep` (all ones or zero) to the front, in order, and
+// how many they are.
+LAPREG_LANES_INLINE Ints PackOrder(Ints keep, int* count) {
+  const Ints lane_bit = {1, 2, 4, 8, 16, 32, 64, 128};
+  const Ints nibble_shift = {0, 4, 8, 12, 16, 20, 24, 28};
+  const int mask = AcrossLanes(keep & lane_bit, [](Ints a, Ints b) { return a | b; });
+  *count = __builtin_popcount(mask);
+  return ((Ints{} + int32_t(kPack.order[mask])) >> nibble_shift) & 7;
+}
+
+}  // namespace lapreg::lanes
