@@ -369,7 +369,7 @@ struct ImageJob {
   int32_t* face_list;       // [kNumLists * F] scratch
   FragmentList* fragments;  // scratch of DrawSmallFaces
   // Only where the mesh has caps (DrawThroughHoles):
-  PixelBuffers holes;    // the caps' depths, then the culled faces' fragments
+  PixelBuffers holes;    // the culled faces' fragments
   uint8_t* hole;         // [H, W] plus one tile, scratch, all zero between images
   int32_t* pix_to_face;  // [H, W] output, or null
   float* zbuf;           // [H, W] output, or null
