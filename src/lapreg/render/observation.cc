@@ -70,27 +70,40 @@ using namespace lanes;
 // -ffp-contract=off).
 
 // The depth statistics are those of the values the liver's visible pixels hold, packed into a
-// list (CodeChannels, SeenValues): the background is most of an image.
+// list (SeenValues): the background is most of an image.
+
+// values[i] for the i < n where the test holds, packed in order to the front of `out` (room for
+// n plus eight); how many. keep_lanes(i) tests values i..i+7 (all ones or zero per lane),
+// keep_one(i) value i alone.
+template <class KeepLanes, class KeepOne>
+LAPREG_LANES_INLINE int PackWhere(const float* values, int n, KeepLanes keep_lanes,
+                                  KeepOne keep_one, float* out) {
+  int m = 0, i = 0;
+  for (; i + kLanes <= n; i += kLanes) {
+    int k;
+    const Ints order = PackOrder(keep_lanes(i), &k);
+    StoreVector(out + m, __builtin_shuffle(LoadVector<Floats>(values + i), order));
+    m += k;
+  }
+  for (; i < n; ++i) {
+    out[m] = values[i];
+    m += keep_one(i);
+  }
+  return m;
+}
 
 // The values of a depth plane that the statistics see (> 0, where visible) packed into `seen`
 // (room for npix plus eight); how many.
 template <bool kMasked>
 LAPREG_PIXEL_LOOPS int SeenValues(const float* depth, const uint8_t* visible, int npix,
                                   float* seen) {
-  int n = 0, i = 0;
-  for (; i + kLanes <= npix; i += kLanes) {
-    const Floats d = LoadVector<Floats>(depth + i);
-    Ints shown = d > 0.0f;
+  auto keep_lanes = [&](int i) {
+    Ints shown = LoadVector<Floats>(depth + i) > 0.0f;
     if (kMasked) shown &= __builtin_convertvector(LoadVector<Bytes>(visible + i), Ints) != 0;
-    int k;
-    StoreVector(seen + n, __builtin_shuffle(d, PackOrder(shown, &k)));
-    n += k;
-  }
-  for (; i < npix; ++i) {
-    seen[n] = depth[i];
-    n += depth[i] > 0.0f && (!kMasked || visible[i]);
-  }
-  return n;
+    return shown;
+  };
+  auto keep_one = [&](int i) { return depth[i] > 0.0f && (!kMasked || visible[i]); };
+  return PackWhere(depth, npix, keep_lanes, keep_one, seen);
 }
 
 // Their range. Positive floats order as their bits do: the range is found on integers, whose
@@ -124,18 +137,9 @@ LAPREG_PIXEL_LOOPS void Bins(const float* values, int n, float lo, float scale, 
 // The values of bin b packed to the front of `out` (which has room for n plus eight); how many.
 LAPREG_PIXEL_LOOPS int ValuesInBin(const float* values, const int32_t* bin, int n, int32_t b,
                                    float* out) {
-  int m = 0, i = 0;
-  for (; i + kLanes <= n; i += kLanes) {
-    int k;
-    const Ints order = PackOrder(LoadVector<Ints>(bin + i) == b, &k);
-    StoreVector(out + m, __builtin_shuffle(LoadVector<Floats>(values + i), order));
-    m += k;
-  }
-  for (; i < n; ++i) {
-    out[m] = values[i];
-    m += bin[i] == b;
-  }
-  return m;
+  return PackWhere(
+      values, n, [&](int i) { return LoadVector<Ints>(bin + i) == b; },
+      [&](int i) { return bin[i] == b; }, out);
 }
 
 // The k-th smallest of values[0..n), n > 0 (std::nth_element's). A histogram of 1024 bins over
