@@ -237,12 +237,12 @@ LAPREG_PIXEL_LOOPS void CodesFromTable(const float* __restrict best, const int32
 // its selects stayed branches; in vectors of sixteen 32-bit lanes the AVX2 clone fell back to
 // bytes one at a time). A float channel's 1.0 or 0 is the bits of 1.0 masked by the test.
 LAPREG_PIXEL_LOOPS void CodeChannels(const uint8_t* code, const float* inverse_depth, int npix,
-                                     uint8_t excluded_bit, uint8_t* liver, uint8_t* exclude,
-                                     float* out) {
+                                     size_t plane, uint8_t excluded_bit, uint8_t* liver,
+                                     uint8_t* exclude, float* out) {
   float* landmark[3];
-  for (int k = 0; k < 3; ++k) landmark[k] = out + (kChLigament + k) * npix;
-  float* depth = out + kChDepth * npix;
-  float* mask = out + kChMask * npix;
+  for (int k = 0; k < 3; ++k) landmark[k] = out + (kChLigament + k) * plane;
+  float* depth = out + kChDepth * plane;
+  float* mask = out + kChMask * plane;
   const int32_t not_excluded = uint8_t(~excluded_bit);
   constexpr int32_t kOneBits = 0x3f800000;  // 1.0f
   int i = 0;
@@ -266,6 +266,13 @@ LAPREG_PIXEL_LOOPS void CodeChannels(const uint8_t* code, const float* inverse_d
     mask[i] = c ? 1.0f : 0.0f;
     depth[i] = c ? inverse_depth[i] : 0.0f;
   }
+}
+
+// Whether any of values[0..n) is positive; branch-free, so that it vectorises.
+LAPREG_PIXEL_LOOPS bool AnyPositive(const float* values, int n) {
+  int32_t any = 0;
+  for (int i = 0; i < n; ++i) any |= values[i] > 0.0f;
+  return any;
 }
 
 // The band outside the liver, clear of the excluded parts' dilation.
@@ -335,29 +342,50 @@ void Renderer::Observe(const std::vector<Mat4>& poses, float* out,
 void Renderer::FromWinners(const RasterScratch& winners, float* out,
                            const uint8_t* visibility) const {
   const int H = height(), W = width();
-  const int npix = H * W;
+  const size_t plane = size_t(H) * W;
+  // The rows [top, bottom) that hold a winner. Every channel is zero beyond the band radius
+  // around them (the silhouette's reach), so only rows [y0, y1) are computed; the others are
+  // zero-filled. A liver fills about half of a training image's rows.
+  const float* best = winners.best.data();
+  int top = 0, bottom = H;
+  while (top < H && !AnyPositive(best + size_t(top) * W, W)) ++top;
+  while (bottom > top && !AnyPositive(best + size_t(bottom - 1) * W, W)) --bottom;
+  const int rb = settings_.BandRadius();
+  const int y0 = top < bottom ? std::max(0, top - rb) : 0;
+  const int y1 = top < bottom ? std::min(H, bottom + rb) : 0;
+  for (int c = 0; c < kNumChannels; ++c) {
+    float* channel = out + c * plane;
+    std::fill(channel, channel + size_t(y0) * W, 0.0f);
+    std::fill(channel + size_t(y1) * W, channel + plane, 0.0f);
+  }
+  if (y0 == y1) return;
+  const int h = y1 - y0, npix = h * W;
+  const size_t first = size_t(y0) * W;
+  out += first;
+  if (visibility) visibility += first;
   // The thread's images, allocated once.
   thread_local std::vector<uint8_t> code, liver, exclude, band, excl_dilated;
   for (auto* m : {&code, &liver, &exclude, &band, &excl_dilated}) m->resize(npix);
   // Each pixel's code; everything after it is a branch-free loop over bytes.
   uint8_t* cd = code.data();
   if (!run_code_.empty())
-    CodesFromRuns(winners.best.data(), winners.face.data(), run_first_face_.data(),
+    CodesFromRuns(best + first, winners.face.data() + first, run_first_face_.data(),
                   run_code_.data(), int(run_code_.size()), npix, cd);
   else  // pixel_code_[0] is the background's
-    CodesFromTable(winners.best.data(), winners.face.data(), pixel_code_.data() + 1, npix, cd);
+    CodesFromTable(best + first, winners.face.data() + first, pixel_code_.data() + 1, npix, cd);
   // Where the code is not 0 the pixel has a winner, so its inverse depth is the image's.
-  const float* inverse_depth = winners.iz.data();
-  // Masks as 0/255 bytes.
-  CodeChannels(cd, inverse_depth, npix, kExcludedBit, liver.data(), exclude.data(), out);
-  DilateSquare(liver.data(), H, W, settings_.BandRadius(), band.data());
-  DilateSquare(exclude.data(), H, W, settings_.ExclusionRadius(), excl_dilated.data());
-  Silhouette(band.data(), liver.data(), excl_dilated.data(), npix, out + kChSilhouette * npix);
-  NormaliseDepth(out + kChDepth * npix, npix, visibility, settings_);
+  const float* inverse_depth = winners.iz.data() + first;
+  // Masks as 0/255 bytes. The rows beyond [y0, y1) hold no winner: the dilations of rows
+  // [y0, y1) alone are those of the whole image there.
+  CodeChannels(cd, inverse_depth, npix, plane, kExcludedBit, liver.data(), exclude.data(), out);
+  DilateSquare(liver.data(), h, W, rb, band.data());
+  DilateSquare(exclude.data(), h, W, settings_.ExclusionRadius(), excl_dilated.data());
+  Silhouette(band.data(), liver.data(), excl_dilated.data(), npix, out + kChSilhouette * plane);
+  NormaliseDepth(out + kChDepth * plane, npix, visibility, settings_);
   if (visibility)
     for (int c = 0; c < kNumChannels; ++c)
       for (int i = 0; i < npix; ++i)
-        if (!visibility[i]) out[c * npix + i] = 0.0f;
+        if (!visibility[i]) out[c * plane + i] = 0.0f;
 }
 
 }  // namespace lapreg

@@ -79,7 +79,9 @@ Patient Shuffled(const Patient& p) {
 TEST(Observation, EqualsItsDefinitionFromTheFragments) {
   // Every channel against a pixel-by-pixel reading of the header's definition, from the
   // Fragments: at sizes that are not multiples of the vector width, with and without a
-  // visibility mask, with the parts' faces in runs and shuffled.
+  // visibility mask, with the parts' faces in runs and shuffled, and with the liver in the
+  // middle and cut by the top and the bottom of the image (the renderer computes only the rows
+  // around the liver's).
   const Patient shuffled = Shuffled(PhantomPatient());
   std::mt19937 rng(4);
   std::uniform_real_distribution<double> u(-1, 1);
@@ -89,56 +91,81 @@ TEST(Observation, EqualsItsDefinitionFromTheFragments) {
       ObservationSettings s;
       s.raster.height = H, s.raster.width = W;
       const Renderer r(p, s);
-      const Mat4 pose =
+      const Mat4 middle =
           Se3Exp((Vec6() << 10 * u(rng), 10 * u(rng), 10 * u(rng), 0.1 * u(rng), 0.1 * u(rng), 0)
                      .finished()) *
           *p.reference_pose;
+      // The pose moved along the camera's y axis until the centroid is seen in image row v.
+      auto centroid_in_row = [&](double v) {
+        Mat4 q = middle;
+        const Vec3 c =
+            middle.topLeftCorner<3, 3>() * p.mesh.Centroid() + middle.topRightCorner<3, 1>();
+        q(1, 3) += (v - r.camera().cy) * c.z() / r.camera().fy - c.y();
+        return q;
+      };
       std::vector<uint8_t> vis(size_t(H) * W);
       for (auto& v : vis) v = u(rng) < 0.6;
-      for (const uint8_t* visible : {(const uint8_t*)nullptr, (const uint8_t*)vis.data()}) {
-        const Channels ch = Observe(r, pose, visible);
-        const Fragments f = r.Rasterize({pose});
-        const int npix = H * W;
-        auto part = [&](int i) {
-          return f.pix_to_face[i] < 0 ? -1 : p.face_component[f.pix_to_face[i]];
-        };
-        auto excluded = [&](int i) {
-          const int c = part(i);
-          return c >= 0 && (p.components[c].is_landmark || c >= kFirstExtraPart);
-        };
-        std::vector<float> depths;
-        for (int i = 0; i < npix; ++i)
-          if (part(i) >= 0 && (!visible || visible[i])) depths.push_back(1.0f / f.zbuf[i]);
-        ASSERT_FALSE(depths.empty());
-        std::sort(depths.begin(), depths.end());
-        const float scale = 1.0f / depths[size_t(std::floor(0.95f * float(depths.size() - 1)))];
-        const int rb = s.BandRadius(), re = s.ExclusionRadius();
-        auto near = [&](int i, int radius, auto pred) {
-          const int y = i / W, x = i % W;
-          for (int yy = std::max(0, y - radius); yy <= std::min(H - 1, y + radius); ++yy)
-            for (int xx = std::max(0, x - radius); xx <= std::min(W - 1, x + radius); ++xx)
-              if (pred(yy * W + xx)) return true;
-          return false;
-        };
-        for (int i = 0; i < npix; ++i) {
-          const bool shown = !visible || visible[i], liver = part(i) >= 0;
-          float expect[kNumChannels];
-          for (int k = 0; k < 3; ++k) expect[kChLigament + k] = part(i) == kLigament + k;
-          expect[kChMask] = liver;
-          expect[kChDepth] = liver ? std::min(1.0f / f.zbuf[i] * scale, 1.0f) : 0.0f;
-          expect[kChSilhouette] =
-              !liver && near(i, rb, [&](int j) { return part(j) >= 0; }) && !near(i, re, excluded);
-          // The depth channel is the rasteriser's 1/z, which the zbuf's division rounds once
-          // more, and its percentile with it: within a few ulps of 1.
-          for (int c = 0; c < kNumChannels; ++c)
-            if (c == kChDepth)
-              ASSERT_NEAR(ch.at(c, i), shown ? expect[c] : 0.0f, 5e-7f) << "at pixel " << i;
-            else
-              ASSERT_EQ(ch.at(c, i), shown ? expect[c] : 0.0f)
-                  << ChannelName(c) << " at pixel " << i << " of " << W << "x" << H;
+      for (const Mat4& pose : {middle, centroid_in_row(0), centroid_in_row(H - 1)})
+        for (const uint8_t* visible : {(const uint8_t*)nullptr, (const uint8_t*)vis.data()}) {
+          const Channels ch = Observe(r, pose, visible);
+          const Fragments f = r.Rasterize({pose});
+          const int npix = H * W;
+          auto part = [&](int i) {
+            return f.pix_to_face[i] < 0 ? -1 : p.face_component[f.pix_to_face[i]];
+          };
+          auto excluded = [&](int i) {
+            const int c = part(i);
+            return c >= 0 && (p.components[c].is_landmark || c >= kFirstExtraPart);
+          };
+          std::vector<float> depths;
+          for (int i = 0; i < npix; ++i)
+            if (part(i) >= 0 && (!visible || visible[i])) depths.push_back(1.0f / f.zbuf[i]);
+          ASSERT_FALSE(depths.empty());
+          std::sort(depths.begin(), depths.end());
+          const float scale = 1.0f / depths[size_t(std::floor(0.95f * float(depths.size() - 1)))];
+          const int rb = s.BandRadius(), re = s.ExclusionRadius();
+          auto near = [&](int i, int radius, auto pred) {
+            const int y = i / W, x = i % W;
+            for (int yy = std::max(0, y - radius); yy <= std::min(H - 1, y + radius); ++yy)
+              for (int xx = std::max(0, x - radius); xx <= std::min(W - 1, x + radius); ++xx)
+                if (pred(yy * W + xx)) return true;
+            return false;
+          };
+          for (int i = 0; i < npix; ++i) {
+            const bool shown = !visible || visible[i], liver = part(i) >= 0;
+            float expect[kNumChannels];
+            for (int k = 0; k < 3; ++k) expect[kChLigament + k] = part(i) == kLigament + k;
+            expect[kChMask] = liver;
+            expect[kChDepth] = liver ? std::min(1.0f / f.zbuf[i] * scale, 1.0f) : 0.0f;
+            expect[kChSilhouette] = !liver && near(i, rb, [&](int j) { return part(j) >= 0; }) &&
+                                    !near(i, re, excluded);
+            // The depth channel is the rasteriser's 1/z, which the zbuf's division rounds once
+            // more, and its percentile with it: within a few ulps of 1.
+            for (int c = 0; c < kNumChannels; ++c)
+              if (c == kChDepth)
+                ASSERT_NEAR(ch.at(c, i), shown ? expect[c] : 0.0f, 5e-7f) << "at pixel " << i;
+              else
+                ASSERT_EQ(ch.at(c, i), shown ? expect[c] : 0.0f)
+                    << ChannelName(c) << " at pixel " << i << " of " << W << "x" << H;
+          }
         }
-      }
     }
+}
+
+TEST(Observation, OverwritesEveryValueOfItsBuffer) {
+  // Into a buffer of garbage, the same observations as into one of zeros: of nothing (the
+  // liver behind the camera) all zero, and of the reference view.
+  const Patient& p = PhantomPatient();
+  const Renderer r(p, ObservationSettings{});
+  Mat4 behind = *p.reference_pose;
+  behind(2, 3) -= 2000;
+  const size_t size = size_t(kNumChannels) * r.height() * r.width();
+  std::vector<float> garbage(2 * size, 7.0f), zeros(2 * size, 0.0f);
+  r.Observe({behind, *p.reference_pose}, garbage.data());
+  r.Observe({behind, *p.reference_pose}, zeros.data());
+  for (size_t i = 0; i < size; ++i) ASSERT_EQ(garbage[i], 0.0f) << "at " << i;
+  EXPECT_EQ(garbage, zeros);
+  EXPECT_GT(std::count(zeros.begin() + size, zeros.end(), 1.0f), 100);
 }
 
 TEST(Observation, SilhouetteIsTheOuterBandAwayFromLandmarks) {
