@@ -188,8 +188,10 @@ struct PixelBuffers {
 // pixel near an edge is covered is a coin toss for the branch predictor. Each chunk's fragments
 // go to keep(pixel, in, biased, iz): the chunk's first pixel (in images `width` wide), the lanes
 // that hold a fragment, their biased and their plain inverse depths (KeepNearest, MarkHoles).
+// The window by value: through a reference, the compiler took keep's stores to change it, and
+// read it again at every chunk.
 template <class Keep>
-LAPREG_LANES_INLINE void DrawTriangle(const raster::Triangle& t, const raster::DepthWindow& window,
+LAPREG_LANES_INLINE void DrawTriangle(const raster::Triangle& t, raster::DepthWindow window,
                                       float bias, int width, const Keep& keep) {
   const Floats lane = {0, 1, 2, 3, 4, 5, 6, 7};
   Floats above[3];  // raster::CoverThreshold of each edge
@@ -219,21 +221,26 @@ LAPREG_LANES_INLINE void DrawTriangle(const raster::Triangle& t, const raster::D
     const Floats iz = t.v[0].iz + (c.iz + q_row);  // raster::InverseDepth
     keep(pixel, cover & raster::InWindow(iz, window), raster::BiasedInverseDepth(iz, bias), iz);
   };
+  const int num_chunks = (t.x1 - t.x0) / kLanes + 1;
+  // column(j): the column terms of chunk j.
+  auto rows = [&](const auto& column) {
+    for (int y = t.y0; y <= t.y1; ++y) {
+      const float py = float(y);
+      const float row[3] = {t.e[0].Row(py), t.e[1].Row(py), t.e[2].Row(py)};
+      const float q_row = t.Q * (py - t.v[0].y);
+      const size_t base = size_t(y) * width + t.x0;
+      for (int j = 0; j < num_chunks; ++j) chunk(column(j), row, q_row, base + j * kLanes);
+    }
+  };
   // The column terms once for all rows, where they fit in a small table (faces up to 128 px
   // wide); else chunk by chunk.
   constexpr int kMaxChunks = 16;
-  const int num_chunks = (t.x1 - t.x0) / kLanes + 1;
-  Columns table[kMaxChunks];
-  const bool tabled = num_chunks <= kMaxChunks;
-  if (tabled)
+  if (num_chunks <= kMaxChunks) {
+    Columns table[kMaxChunks];
     for (int j = 0; j < num_chunks; ++j) table[j] = columns(t.x0 + j * kLanes);
-  for (int y = t.y0; y <= t.y1; ++y) {
-    const float py = float(y);
-    const float row[3] = {t.e[0].Row(py), t.e[1].Row(py), t.e[2].Row(py)};
-    const float q_row = t.Q * (py - t.v[0].y);
-    const size_t base = size_t(y) * width + t.x0;
-    for (int j = 0; j < num_chunks; ++j)
-      chunk(tabled ? table[j] : columns(t.x0 + j * kLanes), row, q_row, base + j * kLanes);
+    rows([&](int j) -> const Columns& { return table[j]; });
+  } else {
+    rows([&](int j) { return columns(t.x0 + j * kLanes); });
   }
 }
 
@@ -304,7 +311,7 @@ LAPREG_LANES_INLINE void KeepFirst(const PixelBuffers& buf, int32_t p, uint32_t 
 // Lanes `todo` of t, whose boxes the classification has bounded to kWindowArea pixel centres
 // (checked again here: a larger box would overrun the fragment list).
 LAPREG_LANES_INLINE void DrawSmallFaces(const raster::TriangleOf<Floats>& t, Ints todo, Floats bias,
-                                        Ints face, const raster::DepthWindow& window,
+                                        Ints face, raster::DepthWindow window,
                                         const PixelBuffers& buf, FragmentList* frags) {
   const Ints one = Ints{} + 1;
   // The other lanes' bounds are meaningless; zero, they cannot overflow below.
