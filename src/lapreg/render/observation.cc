@@ -236,6 +236,7 @@ LAPREG_PIXEL_LOOPS void CodesFromTable(const float* __restrict best, const int32
 // at a time in GCC's generic vectors of the width every clone has (written as a plain loop,
 // its selects stayed branches; in vectors of sixteen 32-bit lanes the AVX2 clone fell back to
 // bytes one at a time). A float channel's 1.0 or 0 is the bits of 1.0 masked by the test.
+// npix pixels from out, whose channels are `plane` apart.
 LAPREG_PIXEL_LOOPS void CodeChannels(const uint8_t* code, const float* inverse_depth, int npix,
                                      size_t plane, uint8_t excluded_bit, uint8_t* liver,
                                      uint8_t* exclude, float* out) {
@@ -345,7 +346,7 @@ void Renderer::FromWinners(const RasterScratch& winners, float* out,
   const size_t plane = size_t(H) * W;
   // The rows [top, bottom) that hold a winner. Every channel is zero beyond the band radius
   // around them (the silhouette's reach), so only rows [y0, y1) are computed; the others are
-  // zero-filled. A liver fills about half of a training image's rows.
+  // zero-filled (at the benchmark's poses, 15 % of the rows).
   const float* best = winners.best.data();
   int top = 0, bottom = H;
   while (top < H && !AnyPositive(best + size_t(top) * W, W)) ++top;

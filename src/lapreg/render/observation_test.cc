@@ -105,11 +105,20 @@ TEST(Observation, EqualsItsDefinitionFromTheFragments) {
       };
       std::vector<uint8_t> vis(size_t(H) * W);
       for (auto& v : vis) v = u(rng) < 0.6;
-      for (const Mat4& pose : {middle, centroid_in_row(0), centroid_in_row(H - 1)})
+      const Mat4 poses[] = {middle, centroid_in_row(0), centroid_in_row(H - 1)};
+      for (int k = 0; k < 3; ++k)
         for (const uint8_t* visible : {(const uint8_t*)nullptr, (const uint8_t*)vis.data()}) {
+          const Mat4& pose = poses[k];
           const Channels ch = Observe(r, pose, visible);
           const Fragments f = r.Rasterize({pose});
           const int npix = H * W;
+          if (k > 0) {  // the liver cut by the first or the last row
+            const int row = k == 1 ? 0 : H - 1;
+            EXPECT_GT(std::count_if(f.pix_to_face.begin() + row * W,
+                                    f.pix_to_face.begin() + (row + 1) * W,
+                                    [](int32_t face) { return face >= 0; }),
+                      0);
+          }
           auto part = [&](int i) {
             return f.pix_to_face[i] < 0 ? -1 : p.face_component[f.pix_to_face[i]];
           };
