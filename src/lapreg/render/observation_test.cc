@@ -106,14 +106,14 @@ TEST(Observation, EqualsItsDefinitionFromTheFragments) {
       std::vector<uint8_t> vis(size_t(H) * W);
       for (auto& v : vis) v = u(rng) < 0.6;
       const Mat4 poses[] = {middle, centroid_in_row(0), centroid_in_row(H - 1)};
-      for (int k = 0; k < 3; ++k)
+      for (int place = 0; place < 3; ++place)
         for (const uint8_t* visible : {(const uint8_t*)nullptr, (const uint8_t*)vis.data()}) {
-          const Mat4& pose = poses[k];
+          const Mat4& pose = poses[place];
           const Channels ch = Observe(r, pose, visible);
           const Fragments f = r.Rasterize({pose});
           const int npix = H * W;
-          if (k > 0) {  // the liver cut by the first or the last row
-            const int row = k == 1 ? 0 : H - 1;
+          if (place > 0) {  // the liver cut by the first or the last row
+            const int row = place == 1 ? 0 : H - 1;
             EXPECT_GT(std::count_if(f.pix_to_face.begin() + row * W,
                                     f.pix_to_face.begin() + (row + 1) * W,
                                     [](int32_t face) { return face >= 0; }),
