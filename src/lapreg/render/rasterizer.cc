@@ -449,16 +449,18 @@ LAPREG_LANES_INLINE int SelectFaces(const ImageJob& job, int* num_away) {
 // kSmall, kLarge: in front of znear, not culled, and its box holds a pixel centre (the first
 // tests of raster::SetupEdges, which the drawn faces still pass through), with at most
 // kWindowArea pixel centres in the box or more; kCulledSmall, kCulledLarge: the same but
-// culled, where the mesh has caps; kClip: it crosses znear; kSkip: none of these. `away`: the
-// faces are turned away (SelectFaces), so culled.
+// culled, where the mesh has caps; kClip: it crosses znear; kSkip: none of these, or a box
+// that misses `within`. `away`: the faces are turned away (SelectFaces), so culled.
 LAPREG_LANES_INLINE void ClassifyFaces(const ImageJob& job, const int32_t* faces, int n, bool away,
-                                       uint8_t* face_class) {
+                                       const Box& within, uint8_t* face_class) {
   const RasterMesh& mesh = *job.mesh;
   const RasterSettings& s = *job.settings;
   const int8_t* cull = mesh.face_cull.data();
   const Floats zero = {}, zn = zero + s.znear;
   const Floats x_last = zero + float(s.width - 1), y_last = zero + float(s.height - 1);
   const Ints has_caps = Ints{} - int32_t(mesh.num_caps() > 0);
+  const Floats within_x0 = zero + float(within.x0), within_x1 = zero + float(within.x1);
+  const Floats within_y0 = zero + float(within.y0), within_y1 = zero + float(within.y1);
   for (int i0 = 0; i0 < n; i0 += kLanes) {
     auto face = [&](int l) { return faces[std::min(i0 + l, n - 1)]; };
     VertexLanes v[3];
@@ -482,7 +484,8 @@ LAPREG_LANES_INLINE void ClassifyFaces(const ImageJob& job, const int32_t* faces
     Floats x0, x1, y0, y1;
     raster::CentreSpan(minx, maxx, x_last, &x0, &x1);
     raster::CentreSpan(miny, maxy, y_last, &y0, &y1);
-    const Ints centre = (x0 <= x1) & (y0 <= y1);
+    const Ints centre = (x0 <= x1) & (y0 <= y1) & (x0 <= within_x1) & (x1 >= within_x0) &
+                        (y0 <= within_y1) & (y1 >= within_y0);
     const Ints front = fa & fb & fc;
     const Ints large = (x1 - x0 + 1.0f) * (y1 - y0 + 1.0f) > float(kWindowArea);
     const Ints seen = front & in_view & centre;
@@ -497,11 +500,19 @@ LAPREG_LANES_INLINE void ClassifyFaces(const ImageJob& job, const int32_t* faces
 
 // Faces (n of them) whose classes are in face_class, appended by class to the first kLists
 // lists, branch-free (in a pass of its own: inside ClassifyFaces' vector loop it was 5 %
-// slower).
-template <int kLists>
+// slower). kMostlySkipped: eight kSkip faces in a row are passed over in one test.
+template <int kLists, bool kMostlySkipped = false>
 LAPREG_LANES_INLINE void SortFaces(const int32_t* faces, const uint8_t* face_class, int n,
                                    int32_t* const* list, int* count) {
   for (int i = 0; i < n; ++i) {
+    if constexpr (kMostlySkipped) {
+      constexpr uint64_t kEightSkips = 0x0101010101010101u * kSkip;
+      uint64_t eight;
+      if (i + 8 <= n && (std::memcpy(&eight, face_class + i, 8), eight == kEightSkips)) {
+        i += 7;
+        continue;
+      }
+    }
     const int c = face_class[i];
     for (int k = 0; k < kLists; ++k) {
       list[k][count[k]] = faces[i];
@@ -656,8 +667,10 @@ LAPREG_LANES_INLINE void DrawThroughHoles(const ImageJob& job, int32_t* const* l
     }
   }
   if (holes.empty()) return;
-  ClassifyFaces(job, job.away, num_away, true, job.face_class);
-  SortFaces<kNumLists>(job.away, job.face_class, num_away, list, count);
+  // Only the faces whose boxes meet the holes': the others cannot reach a marked pixel, and
+  // setting them all up cost as much as the image's own faces where a hole showed.
+  ClassifyFaces(job, job.away, num_away, true, holes, job.face_class);
+  SortFaces<kNumLists, true>(job.away, job.face_class, num_away, list, count);
   const PixelBuffers& aux = job.holes;
   ClearRows(aux, holes.y0, holes.y1);
   DrawFaces(job, list[kCulledSmall], count[kCulledSmall], list[kCulledLarge], count[kCulledLarge],
@@ -681,7 +694,8 @@ LAPREG_LANES_INLINE void RasterizeImage(const ImageJob& job) {
   const float* vs = job.vertices;
   int num_away;
   const int num_candidates = SelectFaces(job, &num_away);
-  ClassifyFaces(job, job.candidates, num_candidates, false, job.face_class);
+  const Box image = {0, s.width - 1, 0, s.height - 1};
+  ClassifyFaces(job, job.candidates, num_candidates, false, image, job.face_class);
   // The faces to draw, by class into lists. Each is drawn on its own: the order of the faces
   // does not matter (FragmentKey's), and the phases keep the small faces' single-pixel writes
   // out of the way of the large faces' vector reads of the same pixels, which would wait for
@@ -694,7 +708,6 @@ LAPREG_LANES_INLINE void RasterizeImage(const ImageJob& job) {
     SortFaces<kNumLists>(job.candidates, job.face_class, num_candidates, list, count);
   else
     SortFaces<kClip + 1>(job.candidates, job.face_class, num_candidates, list, count);
-  const Box image = {0, s.width - 1, 0, s.height - 1};
   DrawFaces(job, list[kSmall], count[kSmall], list[kLarge], count[kLarge], image, job.buffers);
   // A face through znear: the one or two triangles of its part beyond, each set up on its own.
   const int32_t* fi = mesh.faces.data();
