@@ -33,6 +33,18 @@ set_source_files_properties(render/raster_reference.cc PROPERTIES COMPILE_OPTION
                             "-ffp-contract=off")
 if(NOT LAPREG_SIMD_CLONES)
   target_compile_definitions(lapreg_render PRIVATE LAPREG_NO_SIMD_CLONES=1)
+elseif(CMAKE_SYSTEM_PROCESSOR MATCHES "x86_64|AMD64")
+  # The AVX-512 code path's small faces, sixteen lanes wide (rasterizer_lanes.h): the one file
+  # compiled for x86-64-v4, under the condition rasterizer_lanes.h's LAPREG_RASTER_CLONES has.
+  # Its object must define no function but its entry (test RasterizerWideDefinesOneFunction):
+  # an inline function emitted there could be the copy the linker keeps for every caller.
+  add_library(lapreg_render_wide OBJECT render/rasterizer_wide.cc)
+  target_include_directories(lapreg_render_wide PRIVATE ${PROJECT_SOURCE_DIR}/src)
+  target_link_libraries(lapreg_render_wide PRIVATE Eigen3::Eigen)
+  target_compile_options(lapreg_render_wide PRIVATE -Wall -Wextra -march=x86-64-v4
+                         -ffp-contract=off -Wno-psabi)
+  target_sources(lapreg_render PRIVATE $<TARGET_OBJECTS:lapreg_render_wide>)
+  set(LAPREG_WIDE_OBJECT $<TARGET_OBJECTS:lapreg_render_wide>)
 endif()
 if(LAPREG_HAVE_CUDA)
   target_sources(lapreg_render PRIVATE render/rasterizer_cuda.cu)
@@ -162,4 +174,9 @@ if(LAPREG_BUILD_TESTS)
     LAPREG_SOURCE_DIR="${PROJECT_SOURCE_DIR}" LAPREG_BINARY_DIR="${PROJECT_BINARY_DIR}")
   include(GoogleTest)
   gtest_discover_tests(lapreg_tests DISCOVERY_TIMEOUT 60)
+  if(LAPREG_WIDE_OBJECT)
+    add_test(NAME RasterizerWideDefinesOneFunction
+             COMMAND sh -c "s=$(\"$0\" -gC --defined-only \"$1\"); echo \"$s\"; [ $(echo \"$s\" | grep -c .) -eq 1 ]"
+                     ${CMAKE_NM} ${LAPREG_WIDE_OBJECT})
+  endif()
 endif()

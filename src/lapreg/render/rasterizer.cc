@@ -14,6 +14,7 @@
 #include <stdexcept>
 
 #include "lapreg/render/raster_geometry.h"
+#include "lapreg/render/rasterizer_lanes.h"
 #include "lapreg/render/surface_caps.h"
 #include "lapreg/util/errors.h"
 #include "lapreg/util/lanes.h"
@@ -132,55 +133,6 @@ namespace {
 // compiler emits AVX-512, AVX2 or pairs of SSE2 instructions, per clone of RasterizeImage below.
 using namespace lanes;
 
-// The vector of at(0), ..., at(7), built in registers: through a stack array, the vector load
-// would wait for the eight stores before it (a store cannot forward to a wider load).
-template <class V = Floats, class At>
-LAPREG_LANES_INLINE V Gather(At at) {
-  return V{at(0), at(1), at(2), at(3), at(4), at(5), at(6), at(7)};
-}
-
-// Attributes 2-5 (camera z, screen x, y, 1/z) of the eight vertices at v[0..7] (rows of
-// TransformVertices' buffer), as four vectors: eight loads of a row each and a transpose in
-// shuffles, where gathering the attributes one by one took four times the instructions.
-struct VertexLanes {
-  Floats z, x, y, iz;
-};
-LAPREG_LANES_INLINE VertexLanes LoadVertexLanes(const float* const v[kLanes]) {
-  Floats a[4];  // vertex l's attributes in lanes 0-3, vertex l + 4's in lanes 4-7
-  for (int l = 0; l < 4; ++l)
-    a[l] = __builtin_shuffle(LoadVector<Floats>(v[l]), LoadVector<Floats>(v[l + 4]),
-                             Ints{2, 3, 4, 5, 10, 11, 12, 13});
-  const Ints lo = {0, 8, 1, 9, 4, 12, 5, 13}, hi = {2, 10, 3, 11, 6, 14, 7, 15};
-  const Floats t0 = __builtin_shuffle(a[0], a[1], lo), t1 = __builtin_shuffle(a[0], a[1], hi);
-  const Floats t2 = __builtin_shuffle(a[2], a[3], lo), t3 = __builtin_shuffle(a[2], a[3], hi);
-  const Ints even = {0, 1, 8, 9, 4, 5, 12, 13}, odd = {2, 3, 10, 11, 6, 7, 14, 15};
-  return {__builtin_shuffle(t0, t2, even), __builtin_shuffle(t0, t2, odd),
-          __builtin_shuffle(t1, t3, even), __builtin_shuffle(t1, t3, odd)};
-}
-
-}  // namespace
-
-// raster_geometry.h's setup on vectors of faces: their conversions to and from integers.
-namespace raster {
-template <>
-struct Num<Floats> {
-  using Int = Ints;
-  LAPREG_LANES_INLINE static Ints ToInt(Floats v) { return __builtin_convertvector(v, Ints); }
-  LAPREG_LANES_INLINE static Floats ToFloat(Ints i) { return __builtin_convertvector(i, Floats); }
-};
-}  // namespace raster
-
-namespace {
-
-// Per-image pixel buffers of the scratch, H*W plus one tile: the last tile of the last row
-// reaches past the image.
-struct PixelBuffers {
-  float* best;  // raster::BiasedInverseDepth of the winning fragment; 0 = none yet
-  float* iz;    // its inverse depth
-  int32_t* face;
-  int width;
-};
-
 // Large faces, clipped ones and caps: every pixel centre of the bounding box gets the exact test
 // of raster_geometry.h, eight consecutive pixels of a row at a time, with the same operations in
 // the same order as the scalar functions: the result is bit-identical to raster::Sample, and
@@ -265,123 +217,6 @@ struct KeepNearest {
   }
 };
 
-// Small faces, eight at a time, a face a lane: at 128 px most faces' boxes hold at most a
-// handful of pixel centres, so drawing them row by row (above) tests eight pixels for every one
-// or two a row covers, and its loops' exits are a coin toss. Here lane l walks the pixel
-// centres of its own box, one a step, for as many steps as the largest box of the eight holds;
-// each test is raster::Sample's, in the same operations and order. The lanes' fragments are
-// packed into a list, then resolved one by one against the buffers by FragmentKey's order.
-constexpr int kWindowArea = 16;  // boxes of up to this many pixel centres take this path
-
-struct FragmentList {
-  static constexpr int kCapacity = kLanes * kWindowArea + kLanes;  // one vector of slack
-  int32_t pixel[kCapacity];
-  uint32_t biased[kCapacity];  // the bits of the floats
-  uint32_t iz[kCapacity];
-  int32_t face[kCapacity];
-};
-
-// A float's bits in and out of memory (memcpy: no aliasing of float and integer pointers).
-LAPREG_LANES_INLINE uint32_t BitsAt(const float* p) {
-  uint32_t u;
-  std::memcpy(&u, p, sizeof u);
-  return u;
-}
-LAPREG_LANES_INLINE void SetBitsAt(float* p, uint32_t u) { std::memcpy(p, &u, sizeof u); }
-LAPREG_LANES_INLINE float FromBits(uint32_t u) {
-  float f;
-  std::memcpy(&f, &u, sizeof f);
-  return f;
-}
-
-// A fragment (the bits of its biased inverse depth and of its inverse depth, its face) into
-// pixel p of `buf` where it precedes the pixel's by raster::FragmentKey, and without a branch:
-// whether a fragment wins is a coin toss.
-LAPREG_LANES_INLINE void KeepFirst(const PixelBuffers& buf, int32_t p, uint32_t biased,
-                                   uint32_t face, uint32_t iz) {
-  const uint32_t old = BitsAt(buf.best + p), old_face = uint32_t(buf.face[p]);
-  const uint64_t key = raster::FragmentKey(FromBits(biased), int(face));
-  const uint64_t old_key = raster::FragmentKey(FromBits(old), int(old_face));
-  const uint32_t win = -uint32_t(key < old_key);  // all ones or zero
-  SetBitsAt(buf.best + p, (biased & win) | (old & ~win));
-  buf.face[p] = int32_t((face & win) | (old_face & ~win));
-  SetBitsAt(buf.iz + p, (iz & win) | (BitsAt(buf.iz + p) & ~win));
-}
-
-// Lanes `todo` of t, whose boxes the classification has bounded to kWindowArea pixel centres
-// (checked again here: a larger box would overrun the fragment list).
-LAPREG_LANES_INLINE void DrawSmallFaces(const raster::TriangleOf<Floats>& t, Ints todo, Floats bias,
-                                        Ints face, raster::DepthWindow window,
-                                        const PixelBuffers& buf, FragmentList* frags) {
-  const Ints one = Ints{} + 1;
-  // The other lanes' bounds are meaningless; zero, they cannot overflow below.
-  const Ints x0i = todo & t.x0, x1i = todo & t.x1, y0i = todo & t.y0, y1i = todo & t.y1;
-  const Ints w = x1i - x0i + one, area = w * (y1i - y0i + one);
-  todo &= area <= kWindowArea;
-  // The largest box of the lanes to draw.
-  const int steps = AcrossLanes(todo & area, [](Ints a, Ints b) { return a > b ? a : b; });
-  const Floats zero = {};
-  const Floats x0 = __builtin_convertvector(x0i, Floats);
-  const Floats y0 = __builtin_convertvector(y0i, Floats);
-  const Floats wf = __builtin_convertvector(w, Floats);
-  const Ints row_skip = buf.width - w;
-  Floats above[3];  // raster::CoverThreshold of each lane's edges
-  for (int k = 0; k < 3; ++k) above[k] = raster::CoverThreshold<Floats>(t.own[k]);
-  Floats dx = zero, dy = zero;
-  Ints pixel = y0i * buf.width + x0i;
-  int n = 0;
-  for (int step = 0; step < steps; ++step) {
-    const Floats px = x0 + dx, py = y0 + dy;
-    Floats e[3];
-    for (int k = 0; k < 3; ++k) e[k] = t.e[k].At(px, t.e[k].Row(py));  // raster::EdgeFn::At
-    const Ints cover = raster::EdgeCoversAbove(e[0], above[0]) &
-                       raster::EdgeCoversAbove(e[1], above[1]) &
-                       raster::EdgeCoversAbove(e[2], above[2]);  // raster::Covers
-    const Floats iz =
-        t.v[0].iz + (t.P * (px - t.v[0].x) + t.Q * (py - t.v[0].y));  // raster::InverseDepth
-    const Floats biased = raster::BiasedInverseDepth(iz, bias);
-    const Ints keep = todo & (step < area) & cover & raster::InWindow(iz, window);
-    // Pack the kept lanes to the front and append them.
-    int kept;
-    const Ints order = PackOrder(keep, &kept);
-    StoreVector(frags->pixel + n, __builtin_shuffle(pixel, order));
-    StoreVector(frags->biased + n, __builtin_shuffle(biased, order));
-    StoreVector(frags->iz + n, __builtin_shuffle(iz, order));
-    StoreVector(frags->face + n, __builtin_shuffle(face, order));
-    n += kept;
-    // The next pixel centre of each box, row by row.
-    dx += 1.0f;
-    const Ints wrap = dx == wf;
-    dx = wrap ? zero : dx;
-    dy = wrap ? dy + 1.0f : dy;
-    pixel += one + (wrap & row_skip);
-  }
-  for (int i = 0; i < n; ++i)
-    KeepFirst(buf, frags->pixel[i], frags->biased[i], uint32_t(frags->face[i]), frags->iz[i]);
-}
-
-// One image: its inputs, scratch and outputs.
-struct ImageJob {
-  const RasterMesh* mesh;
-  const float* m;  // [12] row-major [R | t], cam_from_model
-  raster::Pinhole camera;
-  raster::AwayTest away_test;
-  raster::DepthWindow window;  // the settings' Window(), made once per image
-  const RasterSettings* settings;
-  float* vertices;  // [V, 6] scratch: camera x, y, z and screen x, y, 1/z
-  PixelBuffers buffers;
-  int32_t* candidates;      // [F + kLanes] scratch, see SelectFaces
-  int32_t* away;            // [F + kLanes] scratch
-  uint8_t* face_class;      // [F] scratch, see ClassifyFaces
-  int32_t* face_list;       // [kNumLists * F] scratch
-  FragmentList* fragments;  // scratch of DrawSmallFaces
-  // Only where the mesh has caps (DrawThroughHoles):
-  PixelBuffers holes;    // the culled faces' fragments
-  uint8_t* hole;         // [H, W] plus one tile, scratch, all zero between images
-  int32_t* pix_to_face;  // [H, W] output, or null
-  float* zbuf;           // [H, W] output, or null
-};
-
 // What the face loop does with a face; also the index of the list it goes to. Culled faces
 // have lists only where the mesh has caps: they may be seen through its holes.
 enum FaceClass : uint8_t {
@@ -393,26 +228,6 @@ enum FaceClass : uint8_t {
   kSkip = 5
 };
 constexpr int kNumLists = 5;
-
-// Inclusive pixel bounds; empty (x1 < x0) until something is added.
-struct Box {
-  int x0 = std::numeric_limits<int>::max(), x1 = -1, y0 = std::numeric_limits<int>::max(), y1 = -1;
-  void Add(int ax0, int ax1, int ay0, int ay1) {
-    x0 = std::min(x0, ax0), x1 = std::max(x1, ax1), y0 = std::min(y0, ay0), y1 = std::max(y1, ay1);
-  }
-  bool empty() const { return x1 < x0; }
-};
-
-// The vertices of the faces of the eight lanes (face(l): lane l's), vertex k's in v[k].
-template <class FaceOf>
-LAPREG_LANES_INLINE void LoadFaceVertices(const ImageJob& job, FaceOf face, VertexLanes v[3]) {
-  const int32_t* fi = job.mesh->faces.data();
-  for (int k = 0; k < 3; ++k) {
-    const float* rows[kLanes];
-    for (int l = 0; l < kLanes; ++l) rows[l] = job.vertices + 6 * fi[3 * face(l) + k];
-    v[k] = LoadVertexLanes(rows);
-  }
-}
 
 // The faces not turned away by the image's AwayTest into job.candidates, in order, the others
 // into job.away; returns the number of candidates. Eight faces a step, from the planes alone:
@@ -464,7 +279,7 @@ LAPREG_LANES_INLINE void ClassifyFaces(const ImageJob& job, const int32_t* faces
   for (int i0 = 0; i0 < n; i0 += kLanes) {
     auto face = [&](int l) { return faces[std::min(i0 + l, n - 1)]; };
     VertexLanes v[3];
-    LoadFaceVertices(job, face, v);
+    LoadFaceVertices<Floats>(job, face, v);
     int any_cull = 0;
     for (int l = 0; l < kLanes; ++l) any_cull |= cull[face(l)];
     Ints culled = Ints{} - int32_t(away);
@@ -562,46 +377,24 @@ LAPREG_LANES_INLINE void Resolve(const ImageJob& job) {
   }
 }
 
-LAPREG_LANES_INLINE float FaceBias(const ImageJob& job, int f) {
-  return job.settings->coincident_tolerance_mm * float(job.mesh->face_priority[f]);
-}
-
-// The faces of a small and a large list whose boxes meet `box`, into `buf`: eight at a time set
-// up together (raster_geometry.h's functions on vectors, the scalar code's results in every
-// lane).
+// The faces of a small and a large list whose boxes meet `box`, into `buf`. kWide: the small
+// faces sixteen at a time (the AVX-512 code path), else eight.
+template <bool kWide>
 LAPREG_LANES_INLINE void DrawFaces(const ImageJob& job, const int32_t* small, int num_small,
                                    const int32_t* large, int num_large, const Box& box,
                                    const PixelBuffers& buf) {
-  const RasterSettings& s = *job.settings;
+  if constexpr (kWide)
+    DrawSmallFacesWide(job, small, num_small, box, buf);
+  else
+    DrawSmallList<Floats>(job, small, num_small, box, buf, job.fragments);
   // raster::FragmentAt: as the window's least inverse depth is positive, it also makes
   // raster::Sample's test of a positive one (a NaN fails it too).
   const raster::DepthWindow& window = job.window;
-  // False in lanes past the end and in those whose box misses `box`.
-  auto set_up = [&](const int32_t* faces, int lanes, raster::TriangleOf<Floats>* t8) {
-    VertexLanes a[3];
-    LoadFaceVertices(
-        job, [&](int l) { return faces[std::min(l, lanes - 1)]; }, a);
-    raster::ScreenVertOf<Floats> v[3];
-    for (int k = 0; k < 3; ++k) v[k] = {a[k].x, a[k].y, a[k].iz};
-    const Ints lane = {0, 1, 2, 3, 4, 5, 6, 7};
-    const Ints ok = raster::SetupEdges(v[0], v[1], v[2], s.width, s.height, t8) &
-                    raster::SetupDepth(t8) & (lane < lanes);
-    return ok & (t8->x0 <= box.x1) & (t8->x1 >= box.x0) & (t8->y0 <= box.y1) & (t8->y1 >= box.y0);
-  };
-  for (int i0 = 0; i0 < num_small; i0 += kLanes) {
-    const int lanes = std::min(kLanes, num_small - i0);
-    const int32_t* faces = small + i0;
-    raster::TriangleOf<Floats> t8;
-    const Ints ok = set_up(faces, lanes, &t8);
-    auto face = [&](int l) { return faces[std::min(l, lanes - 1)]; };
-    DrawSmallFaces(t8, ok, Gather([&](int l) { return FaceBias(job, face(l)); }),
-                   Gather<Ints>(face), window, buf, job.fragments);
-  }
   for (int i0 = 0; i0 < num_large; i0 += kLanes) {
     const int lanes = std::min(kLanes, num_large - i0);
     const int32_t* faces = large + i0;
     raster::TriangleOf<Floats> t8;
-    const Ints ok = set_up(faces, lanes, &t8);
+    const Ints ok = SetUpFaces(job, faces, lanes, box, &t8);
     for (int l = 0; l < lanes; ++l) {
       if (!ok[l]) continue;
       raster::Triangle t;
@@ -642,6 +435,7 @@ struct MarkHoles {
 // by FragmentKey's order. Nothing to do in most images: the holes are small and seldom face the
 // camera. The culled faces: those of lists kCulledSmall and kCulledLarge, and the num_away of
 // job.away, which are classified only here. job.hole is all zero before and after.
+template <bool kWide>
 LAPREG_LANES_INLINE void DrawThroughHoles(const ImageJob& job, int32_t* const* list, int* count,
                                           int num_away) {
   const RasterMesh& mesh = *job.mesh;
@@ -673,8 +467,8 @@ LAPREG_LANES_INLINE void DrawThroughHoles(const ImageJob& job, int32_t* const* l
   SortFaces<kNumLists, true>(job.away, job.face_class, num_away, list, count);
   const PixelBuffers& aux = job.holes;
   ClearRows(aux, holes.y0, holes.y1);
-  DrawFaces(job, list[kCulledSmall], count[kCulledSmall], list[kCulledLarge], count[kCulledLarge],
-            holes, aux);
+  DrawFaces<kWide>(job, list[kCulledSmall], count[kCulledSmall], list[kCulledLarge],
+                   count[kCulledLarge], holes, aux);
   // Where a culled face's fragment precedes the drawn one in FragmentKey's order, it wins.
   for (int y = holes.y0; y <= holes.y1; ++y)
     for (int x = holes.x0; x <= holes.x1; ++x) {
@@ -686,7 +480,9 @@ LAPREG_LANES_INLINE void DrawThroughHoles(const ImageJob& job, int32_t* const* l
 }
 
 // One image. Always inlined into one function per instruction set below, together with the
-// templates of raster_geometry.h (flatten), so that each is compiled for its own.
+// templates of raster_geometry.h (flatten), so that each is compiled for its own. kWide: see
+// DrawFaces.
+template <bool kWide>
 LAPREG_LANES_INLINE void RasterizeImage(const ImageJob& job) {
   TransformVertices(job);
   const RasterMesh& mesh = *job.mesh;
@@ -708,7 +504,8 @@ LAPREG_LANES_INLINE void RasterizeImage(const ImageJob& job) {
     SortFaces<kNumLists>(job.candidates, job.face_class, num_candidates, list, count);
   else
     SortFaces<kClip + 1>(job.candidates, job.face_class, num_candidates, list, count);
-  DrawFaces(job, list[kSmall], count[kSmall], list[kLarge], count[kLarge], image, job.buffers);
+  DrawFaces<kWide>(job, list[kSmall], count[kSmall], list[kLarge], count[kLarge], image,
+                   job.buffers);
   // A face through znear: the one or two triangles of its part beyond, each set up on its own.
   const int32_t* fi = mesh.faces.data();
   for (int i = 0; i < count[kClip]; ++i) {
@@ -724,7 +521,7 @@ LAPREG_LANES_INLINE void RasterizeImage(const ImageJob& job) {
       DrawTriangle(tris[k], job.window, FaceBias(job, f), s.width, KeepNearest(job.buffers, f));
   }
   if (mesh.num_caps() > 0 && count[kCulledSmall] + count[kCulledLarge] + num_away > 0)
-    DrawThroughHoles(job, list, count, num_away);
+    DrawThroughHoles<kWide>(job, list, count, num_away);
   if (job.pix_to_face) Resolve(job);
 }
 
@@ -735,16 +532,16 @@ struct CodePath {
   void (*rasterize)(const ImageJob&);
   bool (*runs)();
 };
-#define LAPREG_CODE_PATH(fn, target_attr) \
-  target_attr __attribute__((flatten)) void fn(const ImageJob& job) { RasterizeImage(job); }
-#if defined(__x86_64__) && defined(__GNUC__) && !defined(LAPREG_NO_SIMD_CLONES)
-LAPREG_CODE_PATH(RasterizeImageV4, __attribute__((target("arch=x86-64-v4"))))
-LAPREG_CODE_PATH(RasterizeImageAvx2, __attribute__((target("avx2"))))
+#define LAPREG_CODE_PATH(fn, target_attr, wide) \
+  target_attr __attribute__((flatten)) void fn(const ImageJob& job) { RasterizeImage<wide>(job); }
+#if defined(LAPREG_RASTER_CLONES)
+LAPREG_CODE_PATH(RasterizeImageV4, __attribute__((target("arch=x86-64-v4"))), true)
+LAPREG_CODE_PATH(RasterizeImageAvx2, __attribute__((target("avx2"))), false)
 #endif
-LAPREG_CODE_PATH(RasterizeImagePlain, )
+LAPREG_CODE_PATH(RasterizeImagePlain, , false)
 #undef LAPREG_CODE_PATH
 const CodePath kCodePaths[] = {
-#if defined(__x86_64__) && defined(__GNUC__) && !defined(LAPREG_NO_SIMD_CLONES)
+#if defined(LAPREG_RASTER_CLONES)
     {"x86-64-v4", RasterizeImageV4, [] { return bool(__builtin_cpu_supports("x86-64-v4")); }},
     {"avx2", RasterizeImageAvx2, [] { return bool(__builtin_cpu_supports("avx2")); }},
 #endif

@@ -13,6 +13,21 @@ constexpr int kLanes = 8;
 typedef float Floats __attribute__((vector_size(4 * kLanes)));
 typedef int32_t Ints __attribute__((vector_size(4 * kLanes)));
 typedef uint8_t Bytes __attribute__((vector_size(kLanes)));
+// Twice as wide: AVX-512's registers, for code compiled for x86-64-v4 as a whole.
+typedef float Floats16 __attribute__((vector_size(8 * kLanes)));
+typedef int32_t Ints16 __attribute__((vector_size(8 * kLanes)));
+
+// The two eight-lane halves of a sixteen-lane vector, and the other way.
+LAPREG_LANES_INLINE Ints LowHalf(Ints16 v) {
+  return __builtin_shufflevector(v, v, 0, 1, 2, 3, 4, 5, 6, 7);
+}
+LAPREG_LANES_INLINE Ints HighHalf(Ints16 v) {
+  return __builtin_shufflevector(v, v, 8, 9, 10, 11, 12, 13, 14, 15);
+}
+template <class V>
+LAPREG_LANES_INLINE auto Joined(V lo, V hi) {
+  return __builtin_shufflevector(lo, hi, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
+}
 
 // Lane order for packing the set lanes of an 8-bit mask first: four bits a lane.
 struct PackTable {
@@ -37,6 +52,11 @@ LAPREG_LANES_INLINE int32_t AcrossLanes(Ints v, Op op) {
   v = op(v, __builtin_shuffle(v, Ints{2, 3, 0, 1, 6, 7, 4, 5}));
   v = op(v, __builtin_shuffle(v, Ints{1, 0, 3, 2, 5, 4, 7, 6}));
   return v[0];
+}
+
+template <class Op>
+LAPREG_LANES_INLINE int32_t AcrossLanes(Ints16 v, Op op) {
+  return AcrossLanes(op(LowHalf(v), HighHalf(v)), op);
 }
 
 // The shuffle that moves the lanes of `keep` (all ones or zero) to the front, in order, and

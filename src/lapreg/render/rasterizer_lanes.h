@@ -1,0 +1,341 @@
+// The parts of the CPU rasteriser that its two translation units share. rasterizer.cc compiles
+// its code paths (AVX-512, AVX2, plain) as clones of one function by target attribute, eight
+// lanes at a time; rasterizer_wide.cc is compiled for x86-64-v4 as a whole and sets up and
+// draws the small faces sixteen at a time for the AVX-512 path. (Sixteen lanes do not pay in
+// the clones: raster_geometry.h's helpers are compiled there for the baseline instruction set,
+// and GCC splits their sixteen-lane comparisons into scalar ones.)
+//
+// Internal to the rasteriser. The structs are plain data, passed between the two files; the
+// functions are always inlined and have internal linkage (the unnamed namespace), so that each
+// file, and each clone in it, compiles its own copy for its own instruction set and the linker
+// never shares one between them.
+#pragma once
+
+#include <algorithm>
+#include <cstddef>
+#include <cstdint>
+#include <cstring>
+#include <limits>
+#include <utility>
+#if defined(__AVX512F__)
+#include <immintrin.h>
+#endif
+
+#include "lapreg/render/raster_geometry.h"
+#include "lapreg/render/rasterizer.h"
+#include "lapreg/util/lanes.h"
+#include "lapreg/util/vector_memory.h"
+
+// The x86-64 code paths by target attribute, and rasterizer_wide.cc for the AVX-512 one
+// (CMakeLists.txt builds it under the same condition).
+#if defined(__x86_64__) && defined(__GNUC__) && !defined(LAPREG_NO_SIMD_CLONES)
+#define LAPREG_RASTER_CLONES 1
+#endif
+
+// raster_geometry.h's setup on vectors of faces: their conversions to and from integers.
+namespace lapreg::raster {
+template <>
+struct Num<lanes::Floats> {
+  using Int = lanes::Ints;
+  LAPREG_LANES_INLINE static Int ToInt(lanes::Floats v) { return __builtin_convertvector(v, Int); }
+  LAPREG_LANES_INLINE static lanes::Floats ToFloat(Int i) {
+    return __builtin_convertvector(i, lanes::Floats);
+  }
+};
+template <>
+struct Num<lanes::Floats16> {
+  using Int = lanes::Ints16;
+  LAPREG_LANES_INLINE static Int ToInt(lanes::Floats16 v) {
+    return __builtin_convertvector(v, Int);
+  }
+  LAPREG_LANES_INLINE static lanes::Floats16 ToFloat(Int i) {
+    return __builtin_convertvector(i, lanes::Floats16);
+  }
+};
+}  // namespace lapreg::raster
+
+namespace lapreg {
+
+// Per-image pixel buffers of the scratch, H*W plus one tile: the last tile of the last row
+// reaches past the image.
+struct PixelBuffers {
+  float* best;  // raster::BiasedInverseDepth of the winning fragment; 0 = none yet
+  float* iz;    // its inverse depth
+  int32_t* face;
+  int width;
+};
+
+// Inclusive pixel bounds; empty (x1 < x0) until something is added.
+struct Box {
+  int x0 = std::numeric_limits<int>::max(), x1 = -1, y0 = std::numeric_limits<int>::max(), y1 = -1;
+  void Add(int ax0, int ax1, int ay0, int ay1) {
+    x0 = std::min(x0, ax0), x1 = std::max(x1, ax1), y0 = std::min(y0, ay0), y1 = std::max(y1, ay1);
+  }
+  bool empty() const { return x1 < x0; }
+};
+
+// Small faces, a face a lane: at 128 px most faces' boxes hold at most a handful of pixel
+// centres, so drawing them row by row (rasterizer.cc's DrawTriangle) tests eight pixels for
+// every one or two a row covers, and its loops' exits are a coin toss. Here lane l walks the
+// pixel centres of its own box, one a step, for as many steps as the largest box of the group
+// holds; each test is raster::Sample's, in the same operations and order. The lanes'
+// fragments are packed into a list, then resolved one by one against the buffers by
+// FragmentKey's order.
+constexpr int kWindowArea = 16;  // boxes of up to this many pixel centres take this path
+
+// The fragments of a group of kWidth small faces.
+template <int kWidth>
+struct FragmentListOf {
+  static constexpr int kCapacity = kWidth * kWindowArea + kWidth;  // one vector of slack
+  int32_t pixel[kCapacity];
+  uint32_t biased[kCapacity];  // the bits of the floats
+  uint32_t iz[kCapacity];
+  int32_t face[kCapacity];
+};
+using FragmentList = FragmentListOf<lanes::kLanes>;
+
+// One image: its inputs, scratch and outputs.
+struct ImageJob {
+  const RasterMesh* mesh;
+  const float* m;  // [12] row-major [R | t], cam_from_model
+  raster::Pinhole camera;
+  raster::AwayTest away_test;
+  raster::DepthWindow window;  // the settings' Window(), made once per image
+  const RasterSettings* settings;
+  float* vertices;  // [V, 6] scratch: camera x, y, z and screen x, y, 1/z
+  PixelBuffers buffers;
+  int32_t* candidates;      // [F + kLanes] scratch, see SelectFaces
+  int32_t* away;            // [F + kLanes] scratch
+  uint8_t* face_class;      // [F] scratch, see ClassifyFaces
+  int32_t* face_list;       // [kNumLists * F] scratch
+  FragmentList* fragments;  // scratch of DrawSmallFaces
+  // Only where the mesh has caps (DrawThroughHoles):
+  PixelBuffers holes;    // the culled faces' fragments
+  uint8_t* hole;         // [H, W] plus one tile, scratch, all zero between images
+  int32_t* pix_to_face;  // [H, W] output, or null
+  float* zbuf;           // [H, W] output, or null
+};
+
+// DrawSmallList below, sixteen faces at a time (rasterizer_wide.cc). Only for CPUs with
+// AVX-512 (x86-64-v4); defined only where LAPREG_RASTER_CLONES is.
+void DrawSmallFacesWide(const ImageJob& job, const int32_t* faces, int n, const Box& box,
+                        const PixelBuffers& buf);
+
+namespace {
+
+using namespace lanes;
+
+template <class V, class At, size_t... kLane>
+LAPREG_LANES_INLINE V GatherLanes(At at, std::index_sequence<kLane...>) {
+  return V{at(int(kLane))...};
+}
+// The vector of at(0), at(1), ..., built in registers: through a stack array, the vector load
+// would wait for the stores before it (a store cannot forward to a wider load).
+template <class V = Floats, class At>
+LAPREG_LANES_INLINE V Gather(At at) {
+  return GatherLanes<V>(at, std::make_index_sequence<sizeof(V) / sizeof(float)>());
+}
+// 0, 1, 2, ... in the lanes of I.
+template <class I>
+LAPREG_LANES_INLINE I LaneIndices() {
+  return Gather<I>([](int l) { return l; });
+}
+
+// Attributes 2-5 (camera z, screen x, y, 1/z) of vertices, a vertex a lane.
+template <class F>
+struct VertexLanesOf {
+  F z, x, y, iz;
+};
+using VertexLanes = VertexLanesOf<Floats>;
+
+// Those of the eight vertices at v[0..7] (rows of TransformVertices' buffer): eight loads of a
+// row each and a transpose in shuffles, where gathering the attributes one by one took four
+// times the instructions.
+LAPREG_LANES_INLINE VertexLanes LoadVertexLanes(const float* const v[kLanes]) {
+  Floats a[4];  // vertex l's attributes in lanes 0-3, vertex l + 4's in lanes 4-7
+  for (int l = 0; l < 4; ++l)
+    a[l] = __builtin_shuffle(LoadVector<Floats>(v[l]), LoadVector<Floats>(v[l + 4]),
+                             Ints{2, 3, 4, 5, 10, 11, 12, 13});
+  const Ints lo = {0, 8, 1, 9, 4, 12, 5, 13}, hi = {2, 10, 3, 11, 6, 14, 7, 15};
+  const Floats t0 = __builtin_shuffle(a[0], a[1], lo), t1 = __builtin_shuffle(a[0], a[1], hi);
+  const Floats t2 = __builtin_shuffle(a[2], a[3], lo), t3 = __builtin_shuffle(a[2], a[3], hi);
+  const Ints even = {0, 1, 8, 9, 4, 5, 12, 13}, odd = {2, 3, 10, 11, 6, 7, 14, 15};
+  return {__builtin_shuffle(t0, t2, even), __builtin_shuffle(t0, t2, odd),
+          __builtin_shuffle(t1, t3, even), __builtin_shuffle(t1, t3, odd)};
+}
+
+// The vertices of the faces of F's lanes (face(l): lane l's), vertex k's in v[k]; sixteen
+// lanes as two halves of eight.
+template <class F, class FaceOf>
+LAPREG_LANES_INLINE void LoadFaceVertices(const ImageJob& job, FaceOf face, VertexLanesOf<F> v[3]) {
+  const int32_t* fi = job.mesh->faces.data();
+  constexpr int kHalves = sizeof(F) / sizeof(Floats);
+  for (int k = 0; k < 3; ++k) {
+    VertexLanes half[kHalves];
+    for (int h = 0; h < kHalves; ++h) {
+      const float* rows[kLanes];
+      for (int l = 0; l < kLanes; ++l)
+        rows[l] = job.vertices + 6 * fi[3 * face(h * kLanes + l) + k];
+      half[h] = LoadVertexLanes(rows);
+    }
+    if constexpr (kHalves == 1) {
+      v[k] = half[0];
+    } else {
+      v[k] = {Joined(half[0].z, half[1].z), Joined(half[0].x, half[1].x),
+              Joined(half[0].y, half[1].y), Joined(half[0].iz, half[1].iz)};
+    }
+  }
+}
+
+// A float's bits in and out of memory (memcpy: no aliasing of float and integer pointers).
+LAPREG_LANES_INLINE uint32_t BitsAt(const float* p) {
+  uint32_t u;
+  std::memcpy(&u, p, sizeof u);
+  return u;
+}
+LAPREG_LANES_INLINE void SetBitsAt(float* p, uint32_t u) { std::memcpy(p, &u, sizeof u); }
+LAPREG_LANES_INLINE float FromBits(uint32_t u) {
+  float f;
+  std::memcpy(&f, &u, sizeof f);
+  return f;
+}
+
+// A fragment (the bits of its biased inverse depth and of its inverse depth, its face) into
+// pixel p of `buf` where it precedes the pixel's by raster::FragmentKey, and without a branch:
+// whether a fragment wins is a coin toss.
+LAPREG_LANES_INLINE void KeepFirst(const PixelBuffers& buf, int32_t p, uint32_t biased,
+                                   uint32_t face, uint32_t iz) {
+  const uint32_t old = BitsAt(buf.best + p), old_face = uint32_t(buf.face[p]);
+  const uint64_t key = raster::FragmentKey(FromBits(biased), int(face));
+  const uint64_t old_key = raster::FragmentKey(FromBits(old), int(old_face));
+  const uint32_t win = -uint32_t(key < old_key);  // all ones or zero
+  SetBitsAt(buf.best + p, (biased & win) | (old & ~win));
+  buf.face[p] = int32_t((face & win) | (old_face & ~win));
+  SetBitsAt(buf.iz + p, (iz & win) | (BitsAt(buf.iz + p) & ~win));
+}
+
+// The lanes of `keep` (all ones or zero) moved to the front of a vector, in order, and how
+// many they are: PackOrder's shuffle on eight lanes, AVX-512's compression on sixteen.
+template <class I>
+struct LanePacker;
+template <>
+struct LanePacker<Ints> {
+  int count;
+  Ints order;
+  LAPREG_LANES_INLINE explicit LanePacker(Ints keep) : order(PackOrder(keep, &count)) {}
+  template <class V>
+  LAPREG_LANES_INLINE V operator()(V v) const {
+    return __builtin_shuffle(v, order);
+  }
+};
+#if defined(__AVX512F__)
+template <>
+struct LanePacker<Ints16> {
+  int count;
+  __mmask16 mask;
+  LAPREG_LANES_INLINE explicit LanePacker(Ints16 keep)
+      : mask(_mm512_test_epi32_mask(__m512i(keep), __m512i(keep))) {
+    count = __builtin_popcount(mask);
+  }
+  template <class V>
+  LAPREG_LANES_INLINE V operator()(V v) const {
+    return V(_mm512_maskz_compress_epi32(mask, __m512i(v)));
+  }
+};
+#endif
+
+// Lanes `todo` of t, whose boxes the classification has bounded to kWindowArea pixel centres
+// (checked again here: a larger box would overrun the fragment list).
+template <class F, class I = raster::Mask<F>>
+LAPREG_LANES_INLINE void DrawSmallFaces(const raster::TriangleOf<F>& t, I todo, F bias, I face,
+                                        raster::DepthWindow window, const PixelBuffers& buf,
+                                        FragmentListOf<sizeof(F) / sizeof(float)>* frags) {
+  const I one = I{} + 1;
+  // The other lanes' bounds are meaningless; zero, they cannot overflow below.
+  const I x0i = todo & t.x0, x1i = todo & t.x1, y0i = todo & t.y0, y1i = todo & t.y1;
+  const I w = x1i - x0i + one, area = w * (y1i - y0i + one);
+  todo &= area <= kWindowArea;
+  // The largest box of the lanes to draw.
+  const int steps = AcrossLanes(todo & area, [](auto a, auto b) { return a > b ? a : b; });
+  const F zero = {};
+  const F x0 = __builtin_convertvector(x0i, F);
+  const F y0 = __builtin_convertvector(y0i, F);
+  const F wf = __builtin_convertvector(w, F);
+  const I row_skip = buf.width - w;
+  F above[3];  // raster::CoverThreshold of each lane's edges
+  for (int k = 0; k < 3; ++k) above[k] = raster::CoverThreshold<F>(t.own[k]);
+  F dx = zero, dy = zero;
+  I pixel = y0i * buf.width + x0i;
+  int n = 0;
+  for (int step = 0; step < steps; ++step) {
+    const F px = x0 + dx, py = y0 + dy;
+    F e[3];
+    for (int k = 0; k < 3; ++k) e[k] = t.e[k].At(px, t.e[k].Row(py));  // raster::EdgeFn::At
+    const I cover = raster::EdgeCoversAbove(e[0], above[0]) &
+                    raster::EdgeCoversAbove(e[1], above[1]) &
+                    raster::EdgeCoversAbove(e[2], above[2]);  // raster::Covers
+    const F iz =
+        t.v[0].iz + (t.P * (px - t.v[0].x) + t.Q * (py - t.v[0].y));  // raster::InverseDepth
+    const F biased = raster::BiasedInverseDepth(iz, bias);
+    const I keep = todo & (step < area) & cover & raster::InWindow(iz, window);
+    // Pack the kept lanes to the front and append them.
+    const LanePacker<I> pack(keep);
+    StoreVector(frags->pixel + n, pack(pixel));
+    StoreVector(frags->biased + n, pack(biased));
+    StoreVector(frags->iz + n, pack(iz));
+    StoreVector(frags->face + n, pack(face));
+    n += pack.count;
+    // The next pixel centre of each box, row by row.
+    dx += 1.0f;
+    const I wrap = dx == wf;
+    dx = wrap ? zero : dx;
+    dy = wrap ? dy + 1.0f : dy;
+    pixel += one + (wrap & row_skip);
+  }
+  for (int i = 0; i < n; ++i)
+    KeepFirst(buf, frags->pixel[i], frags->biased[i], uint32_t(frags->face[i]), frags->iz[i]);
+}
+
+LAPREG_LANES_INLINE float FaceBias(const ImageJob& job, int f) {
+  return job.settings->coincident_tolerance_mm * float(job.mesh->face_priority[f]);
+}
+
+// faces[0..lanes) set up together, a face a lane of F (raster_geometry.h's functions on
+// vectors, the scalar code's results in every lane); false in the lanes past the end and in
+// those whose box misses `box`.
+template <class F>
+LAPREG_LANES_INLINE raster::Mask<F> SetUpFaces(const ImageJob& job, const int32_t* faces, int lanes,
+                                               const Box& box, raster::TriangleOf<F>* t) {
+  using I = raster::Mask<F>;
+  const RasterSettings& s = *job.settings;
+  VertexLanesOf<F> a[3];
+  LoadFaceVertices<F>(
+      job, [&](int l) { return faces[std::min(l, lanes - 1)]; }, a);
+  raster::ScreenVertOf<F> v[3];
+  for (int k = 0; k < 3; ++k) v[k] = {a[k].x, a[k].y, a[k].iz};
+  const I ok = raster::SetupEdges(v[0], v[1], v[2], s.width, s.height, t) & raster::SetupDepth(t) &
+               (LaneIndices<I>() < lanes);
+  return ok & (t->x0 <= box.x1) & (t->x1 >= box.x0) & (t->y0 <= box.y1) & (t->y1 >= box.y0);
+}
+
+// The small faces faces[0..n) whose boxes meet `box`, into `buf`, as many at a time as F has
+// lanes.
+template <class F>
+LAPREG_LANES_INLINE void DrawSmallList(const ImageJob& job, const int32_t* faces, int n,
+                                       const Box& box, const PixelBuffers& buf,
+                                       FragmentListOf<sizeof(F) / sizeof(float)>* frags) {
+  using I = raster::Mask<F>;
+  constexpr int kWidth = sizeof(F) / sizeof(float);
+  for (int i0 = 0; i0 < n; i0 += kWidth) {
+    const int lanes = std::min(kWidth, n - i0);
+    const int32_t* group = faces + i0;
+    raster::TriangleOf<F> t;
+    const I ok = SetUpFaces(job, group, lanes, box, &t);
+    auto face = [&](int l) { return group[std::min(l, lanes - 1)]; };
+    DrawSmallFaces(t, ok, Gather<F>([&](int l) { return FaceBias(job, face(l)); }), Gather<I>(face),
+                   job.window, buf, frags);
+  }
+}
+
+}  // namespace
+}  // namespace lapreg
