@@ -36,8 +36,9 @@ if(NOT LAPREG_SIMD_CLONES)
 elseif(CMAKE_SYSTEM_PROCESSOR MATCHES "x86_64|AMD64")
   # The AVX-512 code path's small faces, sixteen lanes wide (rasterizer_lanes.h): the one file
   # compiled for x86-64-v4, under the condition rasterizer_lanes.h's LAPREG_RASTER_CLONES has.
-  # Its object must define no function but its entry (test RasterizerWideDefinesOneFunction):
-  # an inline function emitted there could be the copy the linker keeps for every caller.
+  # Its object must define no function but its entries, the ...Wide ones (test
+  # RasterizerWideDefinesOnlyItsEntries): an inline function emitted there could be the copy the
+  # linker keeps for every caller.
   add_library(lapreg_render_wide OBJECT render/rasterizer_wide.cc)
   target_include_directories(lapreg_render_wide PRIVATE ${PROJECT_SOURCE_DIR}/src)
   target_link_libraries(lapreg_render_wide PRIVATE Eigen3::Eigen)
@@ -175,8 +176,8 @@ if(LAPREG_BUILD_TESTS)
   include(GoogleTest)
   gtest_discover_tests(lapreg_tests DISCOVERY_TIMEOUT 60)
   if(LAPREG_WIDE_OBJECT)
-    add_test(NAME RasterizerWideDefinesOneFunction
-             COMMAND sh -c "s=$(\"$0\" -gC --defined-only \"$1\"); echo \"$s\"; [ $(echo \"$s\" | grep -c .) -eq 1 ]"
+    add_test(NAME RasterizerWideDefinesOnlyItsEntries
+             COMMAND sh -c "s=$(\"$0\" -gC --defined-only \"$1\"); echo \"$s\"; ! echo \"$s\" | grep -v ' T lapreg::[A-Za-z]*Wide('"
                      ${CMAKE_NM} ${LAPREG_WIDE_OBJECT})
   endif()
 endif()

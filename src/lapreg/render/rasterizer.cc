@@ -217,100 +217,14 @@ struct KeepNearest {
   }
 };
 
-// What the face loop does with a face; also the index of the list it goes to. Culled faces
-// have lists only where the mesh has caps: they may be seen through its holes.
-enum FaceClass : uint8_t {
-  kSmall = 0,
-  kLarge = 1,
-  kClip = 2,
-  kCulledSmall = 3,
-  kCulledLarge = 4,
-  kSkip = 5
-};
-constexpr int kNumLists = 5;
-
-// The faces not turned away by the image's AwayTest into job.candidates, in order, the others
-// into job.away; returns the number of candidates. Eight faces a step, from the planes alone:
-// most back faces are rejected here before their vertices are read.
-LAPREG_LANES_INLINE int SelectFaces(const ImageJob& job, int* num_away) {
-  const RasterMesh& mesh = *job.mesh;
-  const int nf = mesh.num_faces(), stride = mesh.plane_stride();
-  const float* plane = mesh.face_planes.data();
-  const Ints lane = {0, 1, 2, 3, 4, 5, 6, 7};
-  int num_candidates = 0;
-  *num_away = 0;
-  for (int f0 = 0; f0 < nf; f0 += kLanes) {
-    const Ints face = f0 + lane, in = face < nf;
-    Ints away = {};
-    if (stride >= nf)  // else the mesh has no planes (AwayTestFor disables the test)
-      away = raster::TurnedAway(LoadVector<Floats>(plane + f0),
-                                LoadVector<Floats>(plane + stride + f0),
-                                LoadVector<Floats>(plane + 2 * stride + f0),
-                                LoadVector<Floats>(plane + 3 * stride + f0), job.away_test);
-    int n;
-    Ints order = PackOrder(in & ~away, &n);
-    StoreVector(job.candidates + num_candidates, __builtin_shuffle(face, order));
-    num_candidates += n;
-    order = PackOrder(in & away, &n);
-    StoreVector(job.away + *num_away, __builtin_shuffle(face, order));
-    *num_away += n;
-  }
-  return num_candidates;
-}
-
-// What to do with each of `faces` (n of them) into face_class, eight at a time and without a
-// branch: which faces are in view, culled or empty is a coin toss for the branch predictor,
-// and deciding it face by face cost as much as drawing the faces that survive (about half).
-// kSmall, kLarge: in front of znear, not culled, and its box holds a pixel centre (the first
-// tests of raster::SetupEdges, which the drawn faces still pass through), with at most
-// kWindowArea pixel centres in the box or more; kCulledSmall, kCulledLarge: the same but
-// culled, where the mesh has caps; kClip: it crosses znear; kSkip: none of these, or a box
-// that misses `within`. `away`: the faces are turned away (SelectFaces), so culled.
-LAPREG_LANES_INLINE void ClassifyFaces(const ImageJob& job, const int32_t* faces, int n, bool away,
-                                       const Box& within, uint8_t* face_class) {
-  const RasterMesh& mesh = *job.mesh;
-  const RasterSettings& s = *job.settings;
-  const int8_t* cull = mesh.face_cull.data();
-  const Floats zero = {}, zn = zero + s.znear;
-  const Floats x_last = zero + float(s.width - 1), y_last = zero + float(s.height - 1);
-  const Ints has_caps = Ints{} - int32_t(mesh.num_caps() > 0);
-  const Floats within_x0 = zero + float(within.x0), within_x1 = zero + float(within.x1);
-  const Floats within_y0 = zero + float(within.y0), within_y1 = zero + float(within.y1);
-  for (int i0 = 0; i0 < n; i0 += kLanes) {
-    auto face = [&](int l) { return faces[std::min(i0 + l, n - 1)]; };
-    VertexLanes v[3];
-    LoadFaceVertices<Floats>(job, face, v);
-    int any_cull = 0;
-    for (int l = 0; l < kLanes; ++l) any_cull |= cull[face(l)];
-    Ints culled = Ints{} - int32_t(away);
-    if (!away && s.backface_culling && any_cull) {
-      const Ints cl = Gather<Ints>([&](int l) { return int32_t(cull[face(l)]); });
-      raster::ScreenVertOf<Floats> sv[3];  // 1/z does not matter (raster::ScreenArea)
-      for (int k = 0; k < 3; ++k) sv[k] = {v[k].x, v[k].y, zero};
-      culled = raster::CullsArea(raster::ScreenArea(sv[0], sv[1], sv[2]), cl > 0, cl < 0);
-    }
-    const Ints fa = v[0].z >= zn, fb = v[1].z >= zn, fc = v[2].z >= zn;
-    const Floats minx = raster::Min3(v[0].x, v[1].x, v[2].x);
-    const Floats maxx = raster::Max3(v[0].x, v[1].x, v[2].x);
-    const Floats miny = raster::Min3(v[0].y, v[1].y, v[2].y);
-    const Floats maxy = raster::Max3(v[0].y, v[1].y, v[2].y);
-    // As SetupEdges: the box must overlap the image (a NaN fails) and hold a pixel centre.
-    const Ints in_view = (maxx >= zero) & (maxy >= zero) & (minx <= x_last) & (miny <= y_last);
-    Floats x0, x1, y0, y1;
-    raster::CentreSpan(minx, maxx, x_last, &x0, &x1);
-    raster::CentreSpan(miny, maxy, y_last, &y0, &y1);
-    const Ints centre = (x0 <= x1) & (y0 <= y1) & (x0 <= within_x1) & (x1 >= within_x0) &
-                        (y0 <= within_y1) & (y1 >= within_y0);
-    const Ints front = fa & fb & fc;
-    const Ints large = (x1 - x0 + 1.0f) * (y1 - y0 + 1.0f) > float(kWindowArea);
-    const Ints seen = front & in_view & centre;
-    const Ints draw = seen & ~culled, later = seen & culled & has_caps;
-    const Ints clip = ~front & (fa | fb | fc);
-    const Ints cls = (draw & (large & int32_t(kLarge))) |
-                     (later & (int32_t(kCulledSmall) + (large & int32_t(kLarge)))) |
-                     (clip & int32_t(kClip)) | (~draw & ~later & ~clip & int32_t(kSkip));
-    for (int l = 0; l < kLanes && i0 + l < n; ++l) face_class[i0 + l] = uint8_t(cls[l]);
-  }
+// ClassifyFaces, sixteen faces at a time where kWide (the AVX-512 code path).
+template <bool kWide>
+LAPREG_LANES_INLINE void Classify(const ImageJob& job, const int32_t* faces, int n, bool away,
+                                  const Box& within, uint8_t* face_class) {
+  if constexpr (kWide)
+    ClassifyFacesWide(job, faces, n, away, within, face_class);
+  else
+    ClassifyFaces<Floats>(job, faces, n, away, within, face_class);
 }
 
 // Faces (n of them) whose classes are in face_class, appended by class to the first kLists
@@ -463,7 +377,7 @@ LAPREG_LANES_INLINE void DrawThroughHoles(const ImageJob& job, int32_t* const* l
   if (holes.empty()) return;
   // Only the faces whose boxes meet the holes': the others cannot reach a marked pixel, and
   // setting them all up cost as much as the image's own faces where a hole showed.
-  ClassifyFaces(job, job.away, num_away, true, holes, job.face_class);
+  Classify<kWide>(job, job.away, num_away, true, holes, job.face_class);
   SortFaces<kNumLists, true>(job.away, job.face_class, num_away, list, count);
   const PixelBuffers& aux = job.holes;
   ClearRows(aux, holes.y0, holes.y1);
@@ -488,10 +402,13 @@ LAPREG_LANES_INLINE void RasterizeImage(const ImageJob& job) {
   const RasterMesh& mesh = *job.mesh;
   const RasterSettings& s = *job.settings;
   const float* vs = job.vertices;
-  int num_away;
-  const int num_candidates = SelectFaces(job, &num_away);
+  int num_away, num_candidates;
+  if constexpr (kWide)
+    num_candidates = SelectFacesWide(job, &num_away);
+  else
+    num_candidates = SelectFaces<Floats>(job, &num_away);
   const Box image = {0, s.width - 1, 0, s.height - 1};
-  ClassifyFaces(job, job.candidates, num_candidates, false, image, job.face_class);
+  Classify<kWide>(job, job.candidates, num_candidates, false, image, job.face_class);
   // The faces to draw, by class into lists. Each is drawn on its own: the order of the faces
   // does not matter (FragmentKey's), and the phases keep the small faces' single-pixel writes
   // out of the way of the large faces' vector reads of the same pixels, which would wait for
@@ -617,8 +534,8 @@ void RasterizeOne(const RasterMesh& mesh, const Intrinsics& cam, const Mat4& pos
   const raster::Pinhole k = ToPinhole(cam);
   // Two floats beyond the last row: LoadVertexLanes reads eight from a row's start.
   scratch->vertices.resize(size_t(mesh.num_vertices()) * 6 + 2);
-  scratch->candidates.resize(size_t(mesh.num_faces()) + kLanes);
-  scratch->away.resize(size_t(mesh.num_faces()) + kLanes);
+  scratch->candidates.resize(size_t(mesh.num_faces()) + kMaxLanes);
+  scratch->away.resize(size_t(mesh.num_faces()) + kMaxLanes);
   scratch->face_class.resize(mesh.num_faces());
   scratch->face_list.resize(size_t(mesh.num_faces()) * kNumLists);
   PixelBuffers holes{};

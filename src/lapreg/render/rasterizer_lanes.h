@@ -56,6 +56,9 @@ struct Num<lanes::Floats16> {
 
 namespace lapreg {
 
+// The widest vectors, in lanes: the slack that per-face scratch needs beyond its last face.
+constexpr int kMaxLanes = 16;
+
 // Per-image pixel buffers of the scratch, H*W plus one tile: the last tile of the last row
 // reaches past the image.
 struct PixelBuffers {
@@ -94,6 +97,18 @@ struct FragmentListOf {
 };
 using FragmentList = FragmentListOf<lanes::kLanes>;
 
+// What the face loop does with a face; also the index of the list it goes to. Culled faces
+// have lists only where the mesh has caps: they may be seen through its holes.
+enum FaceClass : uint8_t {
+  kSmall = 0,
+  kLarge = 1,
+  kClip = 2,
+  kCulledSmall = 3,
+  kCulledLarge = 4,
+  kSkip = 5
+};
+constexpr int kNumLists = 5;
+
 // One image: its inputs, scratch and outputs.
 struct ImageJob {
   const RasterMesh* mesh;
@@ -104,8 +119,8 @@ struct ImageJob {
   const RasterSettings* settings;
   float* vertices;  // [V, 6] scratch: camera x, y, z and screen x, y, 1/z
   PixelBuffers buffers;
-  int32_t* candidates;      // [F + kLanes] scratch, see SelectFaces
-  int32_t* away;            // [F + kLanes] scratch
+  int32_t* candidates;      // [F + kMaxLanes] scratch, see SelectFaces
+  int32_t* away;            // [F + kMaxLanes] scratch
   uint8_t* face_class;      // [F] scratch, see ClassifyFaces
   int32_t* face_list;       // [kNumLists * F] scratch
   FragmentList* fragments;  // scratch of DrawSmallFaces
@@ -120,6 +135,11 @@ struct ImageJob {
 // AVX-512 (x86-64-v4); defined only where LAPREG_RASTER_CLONES is.
 void DrawSmallFacesWide(const ImageJob& job, const int32_t* faces, int n, const Box& box,
                         const PixelBuffers& buf);
+// SelectFaces below, sixteen faces at a time; the same conditions.
+int SelectFacesWide(const ImageJob& job, int* num_away);
+// ClassifyFaces below, sixteen faces at a time; the same conditions.
+void ClassifyFacesWide(const ImageJob& job, const int32_t* faces, int n, bool away,
+                       const Box& within, uint8_t* face_class);
 
 namespace {
 
@@ -334,6 +354,100 @@ LAPREG_LANES_INLINE void DrawSmallList(const ImageJob& job, const int32_t* faces
     auto face = [&](int l) { return group[std::min(l, lanes - 1)]; };
     DrawSmallFaces(t, ok, Gather<F>([&](int l) { return FaceBias(job, face(l)); }), Gather<I>(face),
                    job.window, buf, frags);
+  }
+}
+
+// The faces not turned away by the image's AwayTest into job.candidates, in order, the others
+// into job.away; returns the number of candidates. As many faces a step as F has lanes, from
+// the planes alone: most back faces are rejected here before their vertices are read.
+template <class F>
+LAPREG_LANES_INLINE int SelectFaces(const ImageJob& job, int* num_away) {
+  using I = raster::Mask<F>;
+  constexpr int kWidth = sizeof(F) / sizeof(float);
+  const RasterMesh& mesh = *job.mesh;
+  const int nf = mesh.num_faces(), stride = mesh.plane_stride();
+  const float* plane = mesh.face_planes.data();
+  const I lane = LaneIndices<I>();
+  int num_candidates = 0;
+  *num_away = 0;
+  for (int f0 = 0; f0 < nf; f0 += kWidth) {
+    const I face = f0 + lane, in = face < nf;
+    I away = {};
+    if (stride >= nf)  // else the mesh has no planes (AwayTestFor disables the test)
+      away = raster::TurnedAway(LoadVector<F>(plane + f0), LoadVector<F>(plane + stride + f0),
+                                LoadVector<F>(plane + 2 * stride + f0),
+                                LoadVector<F>(plane + 3 * stride + f0), job.away_test);
+    const LanePacker<I> candidate(in & ~away), turned(in & away);
+    StoreVector(job.candidates + num_candidates, candidate(face));
+    num_candidates += candidate.count;
+    StoreVector(job.away + *num_away, turned(face));
+    *num_away += turned.count;
+  }
+  return num_candidates;
+}
+
+// What to do with each of `faces` (n of them) into face_class, eight at a time and without a
+// branch: which faces are in view, culled or empty is a coin toss for the branch predictor,
+// and deciding it face by face cost as much as drawing the faces that survive (about half).
+// kSmall, kLarge: in front of znear, not culled, and its box holds a pixel centre (the first
+// tests of raster::SetupEdges, which the drawn faces still pass through), with at most
+// kWindowArea pixel centres in the box or more; kCulledSmall, kCulledLarge: the same but
+// culled, where the mesh has caps; kClip: it crosses znear; kSkip: none of these, or a box
+// that misses `within`. `away`: the faces are turned away (SelectFaces), so culled.
+template <class F>
+LAPREG_LANES_INLINE void ClassifyFaces(const ImageJob& job, const int32_t* faces, int n, bool away,
+                                       const Box& within, uint8_t* face_class) {
+  using I = raster::Mask<F>;
+  constexpr int kWidth = sizeof(F) / sizeof(float);
+  const RasterMesh& mesh = *job.mesh;
+  const RasterSettings& s = *job.settings;
+  const int8_t* cull = mesh.face_cull.data();
+  const F zero = {}, zn = zero + s.znear;
+  const F x_last = zero + float(s.width - 1), y_last = zero + float(s.height - 1);
+  const I has_caps = I{} - int32_t(mesh.num_caps() > 0);
+  const F within_x0 = zero + float(within.x0), within_x1 = zero + float(within.x1);
+  const F within_y0 = zero + float(within.y0), within_y1 = zero + float(within.y1);
+  for (int i0 = 0; i0 < n; i0 += kWidth) {
+    auto face = [&](int l) { return faces[std::min(i0 + l, n - 1)]; };
+    VertexLanesOf<F> v[3];
+    LoadFaceVertices<F>(job, face, v);
+    int any_cull = 0;
+    for (int l = 0; l < kWidth; ++l) any_cull |= cull[face(l)];
+    I culled = I{} - int32_t(away);
+    if (!away && s.backface_culling && any_cull) {
+      const I cl = Gather<I>([&](int l) { return int32_t(cull[face(l)]); });
+      raster::ScreenVertOf<F> sv[3];  // 1/z does not matter (raster::ScreenArea)
+      for (int k = 0; k < 3; ++k) sv[k] = {v[k].x, v[k].y, zero};
+      culled = raster::CullsArea(raster::ScreenArea(sv[0], sv[1], sv[2]), cl > 0, cl < 0);
+    }
+    const I fa = v[0].z >= zn, fb = v[1].z >= zn, fc = v[2].z >= zn;
+    const F minx = raster::Min3(v[0].x, v[1].x, v[2].x);
+    const F maxx = raster::Max3(v[0].x, v[1].x, v[2].x);
+    const F miny = raster::Min3(v[0].y, v[1].y, v[2].y);
+    const F maxy = raster::Max3(v[0].y, v[1].y, v[2].y);
+    // As SetupEdges: the box must overlap the image (a NaN fails) and hold a pixel centre.
+    const I in_view = (maxx >= zero) & (maxy >= zero) & (minx <= x_last) & (miny <= y_last);
+    F x0, x1, y0, y1;
+    raster::CentreSpan(minx, maxx, x_last, &x0, &x1);
+    raster::CentreSpan(miny, maxy, y_last, &y0, &y1);
+    const I centre = (x0 <= x1) & (y0 <= y1) & (x0 <= within_x1) & (x1 >= within_x0) &
+                     (y0 <= within_y1) & (y1 >= within_y0);
+    const I front = fa & fb & fc;
+    const I large = (x1 - x0 + 1.0f) * (y1 - y0 + 1.0f) > float(kWindowArea);
+    const I seen = front & in_view & centre;
+    const I draw = seen & ~culled, later = seen & culled & has_caps;
+    const I clip = ~front & (fa | fb | fc);
+    const I cls = (draw & (large & int32_t(kLarge))) |
+                  (later & (int32_t(kCulledSmall) + (large & int32_t(kLarge)))) |
+                  (clip & int32_t(kClip)) | (~draw & ~later & ~clip & int32_t(kSkip));
+    if constexpr (kWidth == 16) {
+      if (i0 + kWidth <= n) {
+        typedef uint8_t Bytes16 __attribute__((vector_size(16)));
+        StoreVector(face_class + i0, __builtin_convertvector(cls, Bytes16));
+        continue;
+      }
+    }
+    for (int l = 0; l < kWidth && i0 + l < n; ++l) face_class[i0 + l] = uint8_t(cls[l]);
   }
 }
 

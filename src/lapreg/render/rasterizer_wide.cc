@@ -1,6 +1,6 @@
-// The small faces sixteen at a time, for the rasteriser's AVX-512 code path
-// (rasterizer_lanes.h). CMakeLists.txt compiles this file for x86-64-v4 as a whole, so its one
-// function runs only where that path does; flatten inlines everything into it, so that the
+// The rasteriser's AVX-512 code path's stages that work on sixteen faces at a time
+// (rasterizer_lanes.h). CMakeLists.txt compiles this file for x86-64-v4 as a whole, so its
+// functions run only where that path does; flatten inlines everything into them, so that the
 // object defines no other function the linker could share with code for other CPUs.
 #include "lapreg/render/rasterizer_lanes.h"
 
@@ -11,6 +11,15 @@ __attribute__((flatten)) void DrawSmallFacesWide(const ImageJob& job, const int3
                                                  const Box& box, const PixelBuffers& buf) {
   FragmentListOf<16> fragments;
   DrawSmallList<lanes::Floats16>(job, faces, n, box, buf, &fragments);
+}
+
+__attribute__((flatten)) int SelectFacesWide(const ImageJob& job, int* num_away) {
+  return SelectFaces<lanes::Floats16>(job, num_away);
+}
+
+__attribute__((flatten)) void ClassifyFacesWide(const ImageJob& job, const int32_t* faces, int n,
+                                                bool away, const Box& within, uint8_t* face_class) {
+  ClassifyFaces<lanes::Floats16>(job, faces, n, away, within, face_class);
 }
 
 }  // namespace lapreg
