@@ -133,90 +133,6 @@ namespace {
 // compiler emits AVX-512, AVX2 or pairs of SSE2 instructions, per clone of RasterizeImage below.
 using namespace lanes;
 
-// Large faces, clipped ones and caps: every pixel centre of the bounding box gets the exact test
-// of raster_geometry.h, eight consecutive pixels of a row at a time, with the same operations in
-// the same order as the scalar functions: the result is bit-identical to raster::Sample, and
-// shared edges keep their no-gap, no-overlap guarantee. Branch-free within a row: whether a
-// pixel near an edge is covered is a coin toss for the branch predictor. Each chunk's fragments
-// go to keep(pixel, in, biased, iz): the chunk's first pixel (in images `width` wide), the lanes
-// that hold a fragment, their biased and their plain inverse depths (KeepNearest, MarkHoles).
-// The window by value: through a reference, the compiler took keep's stores to change it, and
-// read it again at every chunk.
-template <class Keep>
-LAPREG_LANES_INLINE void DrawTriangle(const raster::Triangle& t, raster::DepthWindow window,
-                                      float bias, int width, const Keep& keep) {
-  const Floats lane = {0, 1, 2, 3, 4, 5, 6, 7};
-  Floats above[3];  // raster::CoverThreshold of each edge
-  for (int k = 0; k < 3; ++k) above[k] = Floats{} + raster::CoverThreshold<float>(t.own[k]);
-  const float x_last = float(t.x1);
-  // The terms of the edge functions and of the inverse depth that depend on the column alone,
-  // for a chunk of eight columns from xs: the products of raster::EdgeFn::At and
-  // raster::InverseDepth, to which each row adds its own term.
-  struct Columns {
-    Floats e[3], iz;
-    Ints inside;  // columns up to x1
-  };
-  auto columns = [&](int xs) {
-    const Floats px = float(xs) + lane;
-    Columns c;
-    for (int k = 0; k < 3; ++k) c.e[k] = t.e[k].A * (px - t.e[k].ox);
-    c.iz = t.P * (px - t.v[0].x);
-    c.inside = px <= x_last;
-    return c;
-  };
-  // One chunk of row y, with the row's terms of the edge functions and the inverse depth.
-  auto chunk = [&](const Columns& c, const float row[3], float q_row, size_t pixel) {
-    const Floats w0 = c.e[0] + row[0], w1 = c.e[1] + row[1], w2 = c.e[2] + row[2];
-    const Ints cover = c.inside & raster::EdgeCoversAbove(w0, above[0]) &
-                       raster::EdgeCoversAbove(w1, above[1]) &
-                       raster::EdgeCoversAbove(w2, above[2]);
-    const Floats iz = t.v[0].iz + (c.iz + q_row);  // raster::InverseDepth
-    keep(pixel, cover & raster::InWindow(iz, window), raster::BiasedInverseDepth(iz, bias), iz);
-  };
-  const int num_chunks = (t.x1 - t.x0) / kLanes + 1;
-  // column(j): the column terms of chunk j.
-  auto rows = [&](const auto& column) {
-    for (int y = t.y0; y <= t.y1; ++y) {
-      const float py = float(y);
-      const float row[3] = {t.e[0].Row(py), t.e[1].Row(py), t.e[2].Row(py)};
-      const float q_row = t.Q * (py - t.v[0].y);
-      const size_t base = size_t(y) * width + t.x0;
-      for (int j = 0; j < num_chunks; ++j) chunk(column(j), row, q_row, base + j * kLanes);
-    }
-  };
-  // The column terms once for all rows, where they fit in a small table (faces up to 128 px
-  // wide); else chunk by chunk.
-  constexpr int kMaxChunks = 16;
-  if (num_chunks <= kMaxChunks) {
-    Columns table[kMaxChunks];
-    for (int j = 0; j < num_chunks; ++j) table[j] = columns(t.x0 + j * kLanes);
-    rows([&](int j) -> const Columns& { return table[j]; });
-  } else {
-    rows([&](int j) { return columns(t.x0 + j * kLanes); });
-  }
-}
-
-// DrawTriangle's fragments of `face` into `buf`: the winner of a pixel is the fragment of
-// largest biased inverse depth, then of lowest face (raster::FragmentKey's order), whatever the
-// order in which faces are drawn.
-struct KeepNearest {
-  // Copies, so that the stores below cannot be taken to change them.
-  float* best;
-  float* inverse_depth;
-  int32_t* faces;
-  int32_t face;
-  KeepNearest(const PixelBuffers& buf, int32_t face)
-      : best(buf.best), inverse_depth(buf.iz), faces(buf.face), face(face) {}
-  LAPREG_LANES_INLINE void operator()(size_t pixel, Ints in, Floats biased, Floats iz) const {
-    const Floats old = LoadVector<Floats>(best + pixel);
-    const Ints old_face = LoadVector<Ints>(faces + pixel);
-    const Ints win = in & ((biased > old) | ((biased == old) & (face < old_face)));
-    StoreVector(best + pixel, win ? biased : old);
-    StoreVector(inverse_depth + pixel, win ? iz : LoadVector<Floats>(inverse_depth + pixel));
-    StoreVector(faces + pixel, win ? Ints{} + face : old_face);
-  }
-};
-
 // ClassifyFaces, sixteen faces at a time where kWide (the AVX-512 code path).
 template <bool kWide>
 LAPREG_LANES_INLINE void Classify(const ImageJob& job, const int32_t* faces, int n, bool away,
@@ -301,27 +217,10 @@ LAPREG_LANES_INLINE void DrawFaces(const ImageJob& job, const int32_t* small, in
     DrawSmallFacesWide(job, small, num_small, box, buf);
   else
     DrawSmallList<Floats>(job, small, num_small, box, buf, job.fragments);
-  // raster::FragmentAt: as the window's least inverse depth is positive, it also makes
-  // raster::Sample's test of a positive one (a NaN fails it too).
-  const raster::DepthWindow& window = job.window;
-  for (int i0 = 0; i0 < num_large; i0 += kLanes) {
-    const int lanes = std::min(kLanes, num_large - i0);
-    const int32_t* faces = large + i0;
-    raster::TriangleOf<Floats> t8;
-    const Ints ok = SetUpFaces(job, faces, lanes, box, &t8);
-    for (int l = 0; l < lanes; ++l) {
-      if (!ok[l]) continue;
-      raster::Triangle t;
-      for (int k = 0; k < 3; ++k) {
-        t.v[k] = {t8.v[k].x[l], t8.v[k].y[l], t8.v[k].iz[l]};
-        t.e[k] = {t8.e[k].A[l], t8.e[k].B[l], t8.e[k].ox[l], t8.e[k].oy[l]};
-        t.own[k] = t8.own[k][l] != 0;
-      }
-      t.P = t8.P[l], t.Q = t8.Q[l];
-      t.x0 = t8.x0[l], t.x1 = t8.x1[l], t.y0 = t8.y0[l], t.y1 = t8.y1[l];
-      DrawTriangle(t, window, FaceBias(job, faces[l]), buf.width, KeepNearest(buf, faces[l]));
-    }
-  }
+  if constexpr (kWide)
+    DrawLargeFacesWide(job, large, num_large, box, buf);
+  else
+    DrawLargeList<Floats>(job, large, num_large, box, buf);
 }
 
 // Rows y0..y1 of `buf` emptied.
@@ -335,7 +234,7 @@ struct MarkHoles {
   const float* best;
   uint8_t* hole;
   Ints* any;
-  LAPREG_LANES_INLINE void operator()(size_t pixel, Ints in, Floats biased, Floats) const {
+  LAPREG_LANES_INLINE void operator()(size_t pixel, size_t, Ints in, Floats biased, Floats) const {
     const Ints mark = in & (biased >= LoadVector<Floats>(best + pixel));
     StoreVector(hole + pixel,
                 LoadVector<Bytes>(hole + pixel) | __builtin_convertvector(mark, Bytes));
@@ -369,7 +268,7 @@ LAPREG_LANES_INLINE void DrawThroughHoles(const ImageJob& job, int32_t* const* l
     const float bias = s.coincident_tolerance_mm * float(mesh.cap_priority[i]);
     for (int k = 0; k < n; ++k) {
       Ints any = {};
-      DrawTriangle(tris[k], job.window, bias, s.width, MarkHoles{buf.best, job.hole, &any});
+      DrawTriangle<Floats>(tris[k], job.window, bias, s.width, MarkHoles{buf.best, job.hole, &any});
       if (AcrossLanes(any, [](Ints a, Ints b) { return a | b; }))
         holes.Add(tris[k].x0, tris[k].x1, tris[k].y0, tris[k].y1);
     }
@@ -435,7 +334,8 @@ LAPREG_LANES_INLINE void RasterizeImage(const ImageJob& job) {
     raster::Triangle tris[2];
     const int n = raster::FaceTriangles(c, s.znear, job.camera, s.width, s.height, tris);
     for (int k = 0; k < n; ++k)
-      DrawTriangle(tris[k], job.window, FaceBias(job, f), s.width, KeepNearest(job.buffers, f));
+      DrawTriangle<Floats>(tris[k], job.window, FaceBias(job, f), s.width,
+                           KeepNearest(job.buffers, f));
   }
   if (mesh.num_caps() > 0 && count[kCulledSmall] + count[kCulledLarge] + num_away > 0)
     DrawThroughHoles<kWide>(job, list, count, num_away);

@@ -137,6 +137,9 @@ void DrawSmallFacesWide(const ImageJob& job, const int32_t* faces, int n, const 
                         const PixelBuffers& buf);
 // SelectFaces below, sixteen faces at a time; the same conditions.
 int SelectFacesWide(const ImageJob& job, int* num_away);
+// DrawLargeList below, sixteen faces set up at a time and two rows a chunk; the same conditions.
+void DrawLargeFacesWide(const ImageJob& job, const int32_t* faces, int n, const Box& box,
+                        const PixelBuffers& buf);
 // ClassifyFaces below, sixteen faces at a time; the same conditions.
 void ClassifyFacesWide(const ImageJob& job, const int32_t* faces, int n, bool away,
                        const Box& within, uint8_t* face_class);
@@ -336,6 +339,160 @@ LAPREG_LANES_INLINE raster::Mask<F> SetUpFaces(const ImageJob& job, const int32_
   const I ok = raster::SetupEdges(v[0], v[1], v[2], s.width, s.height, t) & raster::SetupDepth(t) &
                (LaneIndices<I>() < lanes);
   return ok & (t->x0 <= box.x1) & (t->x1 >= box.x0) & (t->y0 <= box.y1) & (t->y1 >= box.y0);
+}
+
+// The eight pixels of a row at p, and (sixteen lanes) the eight at p + second in the upper
+// half: the same row again where second is 0. Stored upper half first, so that where both are
+// the same row, the lower half's pixels are the ones kept.
+template <class V, class T>
+LAPREG_LANES_INLINE V LoadRows(const T* p, size_t second) {
+  if constexpr (sizeof(V) == sizeof(Floats)) {
+    return LoadVector<V>(p);
+  } else {
+    using Half = decltype(LowHalf(V{}));
+    return Joined(LoadVector<Half>(p), LoadVector<Half>(p + second));
+  }
+}
+template <class V, class T>
+LAPREG_LANES_INLINE void StoreRows(T* p, size_t second, V v) {
+  if constexpr (sizeof(V) == sizeof(Floats)) {
+    StoreVector(p, v);
+  } else {
+    StoreVector(p + second, HighHalf(v));
+    StoreVector(p, LowHalf(v));
+  }
+}
+
+// Large faces, clipped ones and caps: every pixel centre of the bounding box gets the exact test
+// of raster_geometry.h, eight consecutive pixels of a row at a time (in F's lanes: one row, or
+// two rows in sixteen), with the same operations in the same order as the scalar functions: the
+// result is bit-identical to raster::Sample, and shared edges keep their no-gap, no-overlap
+// guarantee. Branch-free within a row: whether a pixel near an edge is covered is a coin toss
+// for the branch predictor. Each chunk's fragments go to keep(pixel, second, in, biased, iz):
+// the chunk's first pixel (in images `width` wide) and the offset of its second row's (as
+// LoadRows), the lanes that hold a fragment, their biased and their plain inverse depths
+// (KeepNearest, MarkHoles). The window by value: through a reference, the compiler took keep's
+// stores to change it, and read it again at every chunk.
+template <class F, class Keep>
+LAPREG_LANES_INLINE void DrawTriangle(const raster::Triangle& t, raster::DepthWindow window,
+                                      float bias, int width, const Keep& keep) {
+  using I = raster::Mask<F>;
+  constexpr int kRows = sizeof(F) / sizeof(Floats);  // rows a chunk
+  // In an image narrower than a chunk, a row's chunk would reach into its second row's pixels.
+  if constexpr (kRows > 1)
+    if (width < kLanes) return DrawTriangle<Floats>(t, window, bias, width, keep);
+  const I lane_row = LaneIndices<I>() / kLanes;
+  const F lane = __builtin_convertvector(LaneIndices<I>() % kLanes, F);  // its column
+  F above[3];  // raster::CoverThreshold of each edge
+  for (int k = 0; k < 3; ++k) above[k] = F{} + raster::CoverThreshold<float>(t.own[k]);
+  const float x_last = float(t.x1);
+  // raster::FragmentAt's test: as the window's least inverse depth is positive, it also makes
+  // raster::Sample's test of a positive one (a NaN fails it too).
+  // The terms of the edge functions and of the inverse depth that depend on the column alone,
+  // for a chunk of eight columns from xs: the products of raster::EdgeFn::At and
+  // raster::InverseDepth, to which each row adds its own term.
+  struct Columns {
+    F e[3], iz;
+    I inside;  // columns up to x1
+  };
+  auto columns = [&](int xs) {
+    const F px = float(xs) + lane;
+    Columns c;
+    for (int k = 0; k < 3; ++k) c.e[k] = t.e[k].A * (px - t.e[k].ox);
+    c.iz = t.P * (px - t.v[0].x);
+    c.inside = px <= x_last;
+    return c;
+  };
+  // One chunk of the rows, with their terms of the edge functions and the inverse depth.
+  auto chunk = [&](const Columns& c, const F row[3], F q_row, I rows_in, size_t pixel,
+                   size_t second) {
+    const F w0 = c.e[0] + row[0], w1 = c.e[1] + row[1], w2 = c.e[2] + row[2];
+    const I cover = c.inside & rows_in & raster::EdgeCoversAbove(w0, above[0]) &
+                    raster::EdgeCoversAbove(w1, above[1]) & raster::EdgeCoversAbove(w2, above[2]);
+    const F iz = t.v[0].iz + (c.iz + q_row);  // raster::InverseDepth
+    keep(pixel, second, cover & raster::InWindow(iz, window), raster::BiasedInverseDepth(iz, bias),
+         iz);
+  };
+  const int num_chunks = (t.x1 - t.x0) / kLanes + 1;
+  // The edges on vectors, for the rows' terms of the chunk's lanes (the same products).
+  raster::EdgeFnOf<F> edge[3];
+  for (int k = 0; k < 3; ++k)
+    edge[k] = {F{} + t.e[k].A, F{} + t.e[k].B, F{} + t.e[k].ox, F{} + t.e[k].oy};
+  const F row_of_lane = __builtin_convertvector(lane_row, F);
+  // column(j): the column terms of chunk j.
+  auto rows = [&](const auto& column) {
+    for (int y = t.y0; y <= t.y1; y += kRows) {
+      const F py = float(y) + row_of_lane;
+      const F row[3] = {edge[0].Row(py), edge[1].Row(py), edge[2].Row(py)};
+      const F q_row = t.Q * (py - t.v[0].y);
+      // Past the last row, the chunk's second row is its first again, with no fragments.
+      const I rows_in = y + lane_row <= t.y1;
+      const size_t second = y + kRows - 1 <= t.y1 ? size_t(width) : 0;
+      const size_t base = size_t(y) * width + t.x0;
+      for (int j = 0; j < num_chunks; ++j)
+        chunk(column(j), row, q_row, rows_in, base + j * kLanes, second);
+    }
+  };
+  // The column terms once for all rows, where they fit in a small table (faces up to 128 px
+  // wide); else chunk by chunk.
+  constexpr int kMaxChunks = 16;
+  if (num_chunks <= kMaxChunks) {
+    Columns table[kMaxChunks];
+    for (int j = 0; j < num_chunks; ++j) table[j] = columns(t.x0 + j * kLanes);
+    rows([&](int j) -> const Columns& { return table[j]; });
+  } else {
+    rows([&](int j) { return columns(t.x0 + j * kLanes); });
+  }
+}
+
+// DrawTriangle's fragments of `face` into `buf`: the winner of a pixel is the fragment of
+// largest biased inverse depth, then of lowest face (raster::FragmentKey's order), whatever the
+// order in which faces are drawn.
+struct KeepNearest {
+  // Copies, so that the stores below cannot be taken to change them.
+  float* best;
+  float* inverse_depth;
+  int32_t* faces;
+  int32_t face;
+  KeepNearest(const PixelBuffers& buf, int32_t face)
+      : best(buf.best), inverse_depth(buf.iz), faces(buf.face), face(face) {}
+  template <class I, class F>
+  LAPREG_LANES_INLINE void operator()(size_t pixel, size_t second, I in, F biased, F iz) const {
+    const F old = LoadRows<F>(best + pixel, second);
+    const I old_face = LoadRows<I>(faces + pixel, second);
+    const I win = in & ((biased > old) | ((biased == old) & (face < old_face)));
+    StoreRows(best + pixel, second, win ? biased : old);
+    StoreRows(inverse_depth + pixel, second, win ? iz : LoadRows<F>(inverse_depth + pixel, second));
+    StoreRows(faces + pixel, second, win ? I{} + face : old_face);
+  }
+};
+
+// The large faces faces[0..n) whose boxes meet `box`, into `buf`: set up as many at a time as F
+// has lanes, then drawn one by one, F's rows a chunk.
+template <class F>
+LAPREG_LANES_INLINE void DrawLargeList(const ImageJob& job, const int32_t* faces, int n,
+                                       const Box& box, const PixelBuffers& buf) {
+  using I = raster::Mask<F>;
+  constexpr int kWidth = sizeof(F) / sizeof(float);
+  for (int i0 = 0; i0 < n; i0 += kWidth) {
+    const int lanes = std::min(kWidth, n - i0);
+    const int32_t* group = faces + i0;
+    raster::TriangleOf<F> tf;
+    const I ok = SetUpFaces(job, group, lanes, box, &tf);
+    for (int l = 0; l < lanes; ++l) {
+      if (!ok[l]) continue;
+      raster::Triangle t;
+      for (int k = 0; k < 3; ++k) {
+        t.v[k] = {tf.v[k].x[l], tf.v[k].y[l], tf.v[k].iz[l]};
+        t.e[k] = {tf.e[k].A[l], tf.e[k].B[l], tf.e[k].ox[l], tf.e[k].oy[l]};
+        t.own[k] = tf.own[k][l] != 0;
+      }
+      t.P = tf.P[l], t.Q = tf.Q[l];
+      t.x0 = tf.x0[l], t.x1 = tf.x1[l], t.y0 = tf.y0[l], t.y1 = tf.y1[l];
+      DrawTriangle<F>(t, job.window, FaceBias(job, group[l]), buf.width,
+                      KeepNearest(buf, group[l]));
+    }
+  }
 }
 
 // The small faces faces[0..n) whose boxes meet `box`, into `buf`, as many at a time as F has

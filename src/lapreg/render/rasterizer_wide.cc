@@ -13,6 +13,11 @@ __attribute__((flatten)) void DrawSmallFacesWide(const ImageJob& job, const int3
   DrawSmallList<lanes::Floats16>(job, faces, n, box, buf, &fragments);
 }
 
+__attribute__((flatten)) void DrawLargeFacesWide(const ImageJob& job, const int32_t* faces, int n,
+                                                 const Box& box, const PixelBuffers& buf) {
+  DrawLargeList<lanes::Floats16>(job, faces, n, box, buf);
+}
+
 __attribute__((flatten)) int SelectFacesWide(const ImageJob& job, int* num_away) {
   return SelectFaces<lanes::Floats16>(job, num_away);
 }

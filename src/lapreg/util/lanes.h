@@ -18,10 +18,12 @@ typedef float Floats16 __attribute__((vector_size(8 * kLanes)));
 typedef int32_t Ints16 __attribute__((vector_size(8 * kLanes)));
 
 // The two eight-lane halves of a sixteen-lane vector, and the other way.
-LAPREG_LANES_INLINE Ints LowHalf(Ints16 v) {
+template <class V>
+LAPREG_LANES_INLINE auto LowHalf(V v) {
   return __builtin_shufflevector(v, v, 0, 1, 2, 3, 4, 5, 6, 7);
 }
-LAPREG_LANES_INLINE Ints HighHalf(Ints16 v) {
+template <class V>
+LAPREG_LANES_INLINE auto HighHalf(V v) {
   return __builtin_shufflevector(v, v, 8, 9, 10, 11, 12, 13, 14, 15);
 }
 template <class V>
