@@ -133,16 +133,6 @@ namespace {
 // compiler emits AVX-512, AVX2 or pairs of SSE2 instructions, per clone of RasterizeImage below.
 using namespace lanes;
 
-// ClassifyFaces, sixteen faces at a time where kWide (the AVX-512 code path).
-template <bool kWide>
-LAPREG_LANES_INLINE void Classify(const ImageJob& job, const int32_t* faces, int n, bool away,
-                                  const Box& within, uint8_t* face_class) {
-  if constexpr (kWide)
-    ClassifyFacesWide(job, faces, n, away, within, face_class);
-  else
-    ClassifyFaces<Floats>(job, faces, n, away, within, face_class);
-}
-
 // Faces (n of them) whose classes are in face_class, appended by class to the first kLists
 // lists, branch-free (in a pass of its own: inside ClassifyFaces' vector loop it was 5 %
 // slower). kMostlySkipped: eight kSkip faces in a row are passed over in one test.
@@ -163,6 +153,24 @@ LAPREG_LANES_INLINE void SortFaces(const int32_t* faces, const uint8_t* face_cla
       list[k][count[k]] = faces[i];
       count[k] += c == k;
     }
+  }
+}
+
+// faces[0..n) classified (ClassifyFaces) and appended by class to the first num_lists (kClip + 1
+// or kNumLists) lists: where kWide (the AVX-512 code path) sixteen at a time and straight into
+// the lists, else eight at a time and sorted in a pass of their own. kMostlySkipped: SortFaces'.
+template <bool kWide, bool kMostlySkipped = false>
+LAPREG_LANES_INLINE void ClassifyIntoLists(const ImageJob& job, const int32_t* faces, int n,
+                                           bool away, const Box& within, int32_t* const* list,
+                                           int* count, int num_lists) {
+  if constexpr (kWide) {
+    ClassifyFacesWide(job, faces, n, away, within, list, count, num_lists);
+  } else {
+    ClassifyFaces<Floats>(job, faces, n, away, within, ClassBytes{job.face_class});
+    if (num_lists == kNumLists)
+      SortFaces<kNumLists, kMostlySkipped>(faces, job.face_class, n, list, count);
+    else
+      SortFaces<kClip + 1, kMostlySkipped>(faces, job.face_class, n, list, count);
   }
 }
 
@@ -276,8 +284,7 @@ LAPREG_LANES_INLINE void DrawThroughHoles(const ImageJob& job, int32_t* const* l
   if (holes.empty()) return;
   // Only the faces whose boxes meet the holes': the others cannot reach a marked pixel, and
   // setting them all up cost as much as the image's own faces where a hole showed.
-  Classify<kWide>(job, job.away, num_away, true, holes, job.face_class);
-  SortFaces<kNumLists, true>(job.away, job.face_class, num_away, list, count);
+  ClassifyIntoLists<kWide, true>(job, job.away, num_away, true, holes, list, count, kNumLists);
   const PixelBuffers& aux = job.holes;
   ClearRows(aux, holes.y0, holes.y1);
   DrawFaces<kWide>(job, list[kCulledSmall], count[kCulledSmall], list[kCulledLarge],
@@ -306,8 +313,6 @@ LAPREG_LANES_INLINE void RasterizeImage(const ImageJob& job) {
     num_candidates = SelectFacesWide(job, &num_away);
   else
     num_candidates = SelectFaces<Floats>(job, &num_away);
-  const Box image = {0, s.width - 1, 0, s.height - 1};
-  Classify<kWide>(job, job.candidates, num_candidates, false, image, job.face_class);
   // The faces to draw, by class into lists. Each is drawn on its own: the order of the faces
   // does not matter (FragmentKey's), and the phases keep the small faces' single-pixel writes
   // out of the way of the large faces' vector reads of the same pixels, which would wait for
@@ -315,11 +320,10 @@ LAPREG_LANES_INLINE void RasterizeImage(const ImageJob& job) {
   const int nf = mesh.num_faces();
   int32_t* list[kNumLists];
   int count[kNumLists] = {};
-  for (int c = 0; c < kNumLists; ++c) list[c] = job.face_list + c * nf;
-  if (mesh.num_caps() > 0)
-    SortFaces<kNumLists>(job.candidates, job.face_class, num_candidates, list, count);
-  else
-    SortFaces<kClip + 1>(job.candidates, job.face_class, num_candidates, list, count);
+  for (int c = 0; c < kNumLists; ++c) list[c] = job.face_list + c * size_t(nf + kMaxLanes);
+  const Box image = {0, s.width - 1, 0, s.height - 1};
+  ClassifyIntoLists<kWide>(job, job.candidates, num_candidates, false, image, list, count,
+                           mesh.num_caps() > 0 ? kNumLists : kClip + 1);
   DrawFaces<kWide>(job, list[kSmall], count[kSmall], list[kLarge], count[kLarge], image,
                    job.buffers);
   // A face through znear: the one or two triangles of its part beyond, each set up on its own.
@@ -437,7 +441,7 @@ void RasterizeOne(const RasterMesh& mesh, const Intrinsics& cam, const Mat4& pos
   scratch->candidates.resize(size_t(mesh.num_faces()) + kMaxLanes);
   scratch->away.resize(size_t(mesh.num_faces()) + kMaxLanes);
   scratch->face_class.resize(mesh.num_faces());
-  scratch->face_list.resize(size_t(mesh.num_faces()) * kNumLists);
+  scratch->face_list.resize(size_t(mesh.num_faces() + kMaxLanes) * kNumLists);
   PixelBuffers holes{};
   if (mesh.num_caps() > 0) {
     scratch->hole_best.resize(size_t(npix) + kLanes);

@@ -122,7 +122,7 @@ struct ImageJob {
   int32_t* candidates;      // [F + kMaxLanes] scratch, see SelectFaces
   int32_t* away;            // [F + kMaxLanes] scratch
   uint8_t* face_class;      // [F] scratch, see ClassifyFaces
-  int32_t* face_list;       // [kNumLists * F] scratch
+  int32_t* face_list;       // [kNumLists * (F + kMaxLanes)] scratch
   FragmentList* fragments;  // scratch of DrawSmallFaces
   // Only where the mesh has caps (DrawThroughHoles):
   PixelBuffers holes;    // the culled faces' fragments
@@ -140,9 +140,9 @@ int SelectFacesWide(const ImageJob& job, int* num_away);
 // DrawLargeList below, sixteen faces set up at a time and two rows a chunk; the same conditions.
 void DrawLargeFacesWide(const ImageJob& job, const int32_t* faces, int n, const Box& box,
                         const PixelBuffers& buf);
-// ClassifyFaces below, sixteen faces at a time; the same conditions.
+// ClassifyFaces below into ClassLists, sixteen faces at a time; the same conditions.
 void ClassifyFacesWide(const ImageJob& job, const int32_t* faces, int n, bool away,
-                       const Box& within, uint8_t* face_class);
+                       const Box& within, int32_t* const* list, int* count, int num_lists);
 
 namespace {
 
@@ -543,17 +543,47 @@ LAPREG_LANES_INLINE int SelectFaces(const ImageJob& job, int* num_away) {
   return num_candidates;
 }
 
-// What to do with each of `faces` (n of them) into face_class, eight at a time and without a
-// branch: which faces are in view, culled or empty is a coin toss for the branch predictor,
-// and deciding it face by face cost as much as drawing the faces that survive (about half).
-// kSmall, kLarge: in front of znear, not culled, and its box holds a pixel centre (the first
-// tests of raster::SetupEdges, which the drawn faces still pass through), with at most
-// kWindowArea pixel centres in the box or more; kCulledSmall, kCulledLarge: the same but
+// The classes of ClassifyFaces' faces[i0..n) in the lanes of cls, as bytes into face_class
+// (for rasterizer.cc's sorting pass)...
+struct ClassBytes {
+  uint8_t* face_class;
+  template <class I>
+  LAPREG_LANES_INLINE void operator()(int i0, int n, I cls) const {
+    for (int l = 0; l < int(sizeof(I) / sizeof(int32_t)) && i0 + l < n; ++l)
+      face_class[i0 + l] = uint8_t(cls[l]);
+  }
+};
+// ... or the faces appended by class straight to the first num_lists lists (each with
+// kMaxLanes of slack), packed: in sixteen lanes, AVX-512's compression makes that cheaper than
+// the sorting pass.
+struct ClassLists {
+  const int32_t* faces;  // with kMaxLanes of slack
+  int32_t* const* list;
+  int* count;
+  int num_lists;
+  template <class I>
+  LAPREG_LANES_INLINE void operator()(int i0, int n, I cls) const {
+    const I valid = LaneIndices<I>() < n - i0;
+    const I face = LoadVector<I>(faces + i0);
+    for (int k = 0; k < num_lists; ++k) {
+      const LanePacker<I> pack(valid & (cls == k));
+      StoreVector(list[k] + count[k], pack(face));
+      count[k] += pack.count;
+    }
+  }
+};
+
+// What to do with each of `faces` (n of them), into out (ClassBytes, ClassLists), as many at a
+// time as F has lanes and without a branch: which faces are in view, culled or empty is a coin toss
+// for the branch predictor, and deciding it face by face cost as much as drawing the faces that
+// survive (about half). kSmall, kLarge: in front of znear, not culled, and its box holds a pixel
+// centre (the first tests of raster::SetupEdges, which the drawn faces still pass through), with at
+// most kWindowArea pixel centres in the box or more; kCulledSmall, kCulledLarge: the same but
 // culled, where the mesh has caps; kClip: it crosses znear; kSkip: none of these, or a box
 // that misses `within`. `away`: the faces are turned away (SelectFaces), so culled.
-template <class F>
+template <class F, class Out>
 LAPREG_LANES_INLINE void ClassifyFaces(const ImageJob& job, const int32_t* faces, int n, bool away,
-                                       const Box& within, uint8_t* face_class) {
+                                       const Box& within, const Out& out) {
   using I = raster::Mask<F>;
   constexpr int kWidth = sizeof(F) / sizeof(float);
   const RasterMesh& mesh = *job.mesh;
@@ -597,14 +627,7 @@ LAPREG_LANES_INLINE void ClassifyFaces(const ImageJob& job, const int32_t* faces
     const I cls = (draw & (large & int32_t(kLarge))) |
                   (later & (int32_t(kCulledSmall) + (large & int32_t(kLarge)))) |
                   (clip & int32_t(kClip)) | (~draw & ~later & ~clip & int32_t(kSkip));
-    if constexpr (kWidth == 16) {
-      if (i0 + kWidth <= n) {
-        typedef uint8_t Bytes16 __attribute__((vector_size(16)));
-        StoreVector(face_class + i0, __builtin_convertvector(cls, Bytes16));
-        continue;
-      }
-    }
-    for (int l = 0; l < kWidth && i0 + l < n; ++l) face_class[i0 + l] = uint8_t(cls[l]);
+    out(i0, n, cls);
   }
 }
 

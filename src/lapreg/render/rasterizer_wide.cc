@@ -23,8 +23,10 @@ __attribute__((flatten)) int SelectFacesWide(const ImageJob& job, int* num_away)
 }
 
 __attribute__((flatten)) void ClassifyFacesWide(const ImageJob& job, const int32_t* faces, int n,
-                                                bool away, const Box& within, uint8_t* face_class) {
-  ClassifyFaces<lanes::Floats16>(job, faces, n, away, within, face_class);
+                                                bool away, const Box& within, int32_t* const* list,
+                                                int* count, int num_lists) {
+  ClassifyFaces<lanes::Floats16>(job, faces, n, away, within,
+                                 ClassLists{faces, list, count, num_lists});
 }
 
 }  // namespace lapreg
