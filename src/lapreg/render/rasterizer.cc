@@ -174,23 +174,6 @@ LAPREG_LANES_INLINE void ClassifyIntoLists(const ImageJob& job, const int32_t* f
   }
 }
 
-// Per vertex once, eight at a time: camera coordinates and projection.
-LAPREG_LANES_INLINE void TransformVertices(const ImageJob& job) {
-  const int nv = job.mesh->num_vertices();
-  const float* mv = job.mesh->vertices.data();
-  for (int i0 = 0; i0 < nv; i0 += kLanes) {
-    auto model = [&](int j) {  // model x, y or z by lane
-      return Gather([&](int l) { return mv[3 * std::min(i0 + l, nv - 1) + j]; });
-    };
-    const raster::CamVertOf<Floats> c = raster::Transform(job.m, model(0), model(1), model(2));
-    const raster::ScreenVertOf<Floats> p = raster::Project(c, job.camera);
-    for (int l = 0; l < kLanes && i0 + l < nv; ++l) {
-      float* o = job.vertices + 6 * (i0 + l);
-      o[0] = c.x[l], o[1] = c.y[l], o[2] = c.z[l], o[3] = p.x[l], o[4] = p.y[l], o[5] = p.iz[l];
-    }
-  }
-}
-
 // The winners into the caller's buffers: the face or -1, and camera z or -1.
 LAPREG_LANES_INLINE void Resolve(const ImageJob& job) {
   const PixelBuffers& buf = job.buffers;
@@ -304,7 +287,10 @@ LAPREG_LANES_INLINE void DrawThroughHoles(const ImageJob& job, int32_t* const* l
 // DrawFaces.
 template <bool kWide>
 LAPREG_LANES_INLINE void RasterizeImage(const ImageJob& job) {
-  TransformVertices(job);
+  if constexpr (kWide)
+    TransformVerticesWide(job);
+  else
+    TransformVertices<Floats>(job);
   const RasterMesh& mesh = *job.mesh;
   const RasterSettings& s = *job.settings;
   const float* vs = job.vertices;

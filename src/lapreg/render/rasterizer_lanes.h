@@ -135,6 +135,8 @@ struct ImageJob {
 // AVX-512 (x86-64-v4); defined only where LAPREG_RASTER_CLONES is.
 void DrawSmallFacesWide(const ImageJob& job, const int32_t* faces, int n, const Box& box,
                         const PixelBuffers& buf);
+// TransformVertices below, sixteen vertices at a time; the same conditions.
+void TransformVerticesWide(const ImageJob& job);
 // SelectFaces below, sixteen faces at a time; the same conditions.
 int SelectFacesWide(const ImageJob& job, int* num_away);
 // DrawLargeList below, sixteen faces set up at a time and two rows a chunk; the same conditions.
@@ -511,6 +513,65 @@ LAPREG_LANES_INLINE void DrawSmallList(const ImageJob& job, const int32_t* faces
     auto face = [&](int l) { return group[std::min(l, lanes - 1)]; };
     DrawSmallFaces(t, ok, Gather<F>([&](int l) { return FaceBias(job, face(l)); }), Gather<I>(face),
                    job.window, buf, frags);
+  }
+}
+
+// Per vertex once, as many at a time as F has lanes: camera coordinates and projection. In
+// sixteen lanes, the model's rows and TransformVertices' rows are moved between memory and the
+// vectors by whole vectors and permutations; in eight, a float at a time (through
+// permutations it made no difference there).
+template <class F>
+LAPREG_LANES_INLINE void TransformVertices(const ImageJob& job) {
+  constexpr int kWidth = sizeof(F) / sizeof(float);
+  const int nv = job.mesh->num_vertices();
+  const float* mv = job.mesh->vertices.data();
+  int i0 = 0;
+  if constexpr (kWidth == 16) {
+    using I = Ints16;
+    typedef int64_t Pairs __attribute__((vector_size(64)));  // eight pairs of floats
+    // Model x, y, z of sixteen vertices from their 48 floats in a, b, c: coordinate j of lane l
+    // is float 3 l + j, taken from a and b, then from c for the lanes beyond b.
+    auto coordinate = [](F a, F b, F c, int j) {
+      const I l = LaneIndices<I>(), from = 3 * l + j;
+      const F ab = __builtin_shuffle(a, b, from & 31);
+      return __builtin_shuffle(ab, c, from < 32 ? l : (from - 32) + 16);
+    };
+    // Lanes 0-7 (half 0) or 8-15 (half 1) of p and q, as pairs (p_l, q_l).
+    auto pairs = [](F p, F q, int half) {
+      const I l = LaneIndices<I>();
+      return Pairs(__builtin_shuffle(p, q, (l >> 1) + 8 * half + ((l & 1) << 4)));
+    };
+    for (; i0 + kWidth <= nv; i0 += kWidth) {
+      const float* in = mv + 3 * i0;
+      const F a = LoadVector<F>(in), b = LoadVector<F>(in + 16), c = LoadVector<F>(in + 32);
+      const raster::CamVertOf<F> cam = raster::Transform(
+          job.m, coordinate(a, b, c, 0), coordinate(a, b, c, 1), coordinate(a, b, c, 2));
+      const raster::ScreenVertOf<F> p = raster::Project(cam, job.camera);
+      float* out = job.vertices + 6 * i0;
+      for (int half = 0; half < 2; ++half) {
+        // Vertex v's row is the pairs (x, y), (z, sx), (sy, iz): pair 3 v + k of the output.
+        const Pairs xy = pairs(cam.x, cam.y, half), zx = pairs(cam.z, p.x, half),
+                    yi = pairs(p.y, p.iz, half);
+        for (int q = 0; q < 3; ++q) {
+          // Output pair 8 q + m is vertex (8 q + m) / 3's pair (8 q + m) % 3.
+          const Pairs m = {0, 1, 2, 3, 4, 5, 6, 7};
+          const Pairs pair = 8 * q + m, v = pair / 3, k = pair % 3;
+          const Pairs first = __builtin_shuffle(xy, zx, v + ((k == 1) & 8));
+          StoreVector(out + 48 * half + 16 * q, __builtin_shuffle(first, yi, k == 2 ? v + 8 : m));
+        }
+      }
+    }
+  }
+  for (; i0 < nv; i0 += kWidth) {
+    auto model = [&](int j) {  // model x, y or z by lane
+      return Gather<F>([&](int l) { return mv[3 * std::min(i0 + l, nv - 1) + j]; });
+    };
+    const raster::CamVertOf<F> c = raster::Transform(job.m, model(0), model(1), model(2));
+    const raster::ScreenVertOf<F> p = raster::Project(c, job.camera);
+    for (int l = 0; l < kWidth && i0 + l < nv; ++l) {
+      float* o = job.vertices + 6 * (i0 + l);
+      o[0] = c.x[l], o[1] = c.y[l], o[2] = c.z[l], o[3] = p.x[l], o[4] = p.y[l], o[5] = p.iz[l];
+    }
   }
 }
 

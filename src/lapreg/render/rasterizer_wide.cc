@@ -18,6 +18,10 @@ __attribute__((flatten)) void DrawLargeFacesWide(const ImageJob& job, const int3
   DrawLargeList<lanes::Floats16>(job, faces, n, box, buf);
 }
 
+__attribute__((flatten)) void TransformVerticesWide(const ImageJob& job) {
+  TransformVertices<lanes::Floats16>(job);
+}
+
 __attribute__((flatten)) int SelectFacesWide(const ImageJob& job, int* num_away) {
   return SelectFaces<lanes::Floats16>(job, num_away);
 }
