@@ -233,10 +233,18 @@ LAPREG_LANES_INLINE void KeepFirst(const PixelBuffers& buf, int32_t p, uint32_t 
   const uint32_t old = BitsAt(buf.best + p), old_face = uint32_t(buf.face[p]);
   const uint64_t key = raster::FragmentKey(FromBits(biased), int(face));
   const uint64_t old_key = raster::FragmentKey(FromBits(old), int(old_face));
+#if defined(__AVX512F__)
+  // Stores under a mask register: neither the old inverse depth nor the selects are needed.
+  const __mmask8 win = key < old_key;
+  _mm_mask_storeu_epi32(buf.best + p, win, _mm_cvtsi32_si128(int(biased)));
+  _mm_mask_storeu_epi32(buf.face + p, win, _mm_cvtsi32_si128(int(face)));
+  _mm_mask_storeu_epi32(buf.iz + p, win, _mm_cvtsi32_si128(int(iz)));
+#else
   const uint32_t win = -uint32_t(key < old_key);  // all ones or zero
   SetBitsAt(buf.best + p, (biased & win) | (old & ~win));
   buf.face[p] = int32_t((face & win) | (old_face & ~win));
   SetBitsAt(buf.iz + p, (iz & win) | (BitsAt(buf.iz + p) & ~win));
+#endif
 }
 
 // The lanes of `keep` (all ones or zero) moved to the front of a vector, in order, and how
