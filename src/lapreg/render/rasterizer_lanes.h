@@ -477,32 +477,42 @@ struct KeepNearest {
   }
 };
 
+// fn(group, lanes, t, ok) for each group of faces[0..n), as many as F has lanes: the group's
+// first face and its number of faces, and their SetUpFaces.
+template <class F, class Fn>
+LAPREG_LANES_INLINE void ForEachGroup(const ImageJob& job, const int32_t* faces, int n,
+                                      const Box& box, const Fn& fn) {
+  constexpr int kWidth = sizeof(F) / sizeof(float);
+  for (int i0 = 0; i0 < n; i0 += kWidth) {
+    const int lanes = std::min(kWidth, n - i0);
+    raster::TriangleOf<F> t;
+    const raster::Mask<F> ok = SetUpFaces(job, faces + i0, lanes, box, &t);
+    fn(faces + i0, lanes, t, ok);
+  }
+}
+
 // The large faces faces[0..n) whose boxes meet `box`, into `buf`: set up as many at a time as F
 // has lanes, then drawn one by one, F's rows a chunk.
 template <class F>
 LAPREG_LANES_INLINE void DrawLargeList(const ImageJob& job, const int32_t* faces, int n,
                                        const Box& box, const PixelBuffers& buf) {
-  using I = raster::Mask<F>;
-  constexpr int kWidth = sizeof(F) / sizeof(float);
-  for (int i0 = 0; i0 < n; i0 += kWidth) {
-    const int lanes = std::min(kWidth, n - i0);
-    const int32_t* group = faces + i0;
-    raster::TriangleOf<F> tf;
-    const I ok = SetUpFaces(job, group, lanes, box, &tf);
-    for (int l = 0; l < lanes; ++l) {
-      if (!ok[l]) continue;
-      raster::Triangle t;
-      for (int k = 0; k < 3; ++k) {
-        t.v[k] = {tf.v[k].x[l], tf.v[k].y[l], tf.v[k].iz[l]};
-        t.e[k] = {tf.e[k].A[l], tf.e[k].B[l], tf.e[k].ox[l], tf.e[k].oy[l]};
-        t.own[k] = tf.own[k][l] != 0;
-      }
-      t.P = tf.P[l], t.Q = tf.Q[l];
-      t.x0 = tf.x0[l], t.x1 = tf.x1[l], t.y0 = tf.y0[l], t.y1 = tf.y1[l];
-      DrawTriangle<F>(t, job.window, FaceBias(job, group[l]), buf.width,
-                      KeepNearest(buf, group[l]));
-    }
-  }
+  ForEachGroup<F>(
+      job, faces, n, box,
+      [&](const int32_t* group, int lanes, const raster::TriangleOf<F>& tf, raster::Mask<F> ok) {
+        for (int l = 0; l < lanes; ++l) {
+          if (!ok[l]) continue;
+          raster::Triangle t;
+          for (int k = 0; k < 3; ++k) {
+            t.v[k] = {tf.v[k].x[l], tf.v[k].y[l], tf.v[k].iz[l]};
+            t.e[k] = {tf.e[k].A[l], tf.e[k].B[l], tf.e[k].ox[l], tf.e[k].oy[l]};
+            t.own[k] = tf.own[k][l] != 0;
+          }
+          t.P = tf.P[l], t.Q = tf.Q[l];
+          t.x0 = tf.x0[l], t.x1 = tf.x1[l], t.y0 = tf.y0[l], t.y1 = tf.y1[l];
+          DrawTriangle<F>(t, job.window, FaceBias(job, group[l]), buf.width,
+                          KeepNearest(buf, group[l]));
+        }
+      });
 }
 
 // The small faces faces[0..n) whose boxes meet `box`, into `buf`, as many at a time as F has
@@ -511,17 +521,13 @@ template <class F>
 LAPREG_LANES_INLINE void DrawSmallList(const ImageJob& job, const int32_t* faces, int n,
                                        const Box& box, const PixelBuffers& buf,
                                        FragmentListOf<sizeof(F) / sizeof(float)>* frags) {
-  using I = raster::Mask<F>;
-  constexpr int kWidth = sizeof(F) / sizeof(float);
-  for (int i0 = 0; i0 < n; i0 += kWidth) {
-    const int lanes = std::min(kWidth, n - i0);
-    const int32_t* group = faces + i0;
-    raster::TriangleOf<F> t;
-    const I ok = SetUpFaces(job, group, lanes, box, &t);
-    auto face = [&](int l) { return group[std::min(l, lanes - 1)]; };
-    DrawSmallFaces(t, ok, Gather<F>([&](int l) { return FaceBias(job, face(l)); }), Gather<I>(face),
-                   job.window, buf, frags);
-  }
+  ForEachGroup<F>(
+      job, faces, n, box,
+      [&](const int32_t* group, int lanes, const raster::TriangleOf<F>& t, raster::Mask<F> ok) {
+        auto face = [&](int l) { return group[std::min(l, lanes - 1)]; };
+        DrawSmallFaces(t, ok, Gather<F>([&](int l) { return FaceBias(job, face(l)); }),
+                       Gather<raster::Mask<F>>(face), job.window, buf, frags);
+      });
 }
 
 // Per vertex once, as many at a time as F has lanes: camera coordinates and projection. In
