@@ -198,8 +198,8 @@ LAPREG_LANES_INLINE void Resolve(const ImageJob& job) {
   }
 }
 
-// The faces of a small and a large list whose boxes meet `box`, into `buf`. kWide: the small
-// faces sixteen at a time (the AVX-512 code path), else eight.
+// The faces of a small and a large list whose boxes meet `box`, into `buf`. kWide: as
+// RasterizeImage's.
 template <bool kWide>
 LAPREG_LANES_INLINE void DrawFaces(const ImageJob& job, const int32_t* small, int num_small,
                                    const int32_t* large, int num_large, const Box& box,
@@ -283,8 +283,9 @@ LAPREG_LANES_INLINE void DrawThroughHoles(const ImageJob& job, int32_t* const* l
 }
 
 // One image. Always inlined into one function per instruction set below, together with the
-// templates of raster_geometry.h (flatten), so that each is compiled for its own. kWide: see
-// DrawFaces.
+// templates of raster_geometry.h (flatten), so that each is compiled for its own. kWide: the
+// AVX-512 code path, whose stages on faces and vertices run sixteen lanes wide from
+// rasterizer_wide.cc (rasterizer_lanes.h).
 template <bool kWide>
 LAPREG_LANES_INLINE void RasterizeImage(const ImageJob& job) {
   if constexpr (kWide)

@@ -1,9 +1,9 @@
 // The parts of the CPU rasteriser that its two translation units share. rasterizer.cc compiles
 // its code paths (AVX-512, AVX2, plain) as clones of one function by target attribute, eight
-// lanes at a time; rasterizer_wide.cc is compiled for x86-64-v4 as a whole and sets up and
-// draws the small faces sixteen at a time for the AVX-512 path. (Sixteen lanes do not pay in
-// the clones: raster_geometry.h's helpers are compiled there for the baseline instruction set,
-// and GCC splits their sixteen-lane comparisons into scalar ones.)
+// lanes at a time; rasterizer_wide.cc is compiled for x86-64-v4 as a whole and runs the AVX-512
+// path's stages on vertices and faces sixteen lanes at a time (large faces two rows a chunk).
+// (Sixteen lanes do not pay in the clones: raster_geometry.h's helpers are compiled there for the
+// baseline instruction set, and GCC splits their sixteen-lane comparisons into scalar ones.)
 //
 // Internal to the rasteriser. The structs are plain data, passed between the two files; the
 // functions are always inlined and have internal linkage (the unnamed namespace), so that each
@@ -78,7 +78,7 @@ struct Box {
 };
 
 // Small faces, a face a lane: at 128 px most faces' boxes hold at most a handful of pixel
-// centres, so drawing them row by row (rasterizer.cc's DrawTriangle) tests eight pixels for
+// centres, so drawing them row by row (DrawTriangle below) tests eight pixels for
 // every one or two a row covers, and its loops' exits are a coin toss. Here lane l walks the
 // pixel centres of its own box, one a step, for as many steps as the largest box of the group
 // holds; each test is raster::Sample's, in the same operations and order. The lanes'
