@@ -34,8 +34,8 @@ set_source_files_properties(render/raster_reference.cc PROPERTIES COMPILE_OPTION
 if(NOT LAPREG_SIMD_CLONES)
   target_compile_definitions(lapreg_render PRIVATE LAPREG_NO_SIMD_CLONES=1)
 elseif(CMAKE_SYSTEM_PROCESSOR MATCHES "x86_64|AMD64")
-  # The AVX-512 code path's small faces, sixteen lanes wide (rasterizer_lanes.h): the one file
-  # compiled for x86-64-v4, under the condition rasterizer_lanes.h's LAPREG_RASTER_CLONES has.
+  # The AVX-512 code path's stages on vertices and faces, sixteen lanes wide (rasterizer_lanes.h):
+  # the one file compiled for x86-64-v4, under the condition rasterizer_lanes.h's LAPREG_RASTER_CLONES has.
   # Its object must define no function but its entries, the ...Wide ones (test
   # RasterizerWideDefinesOnlyItsEntries): an inline function emitted there could be the copy the
   # linker keeps for every caller.

@@ -204,14 +204,13 @@ template <bool kWide>
 LAPREG_LANES_INLINE void DrawFaces(const ImageJob& job, const int32_t* small, int num_small,
                                    const int32_t* large, int num_large, const Box& box,
                                    const PixelBuffers& buf) {
-  if constexpr (kWide)
+  if constexpr (kWide) {
     DrawSmallFacesWide(job, small, num_small, box, buf);
-  else
-    DrawSmallList<Floats>(job, small, num_small, box, buf, job.fragments);
-  if constexpr (kWide)
     DrawLargeFacesWide(job, large, num_large, box, buf);
-  else
+  } else {
+    DrawSmallList<Floats>(job, small, num_small, box, buf, job.fragments);
     DrawLargeList<Floats>(job, large, num_large, box, buf);
+  }
 }
 
 // Rows y0..y1 of `buf` emptied.

@@ -396,8 +396,6 @@ LAPREG_LANES_INLINE void DrawTriangle(const raster::Triangle& t, raster::DepthWi
   F above[3];  // raster::CoverThreshold of each edge
   for (int k = 0; k < 3; ++k) above[k] = F{} + raster::CoverThreshold<float>(t.own[k]);
   const float x_last = float(t.x1);
-  // raster::FragmentAt's test: as the window's least inverse depth is positive, it also makes
-  // raster::Sample's test of a positive one (a NaN fails it too).
   // The terms of the edge functions and of the inverse depth that depend on the column alone,
   // for a chunk of eight columns from xs: the products of raster::EdgeFn::At and
   // raster::InverseDepth, to which each row adds its own term.
@@ -420,6 +418,8 @@ LAPREG_LANES_INLINE void DrawTriangle(const raster::Triangle& t, raster::DepthWi
     const I cover = c.inside & rows_in & raster::EdgeCoversAbove(w0, above[0]) &
                     raster::EdgeCoversAbove(w1, above[1]) & raster::EdgeCoversAbove(w2, above[2]);
     const F iz = t.v[0].iz + (c.iz + q_row);  // raster::InverseDepth
+    // raster::FragmentAt's test: as the window's least inverse depth is positive, it also makes
+    // raster::Sample's test of a positive one (a NaN fails it too).
     keep(pixel, second, cover & raster::InWindow(iz, window), raster::BiasedInverseDepth(iz, bias),
          iz);
   };

@@ -1,4 +1,4 @@
-// The rasteriser's AVX-512 code path's stages that work on sixteen faces at a time
+// The rasteriser's AVX-512 code path's stages that work on sixteen vertices or faces at a time
 // (rasterizer_lanes.h). CMakeLists.txt compiles this file for x86-64-v4 as a whole, so its
 // functions run only where that path does; flatten inlines everything into them, so that the
 // object defines no other function the linker could share with code for other CPUs.
