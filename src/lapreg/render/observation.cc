@@ -6,6 +6,7 @@
 #include <cmath>
 #include <cstring>
 #include <limits>
+#include <type_traits>
 #include <vector>
 
 #include "lapreg/render/dilation.h"
@@ -72,6 +73,15 @@ using namespace lanes;
 // The depth statistics are those of the values the liver's visible pixels hold, packed into a
 // list (SeenValues): the background is most of an image.
 
+// The lanes of v where `keep` is set (all ones), stored in order at out + *m (room for eight);
+// *m counts them.
+LAPREG_LANES_INLINE void PackInto(Floats v, Ints keep, float* out, int* m) {
+  int k;
+  const Ints order = PackOrder(keep, &k);
+  StoreVector(out + *m, __builtin_shuffle(v, order));
+  *m += k;
+}
+
 // values[i] for the i < n where the test holds, packed in order to the front of `out` (room for
 // n plus eight); how many. keep_lanes(i) tests values i..i+7 (all ones or zero per lane),
 // keep_one(i) value i alone.
@@ -79,12 +89,8 @@ template <class KeepLanes, class KeepOne>
 LAPREG_LANES_INLINE int PackWhere(const float* values, int n, KeepLanes keep_lanes,
                                   KeepOne keep_one, float* out) {
   int m = 0, i = 0;
-  for (; i + kLanes <= n; i += kLanes) {
-    int k;
-    const Ints order = PackOrder(keep_lanes(i), &k);
-    StoreVector(out + m, __builtin_shuffle(LoadVector<Floats>(values + i), order));
-    m += k;
-  }
+  for (; i + kLanes <= n; i += kLanes)
+    PackInto(LoadVector<Floats>(values + i), keep_lanes(i), out, &m);
   for (; i < n; ++i) {
     out[m] = values[i];
     m += keep_one(i);
@@ -99,7 +105,7 @@ LAPREG_PIXEL_LOOPS int SeenValues(const float* depth, const uint8_t* visible, in
                                   float* seen) {
   auto keep_lanes = [&](int i) {
     Ints shown = LoadVector<Floats>(depth + i) > 0.0f;
-    if (kMasked) shown &= __builtin_convertvector(LoadVector<Bytes>(visible + i), Ints) != 0;
+    if (kMasked) shown &= Widened(LoadVector<Bytes>(visible + i)) != 0;
     return shown;
   };
   auto keep_one = [&](int i) { return depth[i] > 0.0f && (!kMasked || visible[i]); };
@@ -169,11 +175,28 @@ float KthSmallest(const float* values, int n, const DepthRange& r, size_t k) {
     for (; step + kWays <= n; step += kWays)
       for (int w = 0; w < kWays; ++w) ++count[w][bin[step + w]];
     for (int i = step; i < n; ++i) ++count[i % kWays][bin[i]];
+    // The bin that holds it, counted from the nearer end: the 95th percentile lies a few
+    // hundred bins from the top, and a bin a step is a sum, a test and a branch.
+    auto total = [&](int b) -> size_t {
+      return count[0][b] + count[1][b] + count[2][b] + count[3][b];
+    };
     int b = 0;
-    for (;; ++b) {
-      const size_t c = count[0][b] + count[1][b] + count[2][b] + count[3][b];
-      if (k < c) break;
-      k -= c;
+    if (k < size_t(n) / 2) {
+      for (;; ++b) {
+        const size_t c = total(b);
+        if (k < c) break;
+        k -= c;
+      }
+    } else {
+      size_t above = size_t(n) - 1 - k;  // values after the k-th smallest
+      for (b = kBins - 1;; --b) {
+        const size_t c = total(b);
+        if (above < c) {
+          k = c - 1 - above;
+          break;
+        }
+        above -= c;
+      }
     }
     m = ValuesInBin(values, bin, n, b, candidates.data());
   }
@@ -181,44 +204,82 @@ float KthSmallest(const float* values, int n, const DepthRange& r, size_t k) {
   return candidates[k];
 }
 
-LAPREG_PIXEL_LOOPS void ScaleClipped(float* depth, int npix, float scale) {
-  for (int i = 0; i < npix; ++i) depth[i] = std::min(depth[i] * scale, 1.0f);
-}
+// Channel 4's value for an inverse depth v > 0, from the statistics of the values seen:
+// min(v scale, 1) (kPercentile), or clamp((v - lo) / range, 0, 1), 1 where range is 0 (kMinMax).
+struct DepthMap {
+  bool min_max = false;
+  float scale = 0, lo = 0, range = 0;
 
-// The depth plane normalised by the statistics of `values` (n of them, those of its pixels
-// that the statistics see).
-void Normalise(float* depth, int npix, const float* values, int n, const ObservationSettings& s) {
-  if (n == 0) return;
+  LAPREG_LANES_INLINE Floats operator()(Floats v) const {
+    const Floats one = Floats{} + 1.0f, zero = {};
+    if (!min_max) {
+      const Floats x = v * scale;
+      return x > one ? one : x;  // std::min(x, 1)
+    }
+    if (!(range > 0)) return one;
+    const Floats q = (v - lo) / range;
+    return q < zero ? zero : q > one ? one : q;  // std::clamp(q, 0, 1)
+  }
+};
+
+// The map from the n values the statistics see (n = 0: none, every value maps to 0).
+DepthMap DepthMapOf(const float* values, int n, const ObservationSettings& s) {
+  DepthMap map;
+  if (n == 0) return map;
   const DepthRange r = RangeOf(values, n);
   if (s.depth == DepthNormalization::kPercentile) {
     const size_t k = std::min(size_t(n) - 1, size_t(std::floor(s.depth_percentile * float(n - 1))));
-    ScaleClipped(depth, npix, 1.0f / KthSmallest(values, n, r, k));
+    map.scale = 1.0f / KthSmallest(values, n, r, k);
   } else {
-    const float range = r.hi - r.lo;
-    for (int i = 0; i < npix; ++i)
-      if (depth[i] > 0.0f)
-        depth[i] = range > 0 ? std::clamp((depth[i] - r.lo) / range, 0.0f, 1.0f) : 1.0f;
+    map.min_max = true;
+    map.lo = r.lo;
+    map.range = r.hi - r.lo;
   }
+  return map;
 }
 
-// Each pixel's code from its winner, 0 (the background's) where it has none.
-//
-// Where the faces' codes come in a few runs of consecutive faces (a patient's parts are merged
-// one after another), eight pixels at a time by comparing the face with the runs' first faces:
-// a gather of the code, a pixel at a time, had cost more than the channels made from it.
-LAPREG_PIXEL_LOOPS void CodesFromRuns(const float* best, const int32_t* face,
-                                      const int32_t* first_face, const int32_t* run_code, int runs,
-                                      int npix, uint8_t* code) {
-  auto codes = [&](const Ints& hit, const Ints& f) {
+// depth[i] = map(depth[i]) where depth[i] > 0, in place.
+LAPREG_PIXEL_LOOPS void MapDepth(float* depth, int npix, DepthMap map) {
+  const Floats zero = {};
+  int i = 0;
+  for (; i + kLanes <= npix; i += kLanes) {
+    const Floats d = LoadVector<Floats>(depth + i);
+    StoreVector(depth + i, d > zero ? map(d) : zero);
+  }
+  for (; i < npix; ++i)
+    if (depth[i] > 0.0f) depth[i] = map(Floats{} + depth[i])[0];
+}
+
+// Each pixel's code (Renderer::pixel_code_) from its winner, 0 (the background's) where it
+// has none. Where the faces' codes come in a few runs of consecutive faces (a patient's parts
+// are merged one after another), eight pixels at a time by comparing the face with the runs'
+// first faces: a gather of the code, a pixel at a time, had cost more than the channels made
+// from it. Otherwise from a code per face, into `code` beforehand (CodesFromTable).
+struct PixelCodes {
+  const float* best;          // RasterScratch::best, from the first pixel
+  const int32_t* face;        // RasterScratch::face, likewise
+  const int32_t* first_face;  // runs: the first face of each
+  const int32_t* run_code;    // runs: the code of each
+  int runs;                   // 0: from `code`
+  const uint8_t* code;        // runs == 0: each pixel's code
+
+  // Pixels i..i+7, one code a 32-bit lane.
+  template <bool kFromRuns>
+  LAPREG_LANES_INLINE Ints At(int i) const {
+    if (!kFromRuns) return Widened(LoadVector<Bytes>(code + i));
+    return InRuns(LoadVector<Floats>(best + i) > 0.0f, LoadVector<Ints>(face + i));
+  }
+  template <bool kFromRuns>
+  LAPREG_LANES_INLINE uint8_t One(int i) const {
+    if (!kFromRuns) return code[i];
+    return uint8_t(InRuns(Ints{} - (best[i] > 0.0f), Ints{} + face[i])[0]);
+  }
+  LAPREG_LANES_INLINE Ints InRuns(Ints hit, Ints f) const {
     Ints c = Ints{} + run_code[0];
     for (int r = 1; r < runs; ++r) c = f >= first_face[r] ? run_code[r] : c;
-    return __builtin_convertvector(c & hit, Bytes);
-  };
-  int i = 0;
-  for (; i + kLanes <= npix; i += kLanes)
-    StoreVector(code + i, codes(LoadVector<Floats>(best + i) > 0.0f, LoadVector<Ints>(face + i)));
-  for (; i < npix; ++i) code[i] = codes(Ints{} - (best[i] > 0.0f), Ints{} + face[i])[0];
-}
+    return c & hit;
+  }
+};
 
 // The same from a code per face (pixel_code[-1]: the background's), for any mesh. Without a
 // branch: the test of a winner compiled to one mispredicted at every edge of the liver.
@@ -231,42 +292,51 @@ LAPREG_PIXEL_LOOPS void CodesFromTable(const float* __restrict best, const int32
   }
 }
 
-// From each pixel's code: the liver and excluded masks as 0/255 bytes, the landmark channels,
-// the liver mask and the inverse depth inside it (channels 0-2, 5, 4 of `out`). Eight pixels
-// at a time in GCC's generic vectors of the width every clone has (written as a plain loop,
-// its selects stayed branches; in vectors of sixteen 32-bit lanes the AVX2 clone fell back to
-// bytes one at a time). A float channel's 1.0 or 0 is the bits of 1.0 masked by the test.
-// npix pixels from out, whose channels are `plane` apart.
-LAPREG_PIXEL_LOOPS void CodeChannels(const uint8_t* code, const float* inverse_depth, int npix,
-                                     size_t plane, uint8_t excluded_bit, uint8_t* liver,
-                                     uint8_t* exclude, float* out) {
+// The first pass over the pixels, from their codes: the liver and excluded masks as 0/255
+// bytes (for the dilations), the landmark channels and the liver mask (channels 0-2 and 5 of
+// `out`, whose channels are `plane` apart), and the inverse depths that the depth statistics
+// see (the liver's, where `visible`, if kMasked) packed into `seen` (room for npix plus
+// eight); returns how many. Channel 4 waits for the statistics (SilhouetteAndDepth): written
+// here and scaled in place, it had been written twice and read twice.
+//
+// Eight pixels at a time in GCC's generic vectors of the width every clone has (written as a
+// plain loop, its selects stayed branches; in vectors of sixteen 32-bit lanes the AVX2 clone
+// fell back to bytes one at a time). A float channel's 1.0 or 0 is the bits of 1.0 masked by
+// the test.
+template <bool kFromRuns, bool kMasked>
+LAPREG_PIXEL_LOOPS int CodeChannels(PixelCodes codes, const float* inverse_depth,
+                                    const uint8_t* visible, int npix, size_t plane,
+                                    uint8_t excluded_bit, uint8_t* liver, uint8_t* exclude,
+                                    float* out, float* seen) {
   float* landmark[3];
   for (int k = 0; k < 3; ++k) landmark[k] = out + (kChLigament + k) * plane;
-  float* depth = out + kChDepth * plane;
   float* mask = out + kChMask * plane;
   const int32_t not_excluded = uint8_t(~excluded_bit);
   constexpr int32_t kOneBits = 0x3f800000;  // 1.0f
-  int i = 0;
+  int i = 0, m = 0;
   for (; i + kLanes <= npix; i += kLanes) {
-    const Bytes c = LoadVector<Bytes>(code + i);
-    StoreVector(liver + i, Bytes(c != 0));  // all ones (255) or zero per lane
-    StoreVector(exclude + i, Bytes((c & excluded_bit) != 0));
-    const Ints wide = __builtin_convertvector(c, Ints);
+    const Ints wide = codes.At<kFromRuns>(i);
+    const Ints liver_pixel = wide != 0;
+    StoreVector(liver + i, __builtin_convertvector(liver_pixel, Bytes));  // 255 or 0 per lane
+    StoreVector(exclude + i, __builtin_convertvector((wide & excluded_bit) != 0, Bytes));
     const Ints part = wide & not_excluded;
     for (int k = 0; k < 3; ++k)
       StoreVector(landmark[k] + i, (part == kLigament + k + 1) & kOneBits);
-    const Ints liver_pixel = wide != 0;
     StoreVector(mask + i, liver_pixel & kOneBits);
-    StoreVector(depth + i, liver_pixel & LoadVector<Ints>(inverse_depth + i));
+    Ints shown = liver_pixel;
+    if (kMasked) shown &= Widened(LoadVector<Bytes>(visible + i)) != 0;
+    PackInto(LoadVector<Floats>(inverse_depth + i), shown, seen, &m);
   }
   for (; i < npix; ++i) {  // the same, a pixel at a time
-    const uint8_t c = code[i], part = c & not_excluded;
+    const uint8_t c = codes.One<kFromRuns>(i), part = c & not_excluded;
     liver[i] = c ? 255 : 0;
     exclude[i] = c & excluded_bit ? 255 : 0;
     for (int k = 0; k < 3; ++k) landmark[k][i] = part == kLigament + k + 1 ? 1.0f : 0.0f;
     mask[i] = c ? 1.0f : 0.0f;
-    depth[i] = c ? inverse_depth[i] : 0.0f;
+    seen[m] = inverse_depth[i];
+    m += c && (!kMasked || visible[i]);
   }
+  return m;
 }
 
 // Whether any of values[0..n) is positive; branch-free, so that it vectorises.
@@ -276,11 +346,27 @@ LAPREG_PIXEL_LOOPS bool AnyPositive(const float* values, int n) {
   return any;
 }
 
-// The band outside the liver, clear of the excluded parts' dilation.
-LAPREG_PIXEL_LOOPS void Silhouette(const uint8_t* __restrict band, const uint8_t* __restrict liver,
-                                   const uint8_t* __restrict excluded, int npix,
-                                   float* __restrict out) {
-  for (int i = 0; i < npix; ++i) out[i] = (band[i] & ~(liver[i] | excluded[i])) ? 1.0f : 0.0f;
+// The last pass: the silhouette, the band outside the liver clear of the excluded parts'
+// dilation (channel 3), and the inverse depth inside the liver, mapped (channel 4). `liver`,
+// `band` and `excluded` are 0/255 bytes; inverse_depth is meaningless outside the liver.
+LAPREG_PIXEL_LOOPS void SilhouetteAndDepth(const uint8_t* band, const uint8_t* liver,
+                                           const uint8_t* excluded, const float* inverse_depth,
+                                           DepthMap map, int npix, float* silhouette,
+                                           float* depth) {
+  constexpr int32_t kOneBits = 0x3f800000;  // 1.0f
+  int i = 0;
+  for (; i + kLanes <= npix; i += kLanes) {
+    const Bytes in_liver = LoadVector<Bytes>(liver + i);  // 255 or 0
+    const Bytes outside =
+        LoadVector<Bytes>(band + i) & ~(in_liver | LoadVector<Bytes>(excluded + i));
+    StoreVector(silhouette + i, (Widened(outside) != 0) & kOneBits);
+    StoreVector(depth + i,
+                (Widened(in_liver) != 0) & Ints(map(LoadVector<Floats>(inverse_depth + i))));
+  }
+  for (; i < npix; ++i) {
+    silhouette[i] = (band[i] & ~(liver[i] | excluded[i])) ? 1.0f : 0.0f;
+    depth[i] = liver[i] ? map(Floats{} + inverse_depth[i])[0] : 0.0f;
+  }
 }
 
 }  // namespace
@@ -291,7 +377,7 @@ void NormaliseDepth(float* depth, int npix, const uint8_t* visible,
   if (seen.size() < size_t(npix) + kLanes) seen.resize(size_t(npix) + kLanes);
   const int n = visible ? SeenValues<true>(depth, visible, npix, seen.data())
                         : SeenValues<false>(depth, nullptr, npix, seen.data());
-  Normalise(depth, npix, seen.data(), n, settings);
+  if (n > 0) MapDepth(depth, npix, DepthMapOf(seen.data(), n, settings));
 }
 
 Renderer::Renderer(const Patient& patient, const ObservationSettings& settings)
@@ -366,23 +452,34 @@ void Renderer::FromWinners(const RasterScratch& winners, float* out,
   if (visibility) visibility += first;
   // The thread's images, allocated once.
   thread_local std::vector<uint8_t> code, liver, exclude, band, excl_dilated;
-  for (auto* m : {&code, &liver, &exclude, &band, &excl_dilated}) m->resize(npix);
-  // Each pixel's code; everything after it is a branch-free loop over bytes.
-  uint8_t* cd = code.data();
-  if (!run_code_.empty())
-    CodesFromRuns(best + first, winners.face.data() + first, run_first_face_.data(),
-                  run_code_.data(), int(run_code_.size()), npix, cd);
-  else  // pixel_code_[0] is the background's
-    CodesFromTable(best + first, winners.face.data() + first, pixel_code_.data() + 1, npix, cd);
+  thread_local std::vector<float> seen;
+  for (auto* m : {&liver, &exclude, &band, &excl_dilated}) m->resize(npix);
+  if (seen.size() < size_t(npix) + kLanes) seen.resize(size_t(npix) + kLanes);
+  PixelCodes codes{best + first,     winners.face.data() + first, run_first_face_.data(),
+                   run_code_.data(), int(run_code_.size()),       nullptr};
+  if (run_code_.empty()) {  // pixel_code_[0] is the background's
+    code.resize(npix);
+    CodesFromTable(codes.best, codes.face, pixel_code_.data() + 1, npix, code.data());
+    codes.code = code.data();
+  }
   // Where the code is not 0 the pixel has a winner, so its inverse depth is the image's.
   const float* inverse_depth = winners.iz.data() + first;
-  // Masks as 0/255 bytes. The rows beyond [y0, y1) hold no winner: the dilations of rows
-  // [y0, y1) alone are those of the whole image there.
-  CodeChannels(cd, inverse_depth, npix, plane, kExcludedBit, liver.data(), exclude.data(), out);
+  // The rows beyond [y0, y1) hold no winner: the dilations of rows [y0, y1) alone are those of
+  // the whole image there.
+  auto channels = [&](auto from_runs, auto masked) {
+    return CodeChannels<decltype(from_runs)::value, decltype(masked)::value>(
+        codes, inverse_depth, visibility, npix, plane, kExcludedBit, liver.data(), exclude.data(),
+        out, seen.data());
+  };
+  using Yes = std::true_type;
+  using No = std::false_type;
+  const int num_seen = codes.runs ? (visibility ? channels(Yes(), Yes()) : channels(Yes(), No()))
+                                  : (visibility ? channels(No(), Yes()) : channels(No(), No()));
   DilateSquare(liver.data(), h, W, rb, band.data());
   DilateSquare(exclude.data(), h, W, settings_.ExclusionRadius(), excl_dilated.data());
-  Silhouette(band.data(), liver.data(), excl_dilated.data(), npix, out + kChSilhouette * plane);
-  NormaliseDepth(out + kChDepth * plane, npix, visibility, settings_);
+  SilhouetteAndDepth(band.data(), liver.data(), excl_dilated.data(), inverse_depth,
+                     DepthMapOf(seen.data(), num_seen, settings_), npix,
+                     out + kChSilhouette * plane, out + kChDepth * plane);
   if (visibility)
     for (int c = 0; c < kNumChannels; ++c)
       for (int i = 0; i < npix; ++i)

@@ -235,7 +235,8 @@ TEST(Observation, MinMaxDepthSpansZeroToOneAndVisibilityMasksEverything) {
 TEST(Observation, DepthNormalisationUsesTheExactOrderStatisticAndExtremes) {
   // Depth maps of every kind the selection could trip on: spread over decades, clustered in a
   // narrow band (one histogram bucket), quantised to a few repeated values, a single pixel;
-  // with background zeros and with a visibility mask.
+  // with background zeros and with a visibility mask; percentiles above and below the median
+  // (the selection's histogram is searched from the nearer end).
   std::mt19937 rng(5);
   std::uniform_real_distribution<float> u(0, 1);
   for (int kind = 0; kind < 4; ++kind)
@@ -258,15 +259,22 @@ TEST(Observation, DepthNormalisationUsesTheExactOrderStatisticAndExtremes) {
         if (depth[i] > 0 && (!vis || vis[i])) in.push_back(depth[i]);
       std::sort(in.begin(), in.end());
       ASSERT_FALSE(in.empty());
+      for (const float percentile : {0.95f, 0.3f}) {
+        ObservationSettings s;
+        s.depth_percentile = percentile;
+        std::vector<float> pct = depth;
+        NormaliseDepth(pct.data(), npix, vis, s);
+        const float scale = 1.0f / in[size_t(std::floor(percentile * (in.size() - 1)))];
+        for (int i = 0; i < npix; ++i)
+          ASSERT_EQ(pct[i], std::min(depth[i] * scale, 1.0f))
+              << kind << " " << masked << " " << percentile << " " << i;
+      }
       ObservationSettings s;
-      std::vector<float> pct = depth, minmax = depth;
-      NormaliseDepth(pct.data(), npix, vis, s);
+      std::vector<float> minmax = depth;
       s.depth = DepthNormalization::kMinMax;
       NormaliseDepth(minmax.data(), npix, vis, s);
-      const float scale = 1.0f / in[size_t(std::floor(0.95f * (in.size() - 1)))];
       const float range = in.back() - in.front();
       for (int i = 0; i < npix; ++i) {
-        ASSERT_EQ(pct[i], std::min(depth[i] * scale, 1.0f)) << kind << " " << masked << " " << i;
         const float mm = depth[i] <= 0 ? 0.0f
                          : range > 0   ? std::clamp((depth[i] - in.front()) / range, 0.0f, 1.0f)
                                        : 1.0f;

@@ -31,6 +31,14 @@ LAPREG_LANES_INLINE auto Joined(V lo, V hi) {
   return __builtin_shufflevector(lo, hi, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
 }
 
+// Eight bytes in 32-bit lanes, zero-extended. Through 16-bit lanes: GCC 12 converts eight
+// bytes straight to 32-bit lanes by inserting them one at a time (30 instructions on AVX2 and
+// AVX-512), to 16-bit lanes and on in eight to ten.
+typedef int16_t Shorts __attribute__((vector_size(2 * kLanes)));
+LAPREG_LANES_INLINE Ints Widened(Bytes b) {
+  return __builtin_convertvector(__builtin_convertvector(b, Shorts), Ints);
+}
+
 // Lane order for packing the set lanes of an 8-bit mask first: four bits a lane.
 struct PackTable {
   uint32_t order[256];
