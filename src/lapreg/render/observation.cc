@@ -73,13 +73,11 @@ using namespace lanes;
 // The depth statistics are those of the values the liver's visible pixels hold, packed into a
 // list (SeenValues): the background is most of an image.
 
-// The lanes of v where `keep` is set (all ones), stored in order at out + *m (room for eight);
-// *m counts them.
-LAPREG_LANES_INLINE void PackInto(Floats v, Ints keep, float* out, int* m) {
-  int k;
-  const Ints order = PackOrder(keep, &k);
-  StoreVector(out + *m, __builtin_shuffle(v, order));
-  *m += k;
+// The lanes of v whose bits are set in `mask` (LaneBits), stored in order at out + *m (room for
+// eight); *m counts them.
+LAPREG_LANES_INLINE void PackInto(Floats v, int mask, float* out, int* m) {
+  StoreVector(out + *m, __builtin_shuffle(v, PackOrderOf(mask)));
+  *m += __builtin_popcount(mask);
 }
 
 // values[i] for the i < n where the test holds, packed in order to the front of `out` (room for
@@ -90,7 +88,7 @@ LAPREG_LANES_INLINE int PackWhere(const float* values, int n, KeepLanes keep_lan
                                   KeepOne keep_one, float* out) {
   int m = 0, i = 0;
   for (; i + kLanes <= n; i += kLanes)
-    PackInto(LoadVector<Floats>(values + i), keep_lanes(i), out, &m);
+    PackInto(LoadVector<Floats>(values + i), LaneBits(keep_lanes(i)), out, &m);
   for (; i < n; ++i) {
     out[m] = values[i];
     m += keep_one(i);
@@ -292,49 +290,58 @@ LAPREG_PIXEL_LOOPS void CodesFromTable(const float* __restrict best, const int32
   }
 }
 
-// The first pass over the pixels, from their codes: the liver and excluded masks as 0/255
-// bytes (for the dilations), the landmark channels and the liver mask (channels 0-2 and 5 of
-// `out`, whose channels are `plane` apart), and the inverse depths that the depth statistics
-// see (the liver's, where `visible`, if kMasked) packed into `seen` (room for npix plus
-// eight); returns how many. Channel 4 waits for the statistics (SilhouetteAndDepth): written
-// here and scaled in place, it had been written twice and read twice.
+// The first pass over the pixels, from their codes: the liver and excluded masks as rows of
+// bits (dilation.h; `stride` words a row, zero beforehand), the landmark channels and the liver
+// mask (channels 0-2 and 5 of `out`, whose channels are `plane` apart), and the inverse depths
+// that the depth statistics see (the liver's, where `visible`, if kMasked) packed into `seen`
+// (room for npix plus eight); returns how many. Channel 4 waits for the statistics
+// (SilhouetteAndDepth): written here and scaled in place, it had been written twice and read
+// twice.
 //
 // Eight pixels at a time in GCC's generic vectors of the width every clone has (written as a
 // plain loop, its selects stayed branches; in vectors of sixteen 32-bit lanes the AVX2 clone
-// fell back to bytes one at a time). A float channel's 1.0 or 0 is the bits of 1.0 masked by
-// the test.
+// fell back to bytes one at a time), a row at a time, so that eight pixels are a byte of
+// their row's bits. A float channel's 1.0 or 0 is the bits of 1.0 masked by the test.
 template <bool kFromRuns, bool kMasked>
 LAPREG_PIXEL_LOOPS int CodeChannels(PixelCodes codes, const float* inverse_depth,
-                                    const uint8_t* visible, int npix, size_t plane,
-                                    uint8_t excluded_bit, uint8_t* liver, uint8_t* exclude,
-                                    float* out, float* seen) {
+                                    const uint8_t* visible, int height, int width, size_t plane,
+                                    uint8_t excluded_bit, int stride, uint64_t* liver,
+                                    uint64_t* exclude, float* out, float* seen) {
   float* landmark[3];
   for (int k = 0; k < 3; ++k) landmark[k] = out + (kChLigament + k) * plane;
   float* mask = out + kChMask * plane;
   const int32_t not_excluded = uint8_t(~excluded_bit);
   constexpr int32_t kOneBits = 0x3f800000;  // 1.0f
-  int i = 0, m = 0;
-  for (; i + kLanes <= npix; i += kLanes) {
-    const Ints wide = codes.At<kFromRuns>(i);
-    const Ints liver_pixel = wide != 0;
-    StoreVector(liver + i, __builtin_convertvector(liver_pixel, Bytes));  // 255 or 0 per lane
-    StoreVector(exclude + i, __builtin_convertvector((wide & excluded_bit) != 0, Bytes));
-    const Ints part = wide & not_excluded;
-    for (int k = 0; k < 3; ++k)
-      StoreVector(landmark[k] + i, (part == kLigament + k + 1) & kOneBits);
-    StoreVector(mask + i, liver_pixel & kOneBits);
-    Ints shown = liver_pixel;
-    if (kMasked) shown &= Widened(LoadVector<Bytes>(visible + i)) != 0;
-    PackInto(LoadVector<Floats>(inverse_depth + i), shown, seen, &m);
-  }
-  for (; i < npix; ++i) {  // the same, a pixel at a time
-    const uint8_t c = codes.One<kFromRuns>(i), part = c & not_excluded;
-    liver[i] = c ? 255 : 0;
-    exclude[i] = c & excluded_bit ? 255 : 0;
-    for (int k = 0; k < 3; ++k) landmark[k][i] = part == kLigament + k + 1 ? 1.0f : 0.0f;
-    mask[i] = c ? 1.0f : 0.0f;
-    seen[m] = inverse_depth[i];
-    m += c && (!kMasked || visible[i]);
+  int m = 0;
+  for (int y = 0; y < height; ++y) {
+    uint8_t* liver_row = reinterpret_cast<uint8_t*>(liver + size_t(y) * stride);
+    uint8_t* exclude_row = reinterpret_cast<uint8_t*>(exclude + size_t(y) * stride);
+    int x = 0;
+    for (; x + kLanes <= width; x += kLanes) {
+      const int i = y * width + x;
+      const Ints wide = codes.At<kFromRuns>(i);
+      const Ints liver_pixel = wide != 0;
+      const int liver_bits = LaneBits(liver_pixel);
+      liver_row[x / 8] = uint8_t(liver_bits);
+      exclude_row[x / 8] = uint8_t(LaneBits((wide & excluded_bit) != 0));
+      const Ints part = wide & not_excluded;
+      for (int k = 0; k < 3; ++k)
+        StoreVector(landmark[k] + i, (part == kLigament + k + 1) & kOneBits);
+      StoreVector(mask + i, liver_pixel & kOneBits);
+      int shown = liver_bits;
+      if (kMasked) shown &= LaneBits(Widened(LoadVector<Bytes>(visible + i)) != 0);
+      PackInto(LoadVector<Floats>(inverse_depth + i), shown, seen, &m);
+    }
+    for (; x < width; ++x) {  // the same, a pixel at a time
+      const int i = y * width + x;
+      const uint8_t c = codes.One<kFromRuns>(i), part = c & not_excluded;
+      liver_row[x / 8] |= uint8_t((c != 0) << (x % 8));
+      exclude_row[x / 8] |= uint8_t(((c & excluded_bit) != 0) << (x % 8));
+      for (int k = 0; k < 3; ++k) landmark[k][i] = part == kLigament + k + 1 ? 1.0f : 0.0f;
+      mask[i] = c ? 1.0f : 0.0f;
+      seen[m] = inverse_depth[i];
+      m += c && (!kMasked || visible[i]);
+    }
   }
   return m;
 }
@@ -346,26 +353,28 @@ LAPREG_PIXEL_LOOPS bool AnyPositive(const float* values, int n) {
   return any;
 }
 
-// The last pass: the silhouette, the band outside the liver clear of the excluded parts'
-// dilation (channel 3), and the inverse depth inside the liver, mapped (channel 4). `liver`,
-// `band` and `excluded` are 0/255 bytes; inverse_depth is meaningless outside the liver.
-LAPREG_PIXEL_LOOPS void SilhouetteAndDepth(const uint8_t* band, const uint8_t* liver,
-                                           const uint8_t* excluded, const float* inverse_depth,
-                                           DepthMap map, int npix, float* silhouette,
-                                           float* depth) {
+// The last pass: the silhouette (channel 3) from its rows of bits, and the inverse depth
+// inside the liver, mapped (channel 4); inverse_depth is meaningless outside the liver.
+LAPREG_PIXEL_LOOPS void SilhouetteAndDepth(const uint64_t* silhouette_bits,
+                                           const uint64_t* liver_bits, int height, int width,
+                                           int stride, const float* inverse_depth, DepthMap map,
+                                           float* silhouette, float* depth) {
   constexpr int32_t kOneBits = 0x3f800000;  // 1.0f
-  int i = 0;
-  for (; i + kLanes <= npix; i += kLanes) {
-    const Bytes in_liver = LoadVector<Bytes>(liver + i);  // 255 or 0
-    const Bytes outside =
-        LoadVector<Bytes>(band + i) & ~(in_liver | LoadVector<Bytes>(excluded + i));
-    StoreVector(silhouette + i, (Widened(outside) != 0) & kOneBits);
-    StoreVector(depth + i,
-                (Widened(in_liver) != 0) & Ints(map(LoadVector<Floats>(inverse_depth + i))));
-  }
-  for (; i < npix; ++i) {
-    silhouette[i] = (band[i] & ~(liver[i] | excluded[i])) ? 1.0f : 0.0f;
-    depth[i] = liver[i] ? map(Floats{} + inverse_depth[i])[0] : 0.0f;
+  for (int y = 0; y < height; ++y) {
+    const uint8_t* band = reinterpret_cast<const uint8_t*>(silhouette_bits + size_t(y) * stride);
+    const uint8_t* liver = reinterpret_cast<const uint8_t*>(liver_bits + size_t(y) * stride);
+    int x = 0;
+    for (; x + kLanes <= width; x += kLanes) {
+      const int i = y * width + x;
+      StoreVector(silhouette + i, BitLanes(band[x / 8]) & kOneBits);
+      StoreVector(depth + i,
+                  BitLanes(liver[x / 8]) & Ints(map(LoadVector<Floats>(inverse_depth + i))));
+    }
+    for (; x < width; ++x) {
+      const int i = y * width + x;
+      silhouette[i] = band[x / 8] >> (x % 8) & 1 ? 1.0f : 0.0f;
+      depth[i] = liver[x / 8] >> (x % 8) & 1 ? map(Floats{} + inverse_depth[i])[0] : 0.0f;
+    }
   }
 }
 
@@ -401,7 +410,7 @@ Renderer::Renderer(const Patient& patient, const ObservationSettings& settings)
       run_first_face_.push_back(int32_t(f));
       run_code_.push_back(pixel_code_[f + 1]);
     }
-  // A run costs CodesFromRuns three instructions per eight pixels; the table about eleven a
+  // A run costs PixelCodes::InRuns three instructions per eight pixels; the table about eleven a
   // pixel.
   if (run_code_.size() > 16) run_first_face_.clear(), run_code_.clear();
 }
@@ -450,10 +459,16 @@ void Renderer::FromWinners(const RasterScratch& winners, float* out,
   const size_t first = size_t(y0) * W;
   out += first;
   if (visibility) visibility += first;
-  // The thread's images, allocated once.
-  thread_local std::vector<uint8_t> code, liver, exclude, band, excl_dilated;
+  // The thread's images, allocated once: pixel codes (where not from runs), masks as rows of
+  // bits, the depth statistics' values.
+  const int re = settings_.ExclusionRadius();
+  const int stride = BitRowStride(W, std::max(rb, re));
+  const size_t words = size_t(h) * stride;
+  thread_local std::vector<uint8_t> code;
+  thread_local std::vector<uint64_t> liver, exclude, band, excl_dilated;
   thread_local std::vector<float> seen;
-  for (auto* m : {&liver, &exclude, &band, &excl_dilated}) m->resize(npix);
+  for (auto* m : {&liver, &exclude}) m->assign(words, 0);
+  for (auto* m : {&band, &excl_dilated}) m->resize(words);
   if (seen.size() < size_t(npix) + kLanes) seen.resize(size_t(npix) + kLanes);
   PixelCodes codes{best + first,     winners.face.data() + first, run_first_face_.data(),
                    run_code_.data(), int(run_code_.size()),       nullptr};
@@ -464,22 +479,24 @@ void Renderer::FromWinners(const RasterScratch& winners, float* out,
   }
   // Where the code is not 0 the pixel has a winner, so its inverse depth is the image's.
   const float* inverse_depth = winners.iz.data() + first;
-  // The rows beyond [y0, y1) hold no winner: the dilations of rows [y0, y1) alone are those of
-  // the whole image there.
   auto channels = [&](auto from_runs, auto masked) {
     return CodeChannels<decltype(from_runs)::value, decltype(masked)::value>(
-        codes, inverse_depth, visibility, npix, plane, kExcludedBit, liver.data(), exclude.data(),
-        out, seen.data());
+        codes, inverse_depth, visibility, h, W, plane, kExcludedBit, stride, liver.data(),
+        exclude.data(), out, seen.data());
   };
   using Yes = std::true_type;
   using No = std::false_type;
   const int num_seen = codes.runs ? (visibility ? channels(Yes(), Yes()) : channels(Yes(), No()))
                                   : (visibility ? channels(No(), Yes()) : channels(No(), No()));
-  DilateSquare(liver.data(), h, W, rb, band.data());
-  DilateSquare(exclude.data(), h, W, settings_.ExclusionRadius(), excl_dilated.data());
-  SilhouetteAndDepth(band.data(), liver.data(), excl_dilated.data(), inverse_depth,
-                     DepthMapOf(seen.data(), num_seen, settings_), npix,
-                     out + kChSilhouette * plane, out + kChDepth * plane);
+  // The rows beyond [y0, y1) hold no winner: the dilations of rows [y0, y1) alone are those of
+  // the whole image there. The silhouette: the band outside the liver, clear of the excluded
+  // parts' dilation.
+  DilateSquare(liver.data(), h, W, stride, rb, band.data());
+  DilateSquare(exclude.data(), h, W, stride, re, excl_dilated.data());
+  for (size_t k = 0; k < words; ++k) band[k] &= ~(liver[k] | excl_dilated[k]);
+  SilhouetteAndDepth(band.data(), liver.data(), h, W, stride, inverse_depth,
+                     DepthMapOf(seen.data(), num_seen, settings_), out + kChSilhouette * plane,
+                     out + kChDepth * plane);
   if (visibility)
     for (int c = 0; c < kNumChannels; ++c)
       for (int i = 0; i < npix; ++i)

@@ -69,14 +69,30 @@ LAPREG_LANES_INLINE int32_t AcrossLanes(Ints16 v, Op op) {
   return AcrossLanes(op(LowHalf(v), HighHalf(v)), op);
 }
 
-// The shuffle that moves the lanes of `keep` (all ones or zero) to the front, in order, and
-// how many they are.
-LAPREG_LANES_INLINE Ints PackOrder(Ints keep, int* count) {
+// Bit l set where lane l of `keep` (all ones or zero) is set.
+LAPREG_LANES_INLINE int LaneBits(Ints keep) {
   const Ints lane_bit = {1, 2, 4, 8, 16, 32, 64, 128};
+  return AcrossLanes(keep & lane_bit, [](Ints a, Ints b) { return a | b; });
+}
+
+// The other way: lane l all ones where bit l of `bits` is set, zero elsewhere.
+LAPREG_LANES_INLINE Ints BitLanes(int bits) {
+  const Ints lane_bit = {1, 2, 4, 8, 16, 32, 64, 128};
+  return ((Ints{} + bits) & lane_bit) != 0;
+}
+
+// The shuffle that moves the lanes whose bits are set in `mask` (LaneBits) to the front, in
+// order.
+LAPREG_LANES_INLINE Ints PackOrderOf(int mask) {
   const Ints nibble_shift = {0, 4, 8, 12, 16, 20, 24, 28};
-  const int mask = AcrossLanes(keep & lane_bit, [](Ints a, Ints b) { return a | b; });
-  *count = __builtin_popcount(mask);
   return ((Ints{} + int32_t(kPack.order[mask])) >> nibble_shift) & 7;
+}
+
+// The same for the lanes of `keep` (all ones or zero), and how many they are.
+LAPREG_LANES_INLINE Ints PackOrder(Ints keep, int* count) {
+  const int mask = LaneBits(keep);
+  *count = __builtin_popcount(mask);
+  return PackOrderOf(mask);
 }
 
 }  // namespace lapreg::lanes
