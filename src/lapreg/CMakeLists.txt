@@ -34,12 +34,12 @@ set_source_files_properties(render/raster_reference.cc PROPERTIES COMPILE_OPTION
 if(NOT LAPREG_SIMD_CLONES)
   target_compile_definitions(lapreg_render PRIVATE LAPREG_NO_SIMD_CLONES=1)
 elseif(CMAKE_SYSTEM_PROCESSOR MATCHES "x86_64|AMD64")
-  # The AVX-512 code path's stages on vertices and faces, sixteen lanes wide (rasterizer_lanes.h):
-  # the one file compiled for x86-64-v4, under the condition rasterizer_lanes.h's LAPREG_RASTER_CLONES has.
-  # Its object must define no function but its entries, the ...Wide ones (test
-  # RasterizerWideDefinesOnlyItsEntries): an inline function emitted there could be the copy the
-  # linker keeps for every caller.
-  add_library(lapreg_render_wide OBJECT render/rasterizer_wide.cc)
+  # The AVX-512 code path's stages on vertices and faces, sixteen lanes wide (rasterizer_lanes.h),
+  # and the observation's pixel passes likewise (observation_passes.h): the files compiled for
+  # x86-64-v4, under the condition of rasterizer_lanes.h's LAPREG_RASTER_CLONES. Their objects
+  # must define no function but their entries, the ...Wide ones (test WideObjectsDefineOnlyTheirEntries):
+  # an inline function emitted there could be the copy the linker keeps for every caller.
+  add_library(lapreg_render_wide OBJECT render/rasterizer_wide.cc render/observation_wide.cc)
   target_include_directories(lapreg_render_wide PRIVATE ${PROJECT_SOURCE_DIR}/src)
   target_link_libraries(lapreg_render_wide PRIVATE Eigen3::Eigen)
   target_compile_options(lapreg_render_wide PRIVATE -Wall -Wextra -march=x86-64-v4
@@ -176,8 +176,9 @@ if(LAPREG_BUILD_TESTS)
   include(GoogleTest)
   gtest_discover_tests(lapreg_tests DISCOVERY_TIMEOUT 60)
   if(LAPREG_WIDE_OBJECT)
-    add_test(NAME RasterizerWideDefinesOnlyItsEntries
-             COMMAND sh -c "s=$(\"$0\" -gC --defined-only \"$1\"); echo \"$s\"; ! echo \"$s\" | grep -v ' T lapreg::[A-Za-z]*Wide('"
-                     ${CMAKE_NM} ${LAPREG_WIDE_OBJECT})
+    add_test(NAME WideObjectsDefineOnlyTheirEntries
+             COMMAND sh -c "s=$(\"$0\" -gCA --defined-only \"$@\") && echo \"$s\" && ! echo \"$s\" | grep -v ' T lapreg::[A-Za-z]*Wide('"
+                     ${CMAKE_NM} ${LAPREG_WIDE_OBJECT}
+             COMMAND_EXPAND_LISTS)
   endif()
 endif()

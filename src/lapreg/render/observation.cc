@@ -6,10 +6,10 @@
 #include <cmath>
 #include <cstring>
 #include <limits>
-#include <type_traits>
 #include <vector>
 
 #include "lapreg/render/dilation.h"
+#include "lapreg/render/observation_passes.h"
 #include "lapreg/util/errors.h"
 #include "lapreg/util/lanes.h"
 #include "lapreg/util/pixel_loops.h"
@@ -72,13 +72,6 @@ using namespace lanes;
 
 // The depth statistics are those of the values the liver's visible pixels hold, packed into a
 // list (SeenValues): the background is most of an image.
-
-// The lanes of v whose bits are set in `mask` (LaneBits), stored in order at out + *m (room for
-// eight); *m counts them.
-LAPREG_LANES_INLINE void PackInto(Floats v, int mask, float* out, int* m) {
-  StoreVector(out + *m, __builtin_shuffle(v, PackOrderOf(mask)));
-  *m += __builtin_popcount(mask);
-}
 
 // values[i] for the i < n where the test holds, packed in order to the front of `out` (room for
 // n plus eight); how many. keep_lanes(i) tests values i..i+7 (all ones or zero per lane),
@@ -202,24 +195,6 @@ float KthSmallest(const float* values, int n, const DepthRange& r, size_t k) {
   return candidates[k];
 }
 
-// Channel 4's value for an inverse depth v > 0, from the statistics of the values seen:
-// min(v scale, 1) (kPercentile), or clamp((v - lo) / range, 0, 1), 1 where range is 0 (kMinMax).
-struct DepthMap {
-  bool min_max = false;
-  float scale = 0, lo = 0, range = 0;
-
-  LAPREG_LANES_INLINE Floats operator()(Floats v) const {
-    const Floats one = Floats{} + 1.0f, zero = {};
-    if (!min_max) {
-      const Floats x = v * scale;
-      return x > one ? one : x;  // std::min(x, 1)
-    }
-    if (!(range > 0)) return one;
-    const Floats q = (v - lo) / range;
-    return q < zero ? zero : q > one ? one : q;  // std::clamp(q, 0, 1)
-  }
-};
-
 // The map from the n values the statistics see (n = 0: none, every value maps to 0).
 DepthMap DepthMapOf(const float* values, int n, const ObservationSettings& s) {
   DepthMap map;
@@ -242,42 +217,11 @@ LAPREG_PIXEL_LOOPS void MapDepth(float* depth, int npix, DepthMap map) {
   int i = 0;
   for (; i + kLanes <= npix; i += kLanes) {
     const Floats d = LoadVector<Floats>(depth + i);
-    StoreVector(depth + i, d > zero ? map(d) : zero);
+    StoreVector(depth + i, d > zero ? MapDepthOf(map, d) : zero);
   }
   for (; i < npix; ++i)
-    if (depth[i] > 0.0f) depth[i] = map(Floats{} + depth[i])[0];
+    if (depth[i] > 0.0f) depth[i] = MapDepthOf(map, depth[i]);
 }
-
-// Each pixel's code (Renderer::pixel_code_) from its winner, 0 (the background's) where it
-// has none. Where the faces' codes come in a few runs of consecutive faces (a patient's parts
-// are merged one after another), eight pixels at a time by comparing the face with the runs'
-// first faces: a gather of the code, a pixel at a time, had cost more than the channels made
-// from it. Otherwise from a code per face, into `code` beforehand (CodesFromTable).
-struct PixelCodes {
-  const float* best;          // RasterScratch::best, from the first pixel
-  const int32_t* face;        // RasterScratch::face, likewise
-  const int32_t* first_face;  // runs: the first face of each
-  const int32_t* run_code;    // runs: the code of each
-  int runs;                   // 0: from `code`
-  const uint8_t* code;        // runs == 0: each pixel's code
-
-  // Pixels i..i+7, one code a 32-bit lane.
-  template <bool kFromRuns>
-  LAPREG_LANES_INLINE Ints At(int i) const {
-    if (!kFromRuns) return Widened(LoadVector<Bytes>(code + i));
-    return InRuns(LoadVector<Floats>(best + i) > 0.0f, LoadVector<Ints>(face + i));
-  }
-  template <bool kFromRuns>
-  LAPREG_LANES_INLINE uint8_t One(int i) const {
-    if (!kFromRuns) return code[i];
-    return uint8_t(InRuns(Ints{} - (best[i] > 0.0f), Ints{} + face[i])[0]);
-  }
-  LAPREG_LANES_INLINE Ints InRuns(Ints hit, Ints f) const {
-    Ints c = Ints{} + run_code[0];
-    for (int r = 1; r < runs; ++r) c = f >= first_face[r] ? run_code[r] : c;
-    return c & hit;
-  }
-};
 
 // The same from a code per face (pixel_code[-1]: the background's), for any mesh. Without a
 // branch: the test of a winner compiled to one mispredicted at every edge of the liver.
@@ -290,60 +234,27 @@ LAPREG_PIXEL_LOOPS void CodesFromTable(const float* __restrict best, const int32
   }
 }
 
-// The first pass over the pixels, from their codes: the liver and excluded masks as rows of
-// bits (dilation.h; `stride` words a row, zero beforehand), the landmark channels and the liver
-// mask (channels 0-2 and 5 of `out`, whose channels are `plane` apart), and the inverse depths
-// that the depth statistics see (the liver's, where `visible`, if kMasked) packed into `seen`
-// (room for npix plus eight); returns how many. Channel 4 waits for the statistics
-// (SilhouetteAndDepth): written here and scaled in place, it had been written twice and read
-// twice.
-//
-// Eight pixels at a time in GCC's generic vectors of the width every clone has (written as a
-// plain loop, its selects stayed branches; in vectors of sixteen 32-bit lanes the AVX2 clone
-// fell back to bytes one at a time), a row at a time, so that eight pixels are a byte of
-// their row's bits. A float channel's 1.0 or 0 is the bits of 1.0 masked by the test.
-template <bool kFromRuns, bool kMasked>
-LAPREG_PIXEL_LOOPS int CodeChannels(PixelCodes codes, const float* inverse_depth,
-                                    const uint8_t* visible, int height, int width, size_t plane,
-                                    uint8_t excluded_bit, int stride, uint64_t* liver,
-                                    uint64_t* exclude, float* out, float* seen) {
-  float* landmark[3];
-  for (int k = 0; k < 3; ++k) landmark[k] = out + (kChLigament + k) * plane;
-  float* mask = out + kChMask * plane;
-  const int32_t not_excluded = uint8_t(~excluded_bit);
-  constexpr int32_t kOneBits = 0x3f800000;  // 1.0f
-  int m = 0;
-  for (int y = 0; y < height; ++y) {
-    uint8_t* liver_row = reinterpret_cast<uint8_t*>(liver + size_t(y) * stride);
-    uint8_t* exclude_row = reinterpret_cast<uint8_t*>(exclude + size_t(y) * stride);
-    int x = 0;
-    for (; x + kLanes <= width; x += kLanes) {
-      const int i = y * width + x;
-      const Ints wide = codes.At<kFromRuns>(i);
-      const Ints liver_pixel = wide != 0;
-      const int liver_bits = LaneBits(liver_pixel);
-      liver_row[x / 8] = uint8_t(liver_bits);
-      exclude_row[x / 8] = uint8_t(LaneBits((wide & excluded_bit) != 0));
-      const Ints part = wide & not_excluded;
-      for (int k = 0; k < 3; ++k)
-        StoreVector(landmark[k] + i, (part == kLigament + k + 1) & kOneBits);
-      StoreVector(mask + i, liver_pixel & kOneBits);
-      int shown = liver_bits;
-      if (kMasked) shown &= LaneBits(Widened(LoadVector<Bytes>(visible + i)) != 0);
-      PackInto(LoadVector<Floats>(inverse_depth + i), shown, seen, &m);
-    }
-    for (; x < width; ++x) {  // the same, a pixel at a time
-      const int i = y * width + x;
-      const uint8_t c = codes.One<kFromRuns>(i), part = c & not_excluded;
-      liver_row[x / 8] |= uint8_t((c != 0) << (x % 8));
-      exclude_row[x / 8] |= uint8_t(((c & excluded_bit) != 0) << (x % 8));
-      for (int k = 0; k < 3; ++k) landmark[k][i] = part == kLigament + k + 1 ? 1.0f : 0.0f;
-      mask[i] = c ? 1.0f : 0.0f;
-      seen[m] = inverse_depth[i];
-      m += c && (!kMasked || visible[i]);
-    }
-  }
-  return m;
+// The observation's passes (observation_passes.h) with eight lanes, per instruction set: on
+// sixteen 32-bit lanes, the AVX2 clone fell back to bytes one at a time.
+LAPREG_PIXEL_LOOPS int CodeChannelsNarrow(const ChannelPass& pass) {
+  return CodeChannels<Ints>(pass);
+}
+LAPREG_PIXEL_LOOPS void SilhouetteAndDepthNarrow(const SilhouettePass& pass) {
+  SilhouetteAndDepth<Ints>(pass);
+}
+
+// The passes that run: the sixteen-lane ones where compiled in and the rasteriser runs its
+// AVX-512 code path, so that forcing another path (as tests do) runs the eight-lane ones.
+struct Passes {
+  int (*channels)(const ChannelPass&);
+  void (*silhouette_and_depth)(const SilhouettePass&);
+};
+Passes PassesInUse() {
+#if defined(LAPREG_OBSERVATION_WIDE)
+  if (std::strcmp(RasterCodePathInUse(), "x86-64-v4") == 0)
+    return {CodeChannelsWide, SilhouetteAndDepthWide};
+#endif
+  return {CodeChannelsNarrow, SilhouetteAndDepthNarrow};
 }
 
 // Whether any of values[0..n) is positive; branch-free, so that it vectorises.
@@ -351,31 +262,6 @@ LAPREG_PIXEL_LOOPS bool AnyPositive(const float* values, int n) {
   int32_t any = 0;
   for (int i = 0; i < n; ++i) any |= values[i] > 0.0f;
   return any;
-}
-
-// The last pass: the silhouette (channel 3) from its rows of bits, and the inverse depth
-// inside the liver, mapped (channel 4); inverse_depth is meaningless outside the liver.
-LAPREG_PIXEL_LOOPS void SilhouetteAndDepth(const uint64_t* silhouette_bits,
-                                           const uint64_t* liver_bits, int height, int width,
-                                           int stride, const float* inverse_depth, DepthMap map,
-                                           float* silhouette, float* depth) {
-  constexpr int32_t kOneBits = 0x3f800000;  // 1.0f
-  for (int y = 0; y < height; ++y) {
-    const uint8_t* band = reinterpret_cast<const uint8_t*>(silhouette_bits + size_t(y) * stride);
-    const uint8_t* liver = reinterpret_cast<const uint8_t*>(liver_bits + size_t(y) * stride);
-    int x = 0;
-    for (; x + kLanes <= width; x += kLanes) {
-      const int i = y * width + x;
-      StoreVector(silhouette + i, BitLanes(band[x / 8]) & kOneBits);
-      StoreVector(depth + i,
-                  BitLanes(liver[x / 8]) & Ints(map(LoadVector<Floats>(inverse_depth + i))));
-    }
-    for (; x < width; ++x) {
-      const int i = y * width + x;
-      silhouette[i] = band[x / 8] >> (x % 8) & 1 ? 1.0f : 0.0f;
-      depth[i] = liver[x / 8] >> (x % 8) & 1 ? map(Floats{} + inverse_depth[i])[0] : 0.0f;
-    }
-  }
 }
 
 }  // namespace
@@ -469,34 +355,46 @@ void Renderer::FromWinners(const RasterScratch& winners, float* out,
   thread_local std::vector<float> seen;
   for (auto* m : {&liver, &exclude}) m->assign(words, 0);
   for (auto* m : {&band, &excl_dilated}) m->resize(words);
-  if (seen.size() < size_t(npix) + kLanes) seen.resize(size_t(npix) + kLanes);
-  PixelCodes codes{best + first,     winners.face.data() + first, run_first_face_.data(),
-                   run_code_.data(), int(run_code_.size()),       nullptr};
+  if (seen.size() < size_t(npix) + kPassSlack) seen.resize(size_t(npix) + kPassSlack);
+  ChannelPass channels{
+      {best + first, winners.face.data() + first, run_first_face_.data(), run_code_.data(),
+       int(run_code_.size()), nullptr},
+      winners.iz.data() + first,  // the image's 1/z wherever the code is not 0
+      visibility,
+      h,
+      W,
+      stride,
+      liver.data(),
+      exclude.data(),
+      kExcludedBit,
+      kLigament + 1,
+      {out + kChLigament * plane, out + kChRidgeRight * plane, out + kChRidgeLeft * plane},
+      out + kChMask * plane,
+      seen.data()};
   if (run_code_.empty()) {  // pixel_code_[0] is the background's
     code.resize(npix);
-    CodesFromTable(codes.best, codes.face, pixel_code_.data() + 1, npix, code.data());
-    codes.code = code.data();
+    CodesFromTable(channels.codes.best, channels.codes.face, pixel_code_.data() + 1, npix,
+                   code.data());
+    channels.codes.code = code.data();
   }
-  // Where the code is not 0 the pixel has a winner, so its inverse depth is the image's.
-  const float* inverse_depth = winners.iz.data() + first;
-  auto channels = [&](auto from_runs, auto masked) {
-    return CodeChannels<decltype(from_runs)::value, decltype(masked)::value>(
-        codes, inverse_depth, visibility, h, W, plane, kExcludedBit, stride, liver.data(),
-        exclude.data(), out, seen.data());
-  };
-  using Yes = std::true_type;
-  using No = std::false_type;
-  const int num_seen = codes.runs ? (visibility ? channels(Yes(), Yes()) : channels(Yes(), No()))
-                                  : (visibility ? channels(No(), Yes()) : channels(No(), No()));
+  const Passes passes = PassesInUse();
+  const int num_seen = passes.channels(channels);
   // The rows beyond [y0, y1) hold no winner: the dilations of rows [y0, y1) alone are those of
   // the whole image there. The silhouette: the band outside the liver, clear of the excluded
   // parts' dilation.
   DilateSquare(liver.data(), h, W, stride, rb, band.data());
   DilateSquare(exclude.data(), h, W, stride, re, excl_dilated.data());
   for (size_t k = 0; k < words; ++k) band[k] &= ~(liver[k] | excl_dilated[k]);
-  SilhouetteAndDepth(band.data(), liver.data(), h, W, stride, inverse_depth,
-                     DepthMapOf(seen.data(), num_seen, settings_), out + kChSilhouette * plane,
-                     out + kChDepth * plane);
+  const SilhouettePass last{band.data(),
+                            liver.data(),
+                            h,
+                            W,
+                            stride,
+                            channels.inverse_depth,
+                            DepthMapOf(seen.data(), num_seen, settings_),
+                            out + kChSilhouette * plane,
+                            out + kChDepth * plane};
+  passes.silhouette_and_depth(last);
   if (visibility)
     for (int c = 0; c < kNumChannels; ++c)
       for (int i = 0; i < npix; ++i)

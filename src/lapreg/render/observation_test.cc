@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstring>
 #include <numeric>
 #include <random>
 
@@ -78,10 +79,10 @@ Patient Shuffled(const Patient& p) {
 
 TEST(Observation, EqualsItsDefinitionFromTheFragments) {
   // Every channel against a pixel-by-pixel reading of the header's definition, from the
-  // Fragments: at sizes that are not multiples of the vector width, with and without a
-  // visibility mask, with the parts' faces in runs and shuffled, and with the liver in the
-  // middle and cut by the top and the bottom of the image (the renderer computes only the rows
-  // around the liver's).
+  // Fragments, and alike on every code path: at sizes that are not multiples of the vector width,
+  // with and without a visibility mask, with the parts' faces in runs and shuffled, and with the
+  // liver in the middle and cut by the top and the bottom of the image (the renderer computes only
+  // the rows around the liver's).
   const Patient shuffled = Shuffled(PhantomPatient());
   std::mt19937 rng(4);
   std::uniform_real_distribution<double> u(-1, 1);
@@ -110,6 +111,16 @@ TEST(Observation, EqualsItsDefinitionFromTheFragments) {
         for (const uint8_t* visible : {(const uint8_t*)nullptr, (const uint8_t*)vis.data()}) {
           const Mat4& pose = poses[place];
           const Channels ch = Observe(r, pose, visible);
+          // The same, bit for bit, on every code path (the pixel passes follow the
+          // rasteriser's: sixteen lanes on the AVX-512 one, eight on the others).
+          for (const std::string& path : RasterCodePaths()) {
+            ForceRasterCodePath(path);
+            const Channels other = Observe(r, pose, visible);
+            ForceRasterCodePath("");
+            ASSERT_EQ(
+                std::memcmp(other.data.data(), ch.data.data(), ch.data.size() * sizeof(float)), 0)
+                << "code path " << path << " at " << W << "x" << H;
+          }
           const Fragments f = r.Rasterize({pose});
           const int npix = H * W;
           if (place > 0) {  // the liver cut by the first or the last row

@@ -356,13 +356,14 @@ const CodePath kCodePaths[] = {
 };
 std::atomic<const CodePath*> g_forced_path{nullptr};
 
-const CodePath& BestCodePath() {
+const CodePath& CodePathInUse() {
   static const CodePath* best = [] {
     for (const CodePath& p : kCodePaths)
       if (p.runs()) return &p;
     return &kCodePaths[std::size(kCodePaths) - 1];
   }();
-  return *best;
+  const CodePath* forced = g_forced_path.load(std::memory_order_relaxed);
+  return forced ? *forced : *best;
 }
 
 }  // namespace
@@ -386,6 +387,8 @@ void ForceRasterCodePath(const std::string& name) {
     }
   FailInput("raster code path", "'" + name + "' is not compiled in or not run by this CPU");
 }
+
+const char* RasterCodePathInUse() { return CodePathInUse().name; }
 
 namespace {
 // IEEE denormals for the duration of one image, whatever the caller's mode
@@ -438,12 +441,10 @@ void RasterizeOne(const RasterMesh& mesh, const Intrinsics& cam, const Mat4& pos
              s.width};
   }
   FragmentList fragments;
-  const CodePath* forced = g_forced_path.load(std::memory_order_relaxed);
-  (forced ? *forced : BestCodePath())
-      .rasterize({&mesh, m, k, AwayTestFor(mesh, m, s), s.Window(), &s, scratch->vertices.data(),
-                  buf, scratch->candidates.data(), scratch->away.data(), scratch->face_class.data(),
-                  scratch->face_list.data(), &fragments, holes, scratch->hole.data(), pix_to_face,
-                  zbuf});
+  CodePathInUse().rasterize(
+      {&mesh, m, k, AwayTestFor(mesh, m, s), s.Window(), &s, scratch->vertices.data(), buf,
+       scratch->candidates.data(), scratch->away.data(), scratch->face_class.data(),
+       scratch->face_list.data(), &fragments, holes, scratch->hole.data(), pix_to_face, zbuf});
 }
 
 Fragments Rasterize(const RasterMesh& mesh, const Intrinsics& cam,

@@ -4,6 +4,10 @@
 #pragma once
 
 #include <cstdint>
+#include <cstring>
+#if defined(__AVX512F__)
+#include <immintrin.h>
+#endif
 
 #define LAPREG_LANES_INLINE inline __attribute__((always_inline))
 
@@ -16,6 +20,7 @@ typedef uint8_t Bytes __attribute__((vector_size(kLanes)));
 // Twice as wide: AVX-512's registers, for code compiled for x86-64-v4 as a whole.
 typedef float Floats16 __attribute__((vector_size(8 * kLanes)));
 typedef int32_t Ints16 __attribute__((vector_size(8 * kLanes)));
+typedef uint8_t Bytes16 __attribute__((vector_size(2 * kLanes)));
 
 // The two eight-lane halves of a sixteen-lane vector, and the other way.
 template <class V>
@@ -37,6 +42,10 @@ LAPREG_LANES_INLINE auto Joined(V lo, V hi) {
 typedef int16_t Shorts __attribute__((vector_size(2 * kLanes)));
 LAPREG_LANES_INLINE Ints Widened(Bytes b) {
   return __builtin_convertvector(__builtin_convertvector(b, Shorts), Ints);
+}
+typedef int16_t Shorts16 __attribute__((vector_size(4 * kLanes)));
+LAPREG_LANES_INLINE Ints16 Widened(Bytes16 b) {
+  return __builtin_convertvector(__builtin_convertvector(b, Shorts16), Ints16);
 }
 
 // Lane order for packing the set lanes of an 8-bit mask first: four bits a lane.
@@ -75,10 +84,28 @@ LAPREG_LANES_INLINE int LaneBits(Ints keep) {
   return AcrossLanes(keep & lane_bit, [](Ints a, Ints b) { return a | b; });
 }
 
-// The other way: lane l all ones where bit l of `bits` is set, zero elsewhere.
-LAPREG_LANES_INLINE Ints BitLanes(int bits) {
-  const Ints lane_bit = {1, 2, 4, 8, 16, 32, 64, 128};
-  return ((Ints{} + bits) & lane_bit) != 0;
+// The same on sixteen lanes: one instruction into a mask register where AVX-512 is compiled in.
+LAPREG_LANES_INLINE int LaneBits(Ints16 keep) {
+#if defined(__AVX512DQ__)
+  return _mm512_movepi32_mask(__m512i(keep));
+#else
+  return LaneBits(LowHalf(keep)) | LaneBits(HighHalf(keep)) << 8;
+#endif
+}
+
+// The other way: lane l of I all ones where bit l of `bits` is set, zero elsewhere.
+template <class I = Ints>
+LAPREG_LANES_INLINE I BitLanes(int bits) {
+  if constexpr (sizeof(I) == sizeof(Ints)) {
+    const Ints lane_bit = {1, 2, 4, 8, 16, 32, 64, 128};
+    return ((Ints{} + bits) & lane_bit) != 0;
+  } else {
+#if defined(__AVX512DQ__)
+    return I(_mm512_movm_epi32(__mmask16(bits)));
+#else
+    return Joined(BitLanes(bits & 0xff), BitLanes(bits >> 8 & 0xff));
+#endif
+  }
 }
 
 // The shuffle that moves the lanes whose bits are set in `mask` (LaneBits) to the front, in
@@ -93,6 +120,24 @@ LAPREG_LANES_INLINE Ints PackOrder(Ints keep, int* count) {
   const int mask = LaneBits(keep);
   *count = __builtin_popcount(mask);
   return PackOrderOf(mask);
+}
+
+// The lanes of v whose bits are set in `mask` (LaneBits), stored in order at out + *m (room for
+// a vector of v); *m counts them. On sixteen lanes, AVX-512's compression where compiled in.
+LAPREG_LANES_INLINE void PackInto(Floats v, int mask, float* out, int* m) {
+  const Floats packed = __builtin_shuffle(v, PackOrderOf(mask));
+  std::memcpy(out + *m, &packed, sizeof packed);
+  *m += __builtin_popcount(mask);
+}
+LAPREG_LANES_INLINE void PackInto(Floats16 v, int mask, float* out, int* m) {
+#if defined(__AVX512F__)
+  const Floats16 packed = Floats16(_mm512_maskz_compress_ps(__mmask16(mask), __m512(v)));
+  std::memcpy(out + *m, &packed, sizeof packed);
+  *m += __builtin_popcount(mask);
+#else
+  PackInto(LowHalf(v), mask & 0xff, out, m);
+  PackInto(HighHalf(v), mask >> 8 & 0xff, out, m);
+#endif
 }
 
 }  // namespace lapreg::lanes
