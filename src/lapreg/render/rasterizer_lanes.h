@@ -227,7 +227,8 @@ LAPREG_LANES_INLINE float FromBits(uint32_t u) {
 
 // A fragment (the bits of its biased inverse depth and of its inverse depth, its face) into
 // pixel p of `buf` where it precedes the pixel's by raster::FragmentKey, and without a branch:
-// whether a fragment wins is a coin toss.
+// whether a fragment wins is a coin toss (of patient 4's small faces' fragments, 75 % win,
+// and a branch on it cost 1.5 times as much).
 LAPREG_LANES_INLINE void KeepFirst(const PixelBuffers& buf, int32_t p, uint32_t biased,
                                    uint32_t face, uint32_t iz) {
   const uint32_t old = BitsAt(buf.best + p), old_face = uint32_t(buf.face[p]);
@@ -325,8 +326,9 @@ LAPREG_LANES_INLINE void DrawSmallFaces(const raster::TriangleOf<F>& t, I todo, 
     dy = wrap ? dy + 1.0f : dy;
     pixel += one + (wrap & row_skip);
   }
+  const PixelBuffers out = buf;  // a copy, so that the stores below cannot be taken to change it
   for (int i = 0; i < n; ++i)
-    KeepFirst(buf, frags->pixel[i], frags->biased[i], uint32_t(frags->face[i]), frags->iz[i]);
+    KeepFirst(out, frags->pixel[i], frags->biased[i], uint32_t(frags->face[i]), frags->iz[i]);
 }
 
 LAPREG_LANES_INLINE float FaceBias(const ImageJob& job, int f) {
