@@ -37,8 +37,9 @@ elseif(CMAKE_SYSTEM_PROCESSOR MATCHES "x86_64|AMD64")
   # The AVX-512 code path's stages on vertices and faces, sixteen lanes wide (rasterizer_lanes.h),
   # and the observation's pixel passes likewise (observation_passes.h): the files compiled for
   # x86-64-v4, under the condition of rasterizer_lanes.h's LAPREG_RASTER_CLONES. Their objects
-  # must define no function but their entries, the ...Wide ones (test WideObjectsDefineOnlyTheirEntries):
-  # an inline function emitted there could be the copy the linker keeps for every caller.
+  # must define no function but their entries, the ...Wide ones (test
+  # WideObjectsDefineOnlyTheirEntries): an inline function emitted there could be the copy the
+  # linker keeps for every caller.
   add_library(lapreg_render_wide OBJECT render/rasterizer_wide.cc render/observation_wide.cc)
   target_include_directories(lapreg_render_wide PRIVATE ${PROJECT_SOURCE_DIR}/src)
   target_link_libraries(lapreg_render_wide PRIVATE Eigen3::Eigen)

@@ -2,7 +2,7 @@
 // vectors of eight or sixteen lanes: observation.cc compiles the eight-lane ones per instruction
 // set (LAPREG_PIXEL_LOOPS), observation_wide.cc the sixteen-lane ones for x86-64-v4 as a whole,
 // where a comparison's lanes become bits in one instruction (a mask register) instead of the
-// seven of an eight-lane reduction, and the channels' stores and tests are half as many.
+// eight of an eight-lane reduction, and the channels' stores and tests are half as many.
 //
 // Internal to the observation. The pass structs are plain data; the functions are always
 // inlined and have internal linkage (the unnamed namespace), so that each file, and each clone

@@ -84,26 +84,18 @@ LAPREG_LANES_INLINE int LaneBits(Ints keep) {
   return AcrossLanes(keep & lane_bit, [](Ints a, Ints b) { return a | b; });
 }
 
-// The same on sixteen lanes: one instruction into a mask register where AVX-512 is compiled in.
-LAPREG_LANES_INLINE int LaneBits(Ints16 keep) {
-#if defined(__AVX512DQ__)
-  return _mm512_movepi32_mask(__m512i(keep));
-#else
-  return LaneBits(LowHalf(keep)) | LaneBits(HighHalf(keep)) << 8;
-#endif
-}
-
-// The other way: lane l of I all ones where bit l of `bits` is set, zero elsewhere.
+// The other way: lane l of I all ones where bit l of `bits` is set, zero elsewhere. (Sixteen
+// lanes only in code compiled for AVX-512, below.)
 template <class I = Ints>
 LAPREG_LANES_INLINE I BitLanes(int bits) {
   if constexpr (sizeof(I) == sizeof(Ints)) {
     const Ints lane_bit = {1, 2, 4, 8, 16, 32, 64, 128};
     return ((Ints{} + bits) & lane_bit) != 0;
   } else {
-#if defined(__AVX512DQ__)
+#if defined(__AVX512F__) && defined(__AVX512DQ__)
     return I(_mm512_movm_epi32(__mmask16(bits)));
 #else
-    return Joined(BitLanes(bits & 0xff), BitLanes(bits >> 8 & 0xff));
+    static_assert(sizeof(I) == sizeof(Ints), "sixteen lanes need AVX-512 compiled in");
 #endif
   }
 }
@@ -123,21 +115,22 @@ LAPREG_LANES_INLINE Ints PackOrder(Ints keep, int* count) {
 }
 
 // The lanes of v whose bits are set in `mask` (LaneBits), stored in order at out + *m (room for
-// a vector of v); *m counts them. On sixteen lanes, AVX-512's compression where compiled in.
+// a vector of v); *m counts them.
 LAPREG_LANES_INLINE void PackInto(Floats v, int mask, float* out, int* m) {
   const Floats packed = __builtin_shuffle(v, PackOrderOf(mask));
   std::memcpy(out + *m, &packed, sizeof packed);
   *m += __builtin_popcount(mask);
 }
+
+#if defined(__AVX512F__) && defined(__AVX512DQ__)
+// Sixteen lanes, in code compiled for AVX-512 as a whole: the lanes' bits in a mask register in
+// one instruction (an eight-lane LaneBits is eight), and the packing by AVX-512's compression.
+LAPREG_LANES_INLINE int LaneBits(Ints16 keep) { return _mm512_movepi32_mask(__m512i(keep)); }
 LAPREG_LANES_INLINE void PackInto(Floats16 v, int mask, float* out, int* m) {
-#if defined(__AVX512F__)
   const Floats16 packed = Floats16(_mm512_maskz_compress_ps(__mmask16(mask), __m512(v)));
   std::memcpy(out + *m, &packed, sizeof packed);
   *m += __builtin_popcount(mask);
-#else
-  PackInto(LowHalf(v), mask & 0xff, out, m);
-  PackInto(HighHalf(v), mask >> 8 & 0xff, out, m);
-#endif
 }
+#endif
 
 }  // namespace lapreg::lanes
