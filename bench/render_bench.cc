@@ -8,7 +8,10 @@
 //
 //   build/bench/render_bench --benchmark_counters_tabular=true
 //
-// BM_NormaliseDepth_liver4k times the depth channel's normalisation alone, per image.
+// BM_ObservationMasked_* is the full observation with a visibility mask, as renders for a real
+// frame's target have (its field of view without the tool: here a tool's shaft across the lower
+// right quarter of the image). BM_NormaliseDepth_liver4k times the depth channel's
+// normalisation alone, per image.
 //
 // LAPREG_RASTER_PATH=avx2 (or any name of RasterCodePaths()) runs that rasteriser code path
 // instead of the best this CPU runs, to compare them on one machine.
@@ -35,7 +38,19 @@ std::vector<Mat4> Poses(const Mat4& reference, int count) {
   return poses;
 }
 
-void Run(benchmark::State& state, const std::string& name, bool full) {
+// The visibility mask of BM_ObservationMasked_*: 0 on a band a sixth of the image wide from the
+// bottom right corner towards the centre, 1 elsewhere.
+std::vector<uint8_t> ToolMask(int size) {
+  std::vector<uint8_t> visible(size_t(size) * size, 1);
+  for (int y = 0; y < size; ++y)
+    for (int x = 0; x < size; ++x)
+      if (x + y > size && std::abs(x - y) < size / 12) visible[size_t(y) * size + x] = 0;
+  return visible;
+}
+
+enum class Output { kFragments, kObservation, kMaskedObservation };
+
+void Run(benchmark::State& state, const std::string& name, Output output) {
   const Patient* patient = GetPatient(name);
   if (!patient) {
     state.SkipWithError("../shared/data is absent");
@@ -48,9 +63,11 @@ void Run(benchmark::State& state, const std::string& name, bool full) {
   const Renderer renderer(*patient, s);
   const std::vector<Mat4> poses = Poses(*patient->reference_pose, 64);
   std::vector<float> obs(poses.size() * kNumChannels * s.raster.height * s.raster.width);
+  const std::vector<uint8_t> visible = ToolMask(s.raster.height);
   for (auto _ : state) {
-    if (full) {
-      renderer.Observe(poses, obs.data());
+    if (output != Output::kFragments) {
+      renderer.Observe(poses, obs.data(),
+                       output == Output::kMaskedObservation ? visible.data() : nullptr);
       benchmark::DoNotOptimize(obs.data());
     } else {
       Fragments f = renderer.Rasterize(poses);
@@ -68,11 +85,15 @@ void Args(benchmark::internal::Benchmark* b) {
   b->ArgNames({"px", "threads"})->UseRealTime()->Unit(benchmark::kMillisecond);
 }
 
-#define LAPREG_RENDER_BENCH(patient)                                             \
-  void BM_Fragments_##patient(benchmark::State& s) { Run(s, #patient, false); }  \
-  void BM_Observation_##patient(benchmark::State& s) { Run(s, #patient, true); } \
-  BENCHMARK(BM_Fragments_##patient)->Apply(Args);                                \
-  BENCHMARK(BM_Observation_##patient)->Apply(Args);
+#define LAPREG_RENDER_BENCH(patient)                                                             \
+  void BM_Fragments_##patient(benchmark::State& s) { Run(s, #patient, Output::kFragments); }     \
+  void BM_Observation_##patient(benchmark::State& s) { Run(s, #patient, Output::kObservation); } \
+  void BM_ObservationMasked_##patient(benchmark::State& s) {                                     \
+    Run(s, #patient, Output::kMaskedObservation);                                                \
+  }                                                                                              \
+  BENCHMARK(BM_Fragments_##patient)->Apply(Args);                                                \
+  BENCHMARK(BM_Observation_##patient)->Apply(Args);                                              \
+  BENCHMARK(BM_ObservationMasked_##patient)->Apply(Args);
 
 // The depth channel's normalisation alone (its 95th percentile), on the planes of the same
 // poses at 128 px: the one stage of an observation whose cost depends on the data.
