@@ -387,6 +387,7 @@ void Renderer::FromWinners(const RasterScratch& winners, float* out,
   for (size_t k = 0; k < words; ++k) band[k] &= ~(liver[k] | excl_dilated[k]);
   const SilhouettePass last{band.data(),
                             liver.data(),
+                            visibility,
                             h,
                             W,
                             stride,
@@ -395,10 +396,6 @@ void Renderer::FromWinners(const RasterScratch& winners, float* out,
                             out + kChSilhouette * plane,
                             out + kChDepth * plane};
   passes.silhouette_and_depth(last);
-  if (visibility)
-    for (int c = 0; c < kNumChannels; ++c)
-      for (int i = 0; i < npix; ++i)
-        if (!visibility[i]) out[c * plane + i] = 0.0f;
 }
 
 }  // namespace lapreg

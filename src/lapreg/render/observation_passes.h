@@ -54,8 +54,8 @@ struct DepthMap {
 };
 
 // The first pass (CodeChannels): from the pixel codes, the liver and excluded masks as rows of
-// bits (dilation.h), the landmark channels and the liver mask, and the inverse depths that the
-// depth statistics see. Pixels from the first of the rows computed.
+// bits (dilation.h), the landmark channels and the liver mask (zero where not visible), and the
+// inverse depths that the depth statistics see. Pixels from the first of the rows computed.
 struct ChannelPass {
   PixelCodes codes;
   const float* inverse_depth;  // RasterScratch::iz; meaningless where the code is 0
@@ -72,10 +72,11 @@ struct ChannelPass {
 };
 
 // The last pass (SilhouetteAndDepth): the silhouette from its rows of bits and the inverse
-// depth inside the liver, mapped.
+// depth inside the liver, mapped (zero where not visible).
 struct SilhouettePass {
   const uint64_t* silhouette;  // [height, stride] words
   const uint64_t* liver;       // likewise
+  const uint8_t* visible;      // non-zero = visible, or null
   int height, width, stride;
   const float* inverse_depth;  // meaningless outside the liver
   DepthMap map;
@@ -160,11 +161,19 @@ LAPREG_LANES_INLINE float MapDepthOf(const DepthMap& m, float v) {
   return MapDepthOf(m, Floats{} + v)[0];
 }
 
+// The lanes of the vector of pixels from i that are visible (all ones or zero).
+template <class I>
+LAPREG_LANES_INLINE I VisibleAt(const uint8_t* visible, int i) {
+  return Widened(LoadVector<BytesOf<I>>(visible + i)) != 0;
+}
+
 // A row at a time, so that a vector's pixels are a whole number of bytes of their row's bits;
-// a float channel's 1.0 or 0 is the bits of 1.0 masked by the test. (Written as a plain loop,
+// a float channel's 1.0 or 0 is the bits of 1.0 masked by the tests. (Written as a plain loop,
 // its selects stayed branches.) Channel 4 waits for the statistics (SilhouetteAndDepth):
-// written here and scaled in place, it had been written twice and read twice. The pass by
-// value: through a reference, every store could have changed it.
+// written here and scaled in place, it had been written twice and read twice. The visibility
+// masks the channels as they are stored, not the masks' bits, from which the silhouette is
+// dilated: a pass of its own over the six planes had cost a third of an observation. The pass
+// by value: through a reference, every store could have changed it.
 template <class I, bool kFromRuns, bool kMasked>
 LAPREG_LANES_INLINE int CodeChannelsOf(const ChannelPass p) {
   using F = FloatsOf<I>;
@@ -184,22 +193,29 @@ LAPREG_LANES_INLINE int CodeChannelsOf(const ChannelPass p) {
       StoreRowBits<I>(liver_row, x, liver_bits);
       StoreRowBits<I>(exclude_row, x, LaneBits((code & p.excluded_bit) != 0));
       const I part = code & not_excluded;
-      for (int k = 0; k < 3; ++k)
-        StoreVector(p.landmark[k] + i, (part == p.first_landmark + k) & kOneBits);
-      StoreVector(p.mask + i, liver_pixel & kOneBits);
+      I one = I{} + kOneBits;
       int shown = liver_bits;
-      if (kMasked) shown &= LaneBits(Widened(LoadVector<BytesOf<I>>(p.visible + i)) != 0);
+      if (kMasked) {
+        const I visible = VisibleAt<I>(p.visible, i);
+        one &= visible;
+        shown &= LaneBits(visible);
+      }
+      for (int k = 0; k < 3; ++k)
+        StoreVector(p.landmark[k] + i, (part == p.first_landmark + k) & one);
+      StoreVector(p.mask + i, liver_pixel & one);
       PackInto(LoadVector<F>(p.inverse_depth + i), shown, p.seen, &m);
     }
     for (; x < p.width; ++x) {  // the same, a pixel at a time
       const int i = y * p.width + x;
       const uint8_t c = CodeAt<kFromRuns>(p.codes, i), part = c & not_excluded;
+      const bool shown = !kMasked || p.visible[i];
       liver_row[x / 8] |= uint8_t((c != 0) << (x % 8));
       exclude_row[x / 8] |= uint8_t(((c & p.excluded_bit) != 0) << (x % 8));
-      for (int k = 0; k < 3; ++k) p.landmark[k][i] = part == p.first_landmark + k ? 1.0f : 0.0f;
-      p.mask[i] = c ? 1.0f : 0.0f;
+      for (int k = 0; k < 3; ++k)
+        p.landmark[k][i] = shown && part == p.first_landmark + k ? 1.0f : 0.0f;
+      p.mask[i] = shown && c ? 1.0f : 0.0f;
       p.seen[m] = p.inverse_depth[i];
-      m += c && (!kMasked || p.visible[i]);
+      m += c && shown;
     }
   }
   return m;
@@ -213,9 +229,8 @@ LAPREG_LANES_INLINE int CodeChannels(const ChannelPass& p) {
   return masked ? CodeChannelsOf<I, false, true>(p) : CodeChannelsOf<I, false, false>(p);
 }
 
-// The last pass with I's lanes.
-template <class I>
-LAPREG_LANES_INLINE void SilhouetteAndDepth(const SilhouettePass p) {
+template <class I, bool kMasked>
+LAPREG_LANES_INLINE void SilhouetteAndDepthOf(const SilhouettePass p) {
   constexpr int kWidth = sizeof(I) / sizeof(int32_t);
   constexpr int32_t kOneBits = 0x3f800000;  // 1.0f
   for (int y = 0; y < p.height; ++y) {
@@ -224,16 +239,34 @@ LAPREG_LANES_INLINE void SilhouetteAndDepth(const SilhouettePass p) {
     int x = 0;
     for (; x + kWidth <= p.width; x += kWidth) {
       const int i = y * p.width + x;
-      StoreVector(p.silhouette_out + i, BitLanes<I>(RowBits<I>(band, x)) & kOneBits);
+      I band_lanes = BitLanes<I>(RowBits<I>(band, x)),
+        liver_lanes = BitLanes<I>(RowBits<I>(liver, x));
+      if (kMasked) {
+        const I visible = VisibleAt<I>(p.visible, i);
+        band_lanes &= visible;
+        liver_lanes &= visible;
+      }
+      StoreVector(p.silhouette_out + i, band_lanes & kOneBits);
       const I depth = I(MapDepthOf(p.map, LoadVector<FloatsOf<I>>(p.inverse_depth + i)));
-      StoreVector(p.depth_out + i, BitLanes<I>(RowBits<I>(liver, x)) & depth);
+      StoreVector(p.depth_out + i, liver_lanes & depth);
     }
     for (; x < p.width; ++x) {
       const int i = y * p.width + x;
-      p.silhouette_out[i] = band[x / 8] >> (x % 8) & 1 ? 1.0f : 0.0f;
-      p.depth_out[i] = liver[x / 8] >> (x % 8) & 1 ? MapDepthOf(p.map, p.inverse_depth[i]) : 0.0f;
+      const bool shown = !kMasked || p.visible[i];
+      p.silhouette_out[i] = shown && band[x / 8] >> (x % 8) & 1 ? 1.0f : 0.0f;
+      p.depth_out[i] =
+          shown && liver[x / 8] >> (x % 8) & 1 ? MapDepthOf(p.map, p.inverse_depth[i]) : 0.0f;
     }
   }
+}
+
+// The last pass with I's lanes.
+template <class I>
+LAPREG_LANES_INLINE void SilhouetteAndDepth(const SilhouettePass& p) {
+  if (p.visible)
+    SilhouetteAndDepthOf<I, true>(p);
+  else
+    SilhouetteAndDepthOf<I, false>(p);
 }
 
 }  // namespace
