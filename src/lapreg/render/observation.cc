@@ -296,8 +296,8 @@ Renderer::Renderer(const Patient& patient, const ObservationSettings& settings)
       run_first_face_.push_back(int32_t(f));
       run_code_.push_back(pixel_code_[f + 1]);
     }
-  // A run costs PixelCodes::InRuns three instructions per eight pixels; the table about eleven a
-  // pixel.
+  // A run costs CodesAt (observation_passes.h) three instructions per vector of pixels; the
+  // table about eleven a pixel.
   if (run_code_.size() > 16) run_first_face_.clear(), run_code_.clear();
 }
 

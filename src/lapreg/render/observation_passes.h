@@ -15,9 +15,6 @@
 #include <cstdint>
 #include <cstring>
 #include <type_traits>
-#if defined(__AVX512F__)
-#include <immintrin.h>
-#endif
 
 #include "lapreg/util/lanes.h"
 #include "lapreg/util/vector_memory.h"
@@ -146,6 +143,7 @@ LAPREG_LANES_INLINE uint8_t CodeAt(const PixelCodes& c, int i) {
   }
 }
 
+// DepthMap m's values of the lanes of v, or of one value.
 template <class F>
 LAPREG_LANES_INLINE F MapDepthOf(const DepthMap& m, F v) {
   const F one = F{} + 1.0f, zero = {};
@@ -239,8 +237,8 @@ LAPREG_LANES_INLINE void SilhouetteAndDepthOf(const SilhouettePass p) {
     int x = 0;
     for (; x + kWidth <= p.width; x += kWidth) {
       const int i = y * p.width + x;
-      I band_lanes = BitLanes<I>(RowBits<I>(band, x)),
-        liver_lanes = BitLanes<I>(RowBits<I>(liver, x));
+      I band_lanes = BitLanes<I>(RowBits<I>(band, x));
+      I liver_lanes = BitLanes<I>(RowBits<I>(liver, x));
       if (kMasked) {
         const I visible = VisibleAt<I>(p.visible, i);
         band_lanes &= visible;
