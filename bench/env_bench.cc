@@ -5,12 +5,16 @@
 #include <random>
 
 #include "bench/bench_patients.h"
+#include "lapreg/cli/commands.h"
 #include "lapreg/env/batch_env.h"
 
 namespace lapreg {
 namespace {
 
 void BM_EnvStep(benchmark::State& state, const std::string& name) {
+  // Every core, as the commands' --threads 0: LibTorch may otherwise leave OpenMP, and with it
+  // the renderer, one thread (it did on the family-26 machine, where OMP_NUM_THREADS was unset).
+  cli::SetTorchThreads(0);
   const Patient* patient = GetPatient(name);
   if (!patient) {
     state.SkipWithError("../shared/data is absent");
