@@ -21,7 +21,9 @@ struct RasterSettings {
   float zfar = 10000.0f;                 // mm; fragments beyond are discarded
   float coincident_tolerance_mm = 0.1f;  // depth bias per priority level (BiasedInverseDepth)
   bool backface_culling = true;          // skip back faces of closed surfaces (exact, see below)
-  int num_threads = 0;                   // CPU threads; 0 = all available
+  // CPU threads; 0 = OpenMP's maximum (omp_get_max_threads): all cores, or OMP_NUM_THREADS.
+  // LibTorch may lower it to one in a process that uses it (cli::SetTorchThreads raises it).
+  int num_threads = 0;
 
   /// InputError naming the offending field unless the settings make sense.
   void Validate() const;
