@@ -189,10 +189,26 @@ LAPREG_LANES_INLINE VertexLanes LoadVertexLanes(const float* const v[kLanes]) {
           __builtin_shuffle(t1, t3, even), __builtin_shuffle(t1, t3, odd)};
 }
 
+// Lane l's face, as many lanes as F has: faces[l] for l < lanes (lanes >= 1), the lanes
+// beyond repeating the last (faces has kMaxLanes of slack). Sixteen lanes clamp them in one
+// vector, stored in `store`: a lane at a time, the clamps had cost the sixteen-lane stages
+// 2-5 % of the Fragments' time. Eight lanes ran faster a lane at a time.
+template <class F>
+LAPREG_LANES_INLINE auto FaceOf(const int32_t* faces, int lanes,
+                                int32_t store[sizeof(F) / sizeof(float)]) {
+  using I = raster::Mask<F>;
+  if constexpr (sizeof(F) == 64) {
+    StoreVector(store, LaneIndices<I>() < lanes ? LoadVector<I>(faces) : I{} + faces[lanes - 1]);
+    return [store](int l) { return store[l]; };
+  } else {
+    return [faces, lanes](int l) { return faces[std::min(l, lanes - 1)]; };
+  }
+}
+
 // The vertices of the faces of F's lanes (face(l): lane l's), vertex k's in v[k]; sixteen
 // lanes as two halves of eight.
-template <class F, class FaceOf>
-LAPREG_LANES_INLINE void LoadFaceVertices(const ImageJob& job, FaceOf face, VertexLanesOf<F> v[3]) {
+template <class F, class Face>
+LAPREG_LANES_INLINE void LoadFaceVertices(const ImageJob& job, Face face, VertexLanesOf<F> v[3]) {
   const int32_t* fi = job.mesh->faces.data();
   constexpr int kHalves = sizeof(F) / sizeof(Floats);
   for (int k = 0; k < 3; ++k) {
@@ -343,9 +359,9 @@ LAPREG_LANES_INLINE raster::Mask<F> SetUpFaces(const ImageJob& job, const int32_
                                                const Box& box, raster::TriangleOf<F>* t) {
   using I = raster::Mask<F>;
   const RasterSettings& s = *job.settings;
+  int32_t store[sizeof(F) / sizeof(float)];
   VertexLanesOf<F> a[3];
-  LoadFaceVertices<F>(
-      job, [&](int l) { return faces[std::min(l, lanes - 1)]; }, a);
+  LoadFaceVertices<F>(job, FaceOf<F>(faces, lanes, store), a);
   raster::ScreenVertOf<F> v[3];
   for (int k = 0; k < 3; ++k) v[k] = {a[k].x, a[k].y, a[k].iz};
   const I ok = raster::SetupEdges(v[0], v[1], v[2], s.width, s.height, t) & raster::SetupDepth(t) &
@@ -672,7 +688,8 @@ LAPREG_LANES_INLINE void ClassifyFaces(const ImageJob& job, const int32_t* faces
   const F within_x0 = zero + float(within.x0), within_x1 = zero + float(within.x1);
   const F within_y0 = zero + float(within.y0), within_y1 = zero + float(within.y1);
   for (int i0 = 0; i0 < n; i0 += kWidth) {
-    auto face = [&](int l) { return faces[std::min(i0 + l, n - 1)]; };
+    int32_t store[kWidth];
+    const auto face = FaceOf<F>(faces + i0, n - i0, store);
     VertexLanesOf<F> v[3];
     LoadFaceVertices<F>(job, face, v);
     int any_cull = 0;
