@@ -192,7 +192,8 @@ LAPREG_LANES_INLINE VertexLanes LoadVertexLanes(const float* const v[kLanes]) {
 // Lane l's face, as many lanes as F has: faces[l] for l < lanes (lanes >= 1), the lanes
 // beyond repeating the last (faces has kMaxLanes of slack). Sixteen lanes clamp them in one
 // vector, stored in `store`: a lane at a time, the clamps had cost the sixteen-lane stages
-// 2-5 % of the Fragments' time. Eight lanes ran faster a lane at a time.
+// 2-5 % of the Fragments' time. Eight lanes clamp a lane at a time (the vector measured no
+// faster there).
 template <class F>
 LAPREG_LANES_INLINE auto FaceOf(const int32_t* faces, int lanes,
                                 int32_t store[sizeof(F) / sizeof(float)]) {
