@@ -96,7 +96,7 @@ LAPREG_PIXEL_LOOPS int SeenValues(const float* depth, const uint8_t* visible, in
                                   float* seen) {
   auto keep_lanes = [&](int i) {
     Ints shown = LoadVector<Floats>(depth + i) > 0.0f;
-    if (kMasked) shown &= Widened(LoadVector<Bytes>(visible + i)) != 0;
+    if (kMasked) shown &= VisibleAt<Ints>(visible, i);
     return shown;
   };
   auto keep_one = [&](int i) { return depth[i] > 0.0f && (!kMasked || visible[i]); };

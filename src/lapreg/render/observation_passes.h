@@ -118,16 +118,21 @@ LAPREG_LANES_INLINE int RowBits(const uint8_t* row, int x) {
   }
 }
 
+// The runs' codes of faces f, where hit (all ones or zero per lane), else 0.
+template <class I>
+LAPREG_LANES_INLINE I InRuns(const PixelCodes& c, I hit, I f) {
+  I code = I{} + c.run_code[0];
+  for (int r = 1; r < c.runs; ++r) code = f >= c.first_face[r] ? c.run_code[r] : code;
+  return code & hit;
+}
+
 // The codes of the vector of pixels from i (kFromRuns: from the runs, else from `code`).
 template <class I, bool kFromRuns>
 LAPREG_LANES_INLINE I CodesAt(const PixelCodes& c, int i) {
   if constexpr (!kFromRuns) {
     return Widened(LoadVector<BytesOf<I>>(c.code + i));
   } else {
-    const I hit = LoadVector<FloatsOf<I>>(c.best + i) > 0.0f, f = LoadVector<I>(c.face + i);
-    I code = I{} + c.run_code[0];
-    for (int r = 1; r < c.runs; ++r) code = f >= c.first_face[r] ? c.run_code[r] : code;
-    return code & hit;
+    return InRuns(c, I(LoadVector<FloatsOf<I>>(c.best + i) > 0.0f), LoadVector<I>(c.face + i));
   }
 }
 // Pixel i's alone.
@@ -136,10 +141,7 @@ LAPREG_LANES_INLINE uint8_t CodeAt(const PixelCodes& c, int i) {
   if constexpr (!kFromRuns) {
     return c.code[i];
   } else {
-    if (!(c.best[i] > 0.0f)) return 0;
-    int32_t code = c.run_code[0];
-    for (int r = 1; r < c.runs; ++r) code = c.face[i] >= c.first_face[r] ? c.run_code[r] : code;
-    return uint8_t(code);
+    return uint8_t(InRuns(c, Ints{} - (c.best[i] > 0.0f), Ints{} + c.face[i])[0]);
   }
 }
 
