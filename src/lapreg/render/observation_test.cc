@@ -12,6 +12,7 @@
 #include "lapreg/model/labelled.h"
 #include "lapreg/render/raster_reference.h"
 #include "lapreg/render/raster_testing.h"
+#include "lapreg/render/rasterizer_cuda_stages.h"
 #include "lapreg/util/testing.h"
 
 namespace lapreg {
@@ -323,6 +324,10 @@ TEST(Rasterizer, EqualsItsDefinitionBitForBitOnThePhantom) {
       poses.push_back(pose);
     }
     EXPECT_GT(ExpectEqualsDefinition(r.mesh(), r.camera(), poses, r.settings().raster), 0.1);
+    SCOPED_TRACE("the CUDA rasteriser's stages on the host");
+    ExpectEqualsDefinitionOn(
+        raster::RunStagesOnHost(r.mesh(), r.settings().raster, r.camera(), poses), r.mesh(),
+        r.camera(), poses, r.settings().raster);
   }
 }
 
@@ -353,6 +358,7 @@ TEST(Rasterizer, AgreesWithBruteForceReferenceOnRealLivers) {
       const Fragments f = Rasterize(mesh, kr, {pose}, s);
       const Fragments ref = RasterizeReference(mesh, kr, pose, s);
       ExpectEqualsDefinition(mesh, kr, {pose}, s);
+      ExpectEqualsDefinitionOn(raster::RunStagesOnHost(mesh, s, kr, {pose}), mesh, kr, {pose}, s);
       RasterSettings all = s;  // no face culled
       all.backface_culling = false;
       const Fragments unculled = Rasterize(mesh, kr, {pose}, all);

@@ -10,12 +10,7 @@ namespace lapreg {
 
 Fragments RasterizeReference(const RasterMesh& mesh, const Intrinsics& k, const Mat4& pose,
                              const RasterSettings& s) {
-  Fragments out;
-  out.batch = 1;
-  out.height = s.height;
-  out.width = s.width;
-  out.pix_to_face.assign(size_t(s.height) * s.width, -1);
-  out.zbuf.assign(size_t(s.height) * s.width, -1.0f);
+  Fragments out = Fragments::Background(1, s.height, s.width);
   std::vector<Vec3> cam(mesh.num_vertices());
   for (int i = 0; i < mesh.num_vertices(); ++i) {
     const Vec3 p(mesh.vertices[3 * i], mesh.vertices[3 * i + 1], mesh.vertices[3 * i + 2]);
@@ -123,11 +118,7 @@ Fragments RasterizeDefinition(const RasterMesh& mesh, const Intrinsics& k, const
       draw_face(f, c, &hole);
     }
   }
-  Fragments out;
-  out.batch = 1;
-  out.height = s.height;
-  out.width = s.width;
-  out.pix_to_face.resize(npix);
+  Fragments out = Fragments::Background(1, s.height, s.width);
   for (size_t p = 0; p < npix; ++p)
     out.pix_to_face[p] = keys[p] == raster::kEmptyKey ? -1 : int32_t(keys[p] & 0xffffffffu);
   out.zbuf = std::move(depth);

@@ -87,6 +87,16 @@ struct Fragments {
   std::vector<float> zbuf;           // [B, H, W]; camera z in mm; -1 = background
 
   size_t Index(int b, int y, int x) const { return (size_t(b) * height + y) * width + x; }
+  /// `batch` images of height × width, every pixel background.
+  static Fragments Background(int batch, int height, int width) {
+    Fragments f;
+    f.batch = batch;
+    f.height = height;
+    f.width = width;
+    f.pix_to_face.assign(size_t(batch) * height * width, -1);
+    f.zbuf.assign(f.pix_to_face.size(), -1.0f);
+    return f;
+  }
 };
 
 /// The render camera: `full` intrinsics scaled to the settings' resolution.

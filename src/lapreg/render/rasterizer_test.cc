@@ -16,6 +16,7 @@
 #include "lapreg/render/raster_reference.h"
 #include "lapreg/render/raster_testing.h"
 #include "lapreg/render/rasterizer_cuda.h"
+#include "lapreg/render/rasterizer_cuda_stages.h"
 #include "lapreg/util/errors.h"
 
 namespace lapreg {
@@ -392,9 +393,13 @@ TEST(Rasterizer, IntrinsicsScaleKeepsPixelEdgesAligned) {
   EXPECT_NEAR(h.cy, 12.0, 1e-12);
 }
 
-TEST(Rasterizer, CudaMatchesCpu) {
-  if (CudaDeviceCount() == 0) GTEST_SKIP() << "no CUDA device (or a build without CUDA)";
-  // A closed sphere, and one with a hole towards the camera, capped (surface_caps.h).
+// The CUDA rasteriser's scenes: a closed sphere, and one with a hole towards the camera, capped
+// (surface_caps.h), at 32 random poses, some clipping znear.
+struct CudaScene {
+  RasterMesh mesh;
+  std::vector<Mat4> poses;
+};
+std::vector<CudaScene> CudaScenes() {
   const TriMesh sphere = MakeIcosphere({0, 0, 0}, 40.f, 4);
   TriMesh holed = sphere;
   holed.faces.clear();
@@ -402,19 +407,43 @@ TEST(Rasterizer, CudaMatchesCpu) {
     if ((sphere.vertices[f[0]] + sphere.vertices[f[1]] + sphere.vertices[f[2]]).normalized().z() >
         -0.95f)
       holed.faces.push_back(f);
-  const TriMesh* const meshes[] = {&sphere, &holed};
-  for (const TriMesh* mesh : meshes) {
-    const RasterMesh m = RasterMesh::From(*mesh);
-    EXPECT_EQ(m.num_caps() > 0, mesh == &holed);
-    const std::vector<Mat4> poses = RandomPoses(32, 11, 0.4, 40, 280);  // some clip znear
-    const RasterSettings s = Settings128();
-    const Fragments cpu = Rasterize(m, Camera128(), poses, s);
-    CudaRasterizer gpu(m, s);
-    const Fragments g = gpu.Rasterize(Camera128(), poses);
+  std::vector<CudaScene> scenes;
+  for (const TriMesh* mesh : std::initializer_list<const TriMesh*>{&sphere, &holed})
+    scenes.push_back({RasterMesh::From(*mesh), RandomPoses(32, 11, 0.4, 40, 280)});
+  EXPECT_EQ(scenes[0].mesh.num_caps(), 0);
+  EXPECT_GT(scenes[1].mesh.num_caps(), 0);
+  return scenes;
+}
+
+TEST(Rasterizer, CudaMatchesCpu) {
+  if (CudaDeviceCount() == 0) GTEST_SKIP() << "no CUDA device (or a build without CUDA)";
+  const RasterSettings s = Settings128();
+  for (const CudaScene& scene : CudaScenes()) {
+    const Fragments cpu = Rasterize(scene.mesh, Camera128(), scene.poses, s);
+    CudaRasterizer gpu(scene.mesh, s);
+    const Fragments g = gpu.Rasterize(Camera128(), scene.poses);
     size_t agree = 0;
     for (size_t i = 0; i < cpu.pix_to_face.size(); ++i)
       agree += cpu.pix_to_face[i] == g.pix_to_face[i];
     EXPECT_GE(double(agree) / cpu.pix_to_face.size(), 0.999);
+  }
+}
+
+// The CUDA kernels' stages, run on the host, give the CPU rasteriser's definition bit for bit:
+// this checks their algorithm on every machine; CudaMatchesCpu adds the GPU's own run.
+TEST(Rasterizer, CudaStagesOnTheHostEqualTheDefinition) {
+  for (const bool culling : {true, false}) {
+    SCOPED_TRACE(culling ? "culling" : "no culling");
+    RasterSettings s = Settings128();
+    s.backface_culling = culling;
+    for (const CudaScene& scene : CudaScenes()) {
+      const Fragments f = raster::RunStagesOnHost(scene.mesh, s, Camera128(), scene.poses);
+      ExpectEqualsDefinitionOn(f, scene.mesh, Camera128(), scene.poses, s);
+      EXPECT_GT(std::count(f.pix_to_face.begin(), f.pix_to_face.end(), -1), 0);
+      EXPECT_GT(std::count_if(f.pix_to_face.begin(), f.pix_to_face.end(),
+                              [](int32_t face) { return face >= 0; }),
+                int(f.pix_to_face.size() / 10));
+    }
   }
 }
 
