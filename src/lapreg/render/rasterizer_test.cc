@@ -422,10 +422,14 @@ TEST(Rasterizer, CudaMatchesCpu) {
     const Fragments cpu = Rasterize(scene.mesh, Camera128(), scene.poses, s);
     CudaRasterizer gpu(scene.mesh, s);
     const Fragments g = gpu.Rasterize(Camera128(), scene.poses);
-    size_t agree = 0;
-    for (size_t i = 0; i < cpu.pix_to_face.size(); ++i)
+    size_t agree = 0, depth_off = 0;
+    for (size_t i = 0; i < cpu.pix_to_face.size(); ++i) {
       agree += cpu.pix_to_face[i] == g.pix_to_face[i];
+      depth_off += cpu.pix_to_face[i] == g.pix_to_face[i] &&
+                   std::abs(cpu.zbuf[i] - g.zbuf[i]) > 1e-5f * std::abs(cpu.zbuf[i]);
+    }
     EXPECT_GE(double(agree) / cpu.pix_to_face.size(), 0.999);
+    EXPECT_EQ(depth_off, 0u);
   }
 }
 
