@@ -279,13 +279,12 @@ struct LanePacker<Ints> {
     return __builtin_shuffle(v, order);
   }
 };
-#if defined(__AVX512F__)
+#if defined(__AVX512F__) && defined(__AVX512DQ__)
 template <>
 struct LanePacker<Ints16> {
   int count;
   __mmask16 mask;
-  LAPREG_LANES_INLINE explicit LanePacker(Ints16 keep)
-      : mask(_mm512_test_epi32_mask(__m512i(keep), __m512i(keep))) {
+  LAPREG_LANES_INLINE explicit LanePacker(Ints16 keep) : mask(__mmask16(LaneBits(keep))) {
     count = __builtin_popcount(mask);
   }
   template <class V>
