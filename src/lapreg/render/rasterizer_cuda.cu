@@ -31,7 +31,7 @@ const Kernel kStageKernels[] = {
     StageKernel<raster::Stage::kClear>,      StageKernel<raster::Stage::kDraw>,
     StageKernel<raster::Stage::kCaps>,       StageKernel<raster::Stage::kHoles>,
     StageKernel<raster::Stage::kDrawCulled>, StageKernel<raster::Stage::kResolve>};
-static_assert(sizeof(kStageKernels) / sizeof(Kernel) == raster::kMaxStages);
+static_assert(sizeof(kStageKernels) / sizeof(Kernel) == raster::kNumStages);
 
 // A device copy of `v` (nullptr when empty); freed by Impl.
 template <class T>
@@ -39,7 +39,9 @@ T* Upload(const std::vector<T>& v, const char* what) {
   if (v.empty()) return nullptr;
   T* d = nullptr;
   Check(cudaMalloc(&d, sizeof(T) * v.size()), what);
-  Check(cudaMemcpy(d, v.data(), sizeof(T) * v.size(), cudaMemcpyHostToDevice), what);
+  const cudaError_t copied = cudaMemcpy(d, v.data(), sizeof(T) * v.size(), cudaMemcpyHostToDevice);
+  if (copied != cudaSuccess) cudaFree(d);
+  Check(copied, what);
   return d;
 }
 
@@ -127,7 +129,7 @@ Fragments CudaRasterizer::Rasterize(const Intrinsics& cam, const std::vector<Mat
         "upload poses");
   p.mesh = s.mesh;
   p.images = s.images;
-  raster::StageRun runs[raster::kMaxStages];
+  raster::StageRun runs[raster::kNumStages];
   const int n = raster::StagesOf(p, runs);
   const int threads = 256;
   for (int r = 0; r < n; ++r) {

@@ -88,10 +88,11 @@ struct StageRun {
   long long threads;
 };
 
-inline constexpr int kMaxStages = 6;
+inline constexpr int kNumStages = 6;
 
-/// The stages of one call, in order, with their thread counts; returns how many.
-inline int StagesOf(const StageParams& p, StageRun runs[kMaxStages]) {
+/// The stages of one call, in order, with their thread counts; returns how many: all six, or
+/// clear, draw and resolve where the mesh has no caps or culling is off.
+inline int StagesOf(const StageParams& p, StageRun runs[kNumStages]) {
   int n = 0;
   const long long draws = (long long)p.batch * p.mesh.num_faces;
   runs[n++] = {Stage::kClear, p.pixels()};
@@ -266,7 +267,7 @@ inline Fragments RunStagesOnHost(const RasterMesh& mesh, const RasterSettings& s
               hole.data(),
               out.pix_to_face.data(),
               out.zbuf.data()};
-  StageRun runs[kMaxStages];
+  StageRun runs[kNumStages];
   const int n = StagesOf(p, runs);
   for (int r = 0; r < n; ++r)
     for (long long id = 0; id < runs[r].threads; ++id) RunStageThread(p, runs[r].stage, id);
