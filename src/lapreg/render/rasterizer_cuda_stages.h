@@ -108,15 +108,9 @@ inline int StagesOf(const StageParams& p, StageRun runs[kNumStages]) {
 
 namespace stages {
 
-LAPREG_HD void AtomicMin(unsigned long long* at, unsigned long long v) {
-#ifdef __CUDA_ARCH__
-  atomicMin(at, v);
-#else
-  if (v < *at) *at = v;
-#endif
-}
-
-LAPREG_HD void AtomicMin(unsigned int* at, unsigned int v) {
+// For T = unsigned int or unsigned long long. The host runs a stage's threads one at a time.
+template <class T>
+LAPREG_HD void AtomicMin(T* at, T v) {
 #ifdef __CUDA_ARCH__
   atomicMin(at, v);
 #else
