@@ -251,8 +251,7 @@ struct Passes {
 };
 Passes PassesInUse() {
 #if defined(LAPREG_OBSERVATION_WIDE)
-  if (std::strcmp(RasterCodePathInUse(), "x86-64-v4") == 0)
-    return {CodeChannelsWide, SilhouetteAndDepthWide};
+  if (RasterCodePathIsWide()) return {CodeChannelsWide, SilhouetteAndDepthWide};
 #endif
   return {CodeChannelsNarrow, SilhouetteAndDepthNarrow};
 }

@@ -338,6 +338,7 @@ struct CodePath {
   const char* name;
   void (*rasterize)(const ImageJob&);
   bool (*runs)();
+  bool wide;  // sixteen lanes (RasterizeImage<true>)
 };
 #define LAPREG_CODE_PATH(fn, target_attr, wide) \
   target_attr __attribute__((flatten)) void fn(const ImageJob& job) { RasterizeImage<wide>(job); }
@@ -349,10 +350,10 @@ LAPREG_CODE_PATH(RasterizeImagePlain, , false)
 #undef LAPREG_CODE_PATH
 const CodePath kCodePaths[] = {
 #if defined(LAPREG_RASTER_CLONES)
-    {"x86-64-v4", RasterizeImageV4, [] { return bool(__builtin_cpu_supports("x86-64-v4")); }},
-    {"avx2", RasterizeImageAvx2, [] { return bool(__builtin_cpu_supports("avx2")); }},
+    {"x86-64-v4", RasterizeImageV4, [] { return bool(__builtin_cpu_supports("x86-64-v4")); }, true},
+    {"avx2", RasterizeImageAvx2, [] { return bool(__builtin_cpu_supports("avx2")); }, false},
 #endif
-    {"plain", RasterizeImagePlain, [] { return true; }},
+    {"plain", RasterizeImagePlain, [] { return true; }, false},
 };
 std::atomic<const CodePath*> g_forced_path{nullptr};
 
@@ -388,7 +389,7 @@ void ForceRasterCodePath(const std::string& name) {
   FailInput("raster code path", "'" + name + "' is not compiled in or not run by this CPU");
 }
 
-const char* RasterCodePathInUse() { return CodePathInUse().name; }
+bool RasterCodePathIsWide() { return CodePathInUse().wide; }
 
 namespace {
 // IEEE denormals for the duration of one image, whatever the caller's mode

@@ -126,9 +126,9 @@ std::vector<std::string> RasterCodePaths();
 /// For tests and benchmarks: run `path` (one of RasterCodePaths()) from now on, in every
 /// thread; "" restores the best. InputError for any other name.
 void ForceRasterCodePath(const std::string& path);
-/// The code path that runs now: the forced one, else the best. (The observation's pixel passes
-/// follow it: sixteen lanes on "x86-64-v4".)
-const char* RasterCodePathInUse();
+/// Whether the code path that runs now (the forced one, else the best) is sixteen lanes wide
+/// ("x86-64-v4"); the observation's pixel passes follow it.
+bool RasterCodePathIsWide();
 
 /// Working memory of RasterizeOne, kept by the caller between images so that the inner loop of
 /// environments allocates nothing. After RasterizeOne it holds the image's winners: pixel i has
