@@ -103,6 +103,7 @@ add_library(lapreg_core STATIC
   eval/plots.cc
   optim/cmaes.cc
   optim/cmaes_registration.cc
+  optim/frame_search.cc
   render/alignment.cc
   render/dilation.cc
   render/observation.cc
@@ -162,6 +163,7 @@ if(LAPREG_BUILD_TESTS)
     net/net_test.cc
     net/networks_device_test.cc
     optim/optim_test.cc
+    render/alignment_test.cc
     render/dilation_test.cc
     render/observation_test.cc
     render/rasterizer_test.cc

@@ -48,14 +48,27 @@ RealTarget LoadFrameTarget(const Patient& patient, const FrameChoice& frame, int
 /// The frame's files read once, for targets of several sizes.
 FrameImages ReadFrame(const Patient& patient, const FrameChoice& frame);
 RealTarget LoadFrameTarget(const FrameImages& images, const FrameChoice& frame, int size);
+/// The frame at `width` px of the camera's aspect (the frame search's targets).
+RealTarget LoadFrameTargetAtWidth(const FrameImages& images, const FrameChoice& frame, int width);
 
 /// --cmaes-size, --cmaes-renders, --cmaes-sigma-mm, --cmaes-sigma-deg.
 void AddCmaesOptions(CLI::App* cmd, CmaesRegistrationConfig& config);
 
+/// --search-* and --align-weights (into `weights`, which ParseAlignWeights reads).
+void AddSearchOptions(CLI::App* cmd, FrameSearchConfig& config, std::string* weights);
+/// "mask,ligament,ridge,silhouette" into `alignment`'s weights; InputError otherwise.
+void ParseAlignWeights(const std::string& text, AlignmentSettings& alignment);
+std::string AlignWeightsText(const AlignmentSettings& alignment);
+/// A search's result for JSON reports: its cost and terms at the fine size, renders, origin.
+nlohmann::json SearchJson(const FrameSearchResult& result);
+
 /// A target (`target_pose` rendered, or else the real `frame`, read from `images` when given)
-/// at the agent's and at CMA-ES's size; a size <= 0 leaves that view empty.
+/// at the agent's size (<= 0: none) and for the frame search, whose cost takes `weights` (and
+/// the target's kind: a complete render, or an annotation with its ridges merged or not). Keeps
+/// a reference to `patient`.
 TargetViews LoadTargetViews(const Patient& patient, const std::optional<Mat4>& target_pose,
-                            const FrameChoice& frame, int agent_size, int cmaes_size,
+                            const FrameChoice& frame, int agent_size,
+                            const AlignmentSettings& weights,
                             const FrameImages* images = nullptr);
 
 /// A grey picture of the target's liver (rendered at `target_pose`, or the frame's mask) at full
@@ -70,6 +83,12 @@ cv::Mat ReadImage(const std::filesystem::path& path);
 /// drawn over `frame` (the camera's size; InputError naming `what` otherwise).
 cv::Mat DrawModelOver(const Patient& patient, const Mat4& cam_from_model, const cv::Mat& frame,
                       const std::string& what);
+
+/// The model at `cam_from_model` against a real frame's full-resolution `annotation`, over
+/// `background` (the RGB frame or TargetBackground): render/picture.h's ComparisonPicture.
+cv::Mat DrawComparison(const Patient& patient, const Mat4& cam_from_model,
+                       const cv::Mat& background, const RealTarget& annotation,
+                       const std::string& title, const std::string& what);
 
 /// LibTorch's CPU threads: `threads`, or all cores for 0 (LibTorch's own default can be a single
 /// thread when it shares OpenMP with the renderer).

@@ -61,6 +61,12 @@ RealTarget LoadFrameTarget(const FrameImages& images, const FrameChoice& f, int 
   return BuildRealTarget(images, FrameTargetOptions(f, size));
 }
 
+RealTarget LoadFrameTargetAtWidth(const FrameImages& images, const FrameChoice& f, int width) {
+  TargetOptions opt = FrameTargetOptions(f, 128);
+  opt.width = width;
+  return BuildRealTarget(images, opt);
+}
+
 RealTarget LoadFrameTarget(const Patient& patient, const FrameChoice& f, int size) {
   return LoadFrameTarget(ReadFrame(patient, f), f, size);
 }

@@ -30,6 +30,7 @@ struct MethodArgs {
   int threads = 0;
   bool no_step_mode = false, bf16 = false;
   EvalConfig cfg;
+  std::string weights = AlignWeightsText(FrameSearchConfig{}.alignment);
 };
 
 void AddMethodOptions(CLI::App* cmd, MethodArgs& a) {
@@ -43,10 +44,6 @@ void AddMethodOptions(CLI::App* cmd, MethodArgs& a) {
   cmd->add_option("--max-steps", a.cfg.max_steps, "Step limit of the agent")->capture_default_str();
   cmd->add_flag("--no-step-mode", a.no_step_mode, "Always coarse steps (ablation)");
   AddFallbackOption(cmd, &a.fallback);
-  AddCmaesOptions(cmd, a.cfg.cmaes);
-  cmd->add_option("--refine-scale", a.cfg.refine_scale,
-                  "rl+cmaes: CMA-ES's initial steps relative to --cmaes-sigma-*")
-      ->capture_default_str();
   cmd->add_option("--seed", a.cfg.seed, "Seed")->capture_default_str();
   AddComputeOptions(cmd, &a.device, &a.bf16);
   cmd->add_option("--threads", a.threads, "CPU threads (0 = all)")->capture_default_str();
@@ -75,6 +72,8 @@ Loaded LoadMethods(MethodArgs& a) {
   l.bank = ReadPoseBank(a.poses, l.patient);
   if (NeedsAgent(a.cfg.methods)) l.policy = LoadAgent(a.agent, a.device, a.bf16);
   CmaesRenderer(l.patient, a.cfg.cmaes);  // validates --cmaes-size before any work
+  ParseAlignWeights(a.weights, a.cfg.search.alignment);
+  a.cfg.search.Validate();
   return l;
 }
 
@@ -110,6 +109,10 @@ void AddEvalCommands(CLI::App& app) {
     };
     auto a = std::make_shared<Args>();
     AddMethodOptions(cmd, *a);
+    AddCmaesOptions(cmd, a->cfg.cmaes);
+    cmd->add_option("--refine-scale", a->cfg.refine_scale,
+                    "rl+cmaes: CMA-ES's initial steps relative to --cmaes-sigma-*")
+        ->capture_default_str();
     cmd->add_option("--pairs", a->cfg.pairs, "Held-out pose pairs")->capture_default_str();
     cmd->add_option("--thresholds", a->thresholds, "Terminate thresholds of rl, FIRST:LAST:STEP")
         ->capture_default_str();
@@ -168,6 +171,7 @@ void AddEvalCommands(CLI::App& app) {
     };
     auto a = std::make_shared<Args>();
     AddMethodOptions(cmd, *a);
+    AddSearchOptions(cmd, a->cfg.search, &a->weights);
     AddFrameOptions(cmd, a->frame);
     cmd->add_option("--frames", a->frames, "Comma list of frames (default: all in --frame-dir)");
     cmd->add_option("--inits", a->inits, "Random initialisations per frame")->capture_default_str();
@@ -198,14 +202,27 @@ void AddEvalCommands(CLI::App& app) {
       report["config"]["agent"] = a->agent;
       report["config"]["inits"] = a->inits;
       report["config"]["frame_dir"] = a->frame.dir;
-      std::string md = "# lapreg eval-frames\n\nFrames of `" + a->frame.dir + "`, " +
-                       std::to_string(a->inits) + " random initialisations each (seed " +
-                       std::to_string(cfg.seed) +
-                       "). Alignment at full resolution: Dice of the liver masks, and the mean "
-                       "distance (px) from the annotated ligament, ridge and silhouette pixels "
-                       "to the rendered ones; instrument pixels left out.\n\n"
-                       "| frame | method | Dice | ligament px | ridge px | silhouette px | "
-                       "seconds | renders |\n|---|---|---|---|---|---|---|---|\n";
+      std::string md =
+          "# lapreg eval-frames\n\nFrames of `" + a->frame.dir + "`, " +
+          std::to_string(a->inits) + " random initialisations each (seed " +
+          std::to_string(cfg.seed) + "); cmaes and rl+cmaes are the frame search "
+          "(optim/frame_search.h), which adds the pose bank's best-matching poses to the starts. "
+          "Measured at the camera's full resolution, instrument pixels left out of both images:\n\n"
+          "- **Dice**: of the annotated and the rendered liver masks.\n"
+          "- **mean px**: mean distance from the annotated pixels of a structure (ligament, ridge: "
+          "both ridges together, silhouette) to the nearest rendered pixel of it.\n"
+          "- **RPE px**: P2ILF's reprojection error: the symmetric Hausdorff distance between the "
+          "annotated and the rendered curve (each thinned to its centre line), averaged over the "
+          "ligament and the ridge; per structure in report.json (`hausdorff_px`).\n"
+          "- **P / S**: precision and sensitivity of contours 12 px wide (P2ILF's width: each "
+          "centre line widened to the pixels within 6 px of it), overlap over the rendered and over "
+          "the annotated band; L ligament, R ridge, S silhouette. (The organisers thin the "
+          "prediction before counting, which caps sensitivity near 1/12; here both bands stay 12 "
+          "px wide.)\n\n"
+          "A structure that the render lacks counts W + H px and P = S = 0.\n\n"
+          "| frame | method | Dice | ligament px | ridge px | silhouette px | RPE px | "
+          "P / S L | P / S R | P / S S | seconds | renders |\n"
+          "|---|---|---|---|---|---|---|---|---|---|---|---|\n";
       Progress progress("eval-frames", int64_t(frames.size() * cfg.methods.size()),
                         "registrations");
       int done = 0;
@@ -214,7 +231,7 @@ void AddEvalCommands(CLI::App& app) {
         fc.frame = frames[fi];
         const FrameImages images = ReadFrame(l.patient, fc);
         const TargetViews views =
-            LoadTargetViews(l.patient, std::nullopt, fc, S, cfg.cmaes.size, &images);
+            LoadTargetViews(l.patient, std::nullopt, fc, S, cfg.search.alignment, &images);
         const RealTarget full_target = LoadFrameTarget(images, fc, 0);
         const std::vector<Mat4> starts = RandomStarts(l.bank, a->inits, StreamSeed(cfg.seed, fi));
         // The starts themselves, as a reference row.
@@ -225,54 +242,51 @@ void AddEvalCommands(CLI::App& app) {
                              {"start_dice_median", Median(start_dice)},
                              {"methods", nlohmann::json::array()}};
         md += "| " + fc.frame + " | the starts (median) | " + Px(100 * Median(start_dice)) +
-              " % | | | | | |\n";
-        const FrameFiles files = FrameFiles::Find(fc.dir, fc.frame);
-        // The annotation at half brightness, so that the model's lines (drawn in the same
-        // colours, at full brightness) stand out.
-        cv::Mat background = files.contours ? ReadImage(*files.contours)
-                                            : TargetBackground(l.patient, std::nullopt, fc);
-        background.convertTo(background, -1, 0.5);
+              " % | | | | | | | | | |\n";
+        const cv::Mat background = TargetBackground(l.patient, std::nullopt, fc);
         for (Method method : cfg.methods) {
-          CmaesRegistrationConfig cc = cfg.cmaes;
-          cc.seed = StreamSeed(cfg.seed ^ 0xc3a5ull, fi);
-          const TargetRegistration r =
-              RegisterTarget(method, l.policy ? &*l.policy : nullptr, l.patient, l.bank, starts,
-                             views, rc, cc, cfg.refine_scale);
+          FrameSearchConfig sc = cfg.search;
+          sc.seed = StreamSeed(cfg.seed ^ 0xc3a5ull, fi);
+          const TargetRegistration r = RegisterTarget(method, l.policy ? &*l.policy : nullptr,
+                                                      l.patient, l.bank, starts, views, rc, sc);
           const FrameAlignment al = MeasureFrameAlignment(l.patient, r.cam_from_model, full_target);
           const std::string png = fc.frame + "_" + MethodName(method) + ".png";
           WritePng(staged.path() / png,
-                   DrawModelOver(l.patient, r.cam_from_model, background, png));
+                   DrawComparison(l.patient, r.cam_from_model, background, full_target,
+                                  fc.frame + ", " + MethodName(method), png));
           nlohmann::json mj = {{"method", MethodName(method)},
                                {"cam_from_model", PoseToJson(r.cam_from_model)},
-                               {"dice", al.dice},
-                               {"ligament_px", NumberOrNull(al.ligament_px)},
-                               {"ridge_px", NumberOrNull(al.ridge_px)},
-                               {"silhouette_px", NumberOrNull(al.silhouette_px)},
                                {"seconds", r.seconds},
                                {"renders", r.renders},
                                {"overlay", png}};
+          mj.update(FrameAlignmentJson(al));
           if (!r.rl.empty()) {
             const Registration& best = r.rl[r.rl_best];
             mj["steps"] = best.steps;
             mj["confident"] = best.confident;
             mj["p_terminate"] = best.p_terminate[best.chosen];
           }
-          if (r.cmaes) mj["cmaes_cost"] = r.cmaes->cost;
+          if (r.search) mj["search"] = SearchJson(*r.search);
           fj["methods"].push_back(mj);
+          auto ps = [&](int k) { return Px(100 * al.precision[k]) + " / " + Px(100 * al.sensitivity[k]); };
           md += "| " + fc.frame + " | " + MethodName(method) + " | " + Px(100 * al.dice) + " % | " +
-                Px(al.ligament_px) + " | " + Px(al.ridge_px) + " | " + Px(al.silhouette_px) +
-                " | " + Px(r.seconds) + " | " + std::to_string(r.renders) + " |\n";
+                Px(al.mean_px[0]) + " | " + Px(al.mean_px[1]) + " | " + Px(al.mean_px[2]) + " | " +
+                Px(al.reprojection_px) + " | " + ps(0) + " | " + ps(1) + " | " + ps(2) + " | " +
+                Px(r.seconds) + " | " + std::to_string(r.renders) + " |\n";
           std::printf(
               "frame %s %-9s Dice %5.1f %%  ligament %s px  ridge %s px  silhouette %s px  "
-              "%.1f s\n",
-              fc.frame.c_str(), MethodName(method), 100 * al.dice, Px(al.ligament_px).c_str(),
-              Px(al.ridge_px).c_str(), Px(al.silhouette_px).c_str(), r.seconds);
+              "RPE %s px  %.1f s\n",
+              fc.frame.c_str(), MethodName(method), 100 * al.dice, Px(al.mean_px[0]).c_str(),
+              Px(al.mean_px[1]).c_str(), Px(al.mean_px[2]).c_str(),
+              Px(al.reprojection_px).c_str(), r.seconds);
           progress.Update(++done);
         }
         report["frames"].push_back(fj);
       }
       progress.Finish();
-      md += "\nOverlays (the model at the result in full colour over the annotation, dimmed): ";
+      md += "\nOverlays: the annotation in its own colours (ligament red, ridge blue, silhouette "
+            "white) under the rendered model's outlines (ligament yellow, ridges green, "
+            "silhouette magenta), a legend in each: ";
       for (const std::string& f : frames)
         for (Method m : cfg.methods) {
           const std::string png = f + "_" + MethodName(m) + ".png";

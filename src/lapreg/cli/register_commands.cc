@@ -5,12 +5,14 @@
 #include <nlohmann/json.hpp>
 #include <opencv2/imgproc.hpp>
 #include <random>
+#include <sstream>
 #include <tuple>
 
 #include "lapreg/cli/commands.h"
 #include "lapreg/eval/evaluation.h"
 #include "lapreg/geometry/pose_io.h"
 #include "lapreg/net/pretrain.h"
+#include "lapreg/optim/frame_search.h"
 #include "lapreg/render/alignment.h"
 #include "lapreg/render/picture.h"
 #include "lapreg/rl/agent.h"
@@ -56,25 +58,102 @@ void AddCmaesOptions(CLI::App* cmd, CmaesRegistrationConfig& c) {
       ->capture_default_str();
 }
 
-TargetViews LoadTargetViews(const Patient& patient, const std::optional<Mat4>& target_pose,
-                            const FrameChoice& frame, int agent_size, int cmaes_size,
-                            const FrameImages* images) {
-  TargetViews v;
-  v.target_pose = target_pose;
-  std::optional<FrameImages> read;
-  if (!target_pose && !images) images = &read.emplace(ReadFrame(patient, frame));
-  for (const auto& [size, obs, visibility] :
-       {std::tuple{agent_size, &v.agent_obs, &v.agent_visibility},
-        std::tuple{cmaes_size, &v.cmaes_obs, &v.cmaes_visibility}}) {
-    if (size <= 0) continue;
-    if (target_pose) {
-      *obs = ObserveOne(patient, *target_pose, size);
-    } else {
-      RealTarget t = LoadFrameTarget(*images, frame, size);
-      *obs = std::move(t.obs);
-      *visibility = std::move(t.visibility);
+void AddSearchOptions(CLI::App* cmd, FrameSearchConfig& c, std::string* weights) {
+  cmd->add_option("--search-screen", c.screen, "Search: pose-bank poses screened")
+      ->capture_default_str();
+  cmd->add_option("--search-keep", c.keep, "Search: screened poses kept as starts")
+      ->capture_default_str();
+  cmd->add_option("--search-restarts", c.restarts, "Search: IPOP restarts of CMA-ES")
+      ->capture_default_str();
+  cmd->add_option("--search-fine-starts", c.fine_starts, "Search: results refined at the fine size")
+      ->capture_default_str();
+  cmd->add_option("--search-coarse-width", c.coarse_width, "Search: coarse render width, px")
+      ->capture_default_str();
+  cmd->add_option("--search-fine-width", c.fine_width, "Search: fine render width, px")
+      ->capture_default_str();
+  cmd->add_option("--search-coarse-renders", c.coarse_renders,
+                  "Search: CMA-ES renders per coarse start")
+      ->capture_default_str();
+  cmd->add_option("--search-fine-renders", c.fine_renders, "Search: CMA-ES renders per fine start")
+      ->capture_default_str();
+  cmd->add_option("--search-coarse-truncation", c.coarse_truncation,
+                  "Alignment cost: coarse truncation, share of the image diagonal")
+      ->capture_default_str();
+  cmd->add_option("--search-fine-truncation", c.fine_truncation,
+                  "Alignment cost: fine truncation, share of the image diagonal")
+      ->capture_default_str();
+  cmd->add_option("--align-weights", *weights,
+                  "Alignment cost: weights of mask,ligament,ridge,silhouette")
+      ->capture_default_str();
+}
+
+nlohmann::json SearchJson(const FrameSearchResult& r) {
+  nlohmann::json distance = nlohmann::json::object();
+  for (int c : {kChLigament, kChRidgeRight, kChRidgeLeft, kChSilhouette})
+    if (r.alignment.distance[c] >= 0)
+      distance[c == kChRidgeRight && r.alignment.merged_ridges ? "ridge" : ChannelName(c)] =
+          r.alignment.distance[c];
+  return {{"cost", r.alignment.cost},
+          {"dice", r.alignment.dice},
+          {"distance", distance},
+          {"renders", r.renders},
+          {"origin", r.origin}};
+}
+
+void ParseAlignWeights(const std::string& text, AlignmentSettings& a) {
+  std::stringstream ss(text);
+  std::vector<double> w;
+  for (std::string item; std::getline(ss, item, ',');) {
+    try {
+      size_t used = 0;
+      w.push_back(std::stod(item, &used));
+      if (used != item.size()) throw std::invalid_argument(item);
+    } catch (const std::exception&) {
+      FailInput("--align-weights", "expected four numbers mask,ligament,ridge,silhouette");
     }
   }
+  if (w.size() != 4)
+    FailInput("--align-weights", "expected four numbers mask,ligament,ridge,silhouette");
+  a.mask_weight = w[0], a.ligament_weight = w[1], a.ridge_weight = w[2], a.silhouette_weight = w[3];
+  a.Validate();
+}
+
+std::string AlignWeightsText(const AlignmentSettings& a) {
+  std::ostringstream ss;
+  ss << a.mask_weight << "," << a.ligament_weight << "," << a.ridge_weight << ","
+     << a.silhouette_weight;
+  return ss.str();
+}
+
+TargetViews LoadTargetViews(const Patient& patient, const std::optional<Mat4>& target_pose,
+                            const FrameChoice& frame, int agent_size,
+                            const AlignmentSettings& weights, const FrameImages* images) {
+  TargetViews v;
+  v.target_pose = target_pose;
+  v.alignment = weights;
+  v.alignment.merge_ridges = false;
+  v.alignment.complete_target = target_pose.has_value();
+  if (target_pose) {
+    if (agent_size > 0) v.agent_obs = ObserveOne(patient, *target_pose, agent_size);
+    v.search = [&patient, pose = *target_pose](int width) {
+      const Renderer renderer = SearchRenderer(patient, width);
+      RealTarget t;
+      t.height = renderer.height();
+      t.width = renderer.width();
+      t.obs.resize(size_t(kNumChannels) * t.height * t.width);
+      renderer.Observe({pose}, t.obs.data());
+      return t;
+    };
+    return v;
+  }
+  auto read = std::make_shared<FrameImages>(images ? *images : ReadFrame(patient, frame));
+  if (agent_size > 0) {
+    RealTarget t = LoadFrameTarget(*read, frame, agent_size);
+    v.agent_obs = std::move(t.obs);
+    v.agent_visibility = std::move(t.visibility);
+  }
+  v.alignment.merge_ridges = read->ridges_merged();
+  v.search = [read, frame](int width) { return LoadFrameTargetAtWidth(*read, frame, width); };
   return v;
 }
 
@@ -89,8 +168,8 @@ void AddRegisterCommands(CLI::App& app) {
     int init_random = 0, threads = 0;
     bool no_step_mode = false, bf16 = false;
     RegisterConfig rc;
-    CmaesRegistrationConfig cmaes;
-    double refine_scale = EvalConfig{}.refine_scale;
+    FrameSearchConfig search;
+    std::string weights = AlignWeightsText(FrameSearchConfig{}.alignment);
   };
   auto a = std::make_shared<Args>();
   cmd->add_option("--patient", a->patient, "Patient folder")->required();
@@ -107,17 +186,14 @@ void AddRegisterCommands(CLI::App& app) {
                   "Start from K random pose-bank poses at once; the most confident (rl) or "
                   "lowest-cost (cmaes) result wins");
   cmd->add_option("--poses", a->poses, "Pose bank (for --init search and --init-random)");
-  cmd->add_option("--seed", a->rc.seed, "Seed of --init-random and of CMA-ES")
+  cmd->add_option("--seed", a->rc.seed, "Seed of --init-random and of the search")
       ->capture_default_str();
   cmd->add_option("--threshold", a->rc.threshold, "Terminate probability that ends")
       ->capture_default_str();
   cmd->add_option("--max-steps", a->rc.max_steps, "Step limit")->capture_default_str();
   cmd->add_flag("--no-step-mode", a->no_step_mode, "Always coarse steps (ablation)");
   AddFallbackOption(cmd, &a->fallback);
-  AddCmaesOptions(cmd, a->cmaes);
-  cmd->add_option("--refine-scale", a->refine_scale,
-                  "rl+cmaes: CMA-ES's initial steps relative to --cmaes-sigma-*")
-      ->capture_default_str();
+  AddSearchOptions(cmd, a->search, &a->weights);
   AddComputeOptions(cmd, &a->device, &a->bf16);
   cmd->add_option("--threads", a->threads, "CPU threads (0 = all)")->capture_default_str();
   cmd->add_option("--out", a->out, "Result JSON")->required();
@@ -149,6 +225,10 @@ void AddRegisterCommands(CLI::App& app) {
     if (!a->image.empty() && a->overlay.empty())
       FailInput("--image", "is the background of --overlay; give --overlay too");
     const bool align_fallback = AlignFallback(a->fallback);
+    FrameSearchConfig sc = a->search;
+    ParseAlignWeights(a->weights, sc.alignment);
+    sc.seed = StreamSeed(a->rc.seed, 0xc3a5ull);
+    sc.Validate();
 
     const Patient patient = LoadPatient(a->patient);
     std::optional<Policy> policy;
@@ -158,14 +238,11 @@ void AddRegisterCommands(CLI::App& app) {
     RegisterConfig rc = a->rc;
     rc.step_head = !a->no_step_mode;
     rc.align_fallback = align_fallback;
-    CmaesRegistrationConfig cc = a->cmaes;
-    cc.seed = StreamSeed(rc.seed, 0xc3a5ull);
 
     // The target, as each method sees it.
     const std::optional<Mat4> target_pose =
         by_pose ? std::optional<Mat4>(ReadPoseFile(a->target_pose)) : std::nullopt;
-    const TargetViews views =
-        LoadTargetViews(patient, target_pose, a->frame, S, method == Method::kRl ? 0 : cc.size);
+    const TargetViews views = LoadTargetViews(patient, target_pose, a->frame, S, sc.alignment);
 
     // The starts.
     std::vector<Mat4> starts;
@@ -173,17 +250,24 @@ void AddRegisterCommands(CLI::App& app) {
       starts = RandomStarts(bank, a->init_random, rc.seed);
     } else if (search) {
       if (bank.poses.empty()) FailInput("--poses", "the pose bank holds no poses");
-      // Matched at the agent's size, or at CMA-ES's without an agent.
-      const Renderer renderer(patient, ObservationSettings::Square(S ? S : cc.size));
-      starts.push_back(
-          bank.poses[BestAligned(renderer, bank.poses, S ? views.agent_obs : views.cmaes_obs,
-                                 S ? views.agent_visibility : views.cmaes_visibility)]);
+      // Matched at the agent's size, or at the search's coarse size without an agent.
+      if (S) {
+        const Renderer renderer(patient, ObservationSettings::Square(S));
+        starts.push_back(bank.poses[BestAligned(renderer, bank.poses, views.agent_obs,
+                                                views.agent_visibility, views.alignment)]);
+      } else {
+        const RealTarget t = views.search(sc.coarse_width);
+        AlignmentSettings coarse = views.alignment;
+        coarse.truncation = sc.coarse_truncation;
+        starts.push_back(bank.poses[BestAligned(SearchRenderer(patient, sc.coarse_width),
+                                                bank.poses, t.obs, t.visibility, coarse)]);
+      }
     } else {
       starts.push_back(ReadPoseFile(a->init));
     }
 
     const TargetRegistration result = RegisterTarget(method, policy ? &*policy : nullptr, patient,
-                                                     bank, starts, views, rc, cc, a->refine_scale);
+                                                     bank, starts, views, rc, sc);
     const double m_final =
         target_pose
             ? PoseError(RelativePose(*target_pose, result.cam_from_model), patient.liver_moments)
@@ -225,21 +309,25 @@ void AddRegisterCommands(CLI::App& app) {
                     r.p_terminate[r.chosen]);
       summary = buf;
     }
-    if (result.cmaes) {
-      out["cmaes"] = {{"cost", result.cmaes->cost},
-                      {"renders", result.cmaes->renders},
-                      {"generations", result.cmaes->generations}};
-      char buf[128];
-      std::snprintf(buf, sizeof buf, "%sCMA-ES (cost %.3f, %d renders)",
-                    summary.empty() ? "" : "; refined by ", result.cmaes->cost,
-                    result.cmaes->renders);
+    if (result.search) {
+      out["search"] = SearchJson(*result.search);
+      char buf[160];
+      std::snprintf(buf, sizeof buf, "%sthe frame search (cost %.3f from %s, %d renders)",
+                    summary.empty() ? "" : "; refined by ", result.search->alignment.cost,
+                    result.search->origin.c_str(), result.search->renders);
       summary += buf;
     }
     if (!a->overlay.empty()) {
       const cv::Mat background =
           a->image.empty() ? TargetBackground(patient, target_pose, a->frame) : ReadImage(a->image);
-      const cv::Mat picture = DrawModelOver(patient, result.cam_from_model, background,
-                                            a->image.empty() ? a->overlay : a->image);
+      const std::string what = a->image.empty() ? a->overlay : a->image;
+      // A real frame's overlay shows its annotation beside the model; a rendered target's, the
+      // model over the target's liver.
+      const cv::Mat picture =
+          target_pose ? DrawModelOver(patient, result.cam_from_model, background, what)
+                      : DrawComparison(patient, result.cam_from_model, background,
+                                       LoadFrameTarget(patient, a->frame, 0),
+                                       a->frame.frame + ", " + MethodName(method), what);
       StagedPath json(a->out, StagedPath::Kind::kFile);
       WriteFileAtomic(json.path(), out.dump(2) + "\n");
       WritePng(a->overlay, picture);

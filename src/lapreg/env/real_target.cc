@@ -1,5 +1,7 @@
 #include "lapreg/env/real_target.h"
 
+#include <algorithm>
+#include <cmath>
 #include <cstdlib>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
@@ -170,12 +172,26 @@ FrameImages FrameImages::Read(const FrameFiles& files, const Intrinsics& camera,
   return images;
 }
 
+bool FrameImages::ridges_merged() const { return data_->single_ridge; }
+
 namespace {
 void CheckSize(const TargetOptions& opt) {
-  if (!opt.full_resolution && (opt.size < 8 || opt.size > 1024))
+  if (!opt.full_resolution && opt.width == 0 && (opt.size < 8 || opt.size > 1024))
     FailInput("--size", "must lie in 8..1024");
+  if (!opt.full_resolution && opt.width != 0 && (opt.width < 8 || opt.width > 4096))
+    FailInput("--search-width", "must lie in 8..4096");
 }
 }  // namespace
+
+namespace {
+int AspectHeight(int camera_height, int camera_width, int width) {
+  return std::max(8, int(std::lround(double(width) * camera_height / camera_width)));
+}
+}  // namespace
+
+int AspectHeight(const Intrinsics& camera, int width) {
+  return AspectHeight(camera.height, camera.width, width);
+}
 
 RealTarget BuildRealTarget(const FrameFiles& files, const Intrinsics& camera,
                            const TargetOptions& options) {
@@ -186,8 +202,13 @@ RealTarget BuildRealTarget(const FrameFiles& files, const Intrinsics& camera,
 RealTarget BuildRealTarget(const FrameImages& frame, const TargetOptions& opt) {
   CheckSize(opt);
   const FrameImages::Data& fd = *frame.data_;
-  const int H = opt.full_resolution ? fd.height : opt.size;
-  const int W = opt.full_resolution ? fd.width : opt.size;
+  int H = opt.size, W = opt.size;
+  if (opt.full_resolution) {
+    H = fd.height, W = fd.width;
+  } else if (opt.width > 0) {
+    W = opt.width;
+    H = AspectHeight(fd.height, fd.width, W);
+  }
   const cv::Size size(W, H);
   const cv::Mat& liver_full = fd.liver;
   const cv::Mat liver = Shrink(liver_full, size, 0.5);
@@ -241,6 +262,7 @@ RealTarget BuildRealTarget(const FrameImages& frame, const TargetOptions& opt) {
   RealTarget t;
   t.height = H;
   t.width = W;
+  t.ridges_merged = single_ridge;
   const size_t npix = size_t(H) * W;
   t.visibility.assign(npix, 1);
   if (!fd.tool.empty()) {

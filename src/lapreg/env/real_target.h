@@ -64,7 +64,8 @@ struct FrameFiles {
 };
 
 struct TargetOptions {
-  int size = 128;                // px, square like the renders
+  int size = 128;                // px, square like the agent's renders
+  int width = 0;                 // > 0: width x height px of the camera's aspect instead
   bool full_resolution = false;  // the camera's width x height instead (eval-frames' metrics)
   ColourMap colours = ColourMap::Preset("patient4");
   RightLobe right_lobe = RightLobe::kAuto;
@@ -76,7 +77,11 @@ struct RealTarget {
   int height = 0, width = 0;
   std::vector<float> obs;           // [6, height, width]
   std::vector<uint8_t> visibility;  // [height, width], 1 = visible
+  bool ridges_merged = false;       // the files drew both ridges alike; the split is a guess
 };
+
+/// The height of images `width` px wide at the aspect of a camera's images (at least 8 px).
+int AspectHeight(const Intrinsics& camera, int width);
 
 /// A frame's files read and decoded once, at full resolution: register and eval-frames make
 /// targets of two or three sizes from one frame.
@@ -86,6 +91,8 @@ class FrameImages {
   /// when one is unreadable or its size differs from `camera`'s.
   static FrameImages Read(const FrameFiles& files, const Intrinsics& camera,
                           const TargetOptions& options);
+  /// The files draw both ridges alike (one colour or one file): the split is a guess.
+  bool ridges_merged() const;
   struct Data;  // real_target.cc
 
  private:

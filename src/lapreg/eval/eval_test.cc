@@ -147,9 +147,13 @@ TEST(Eval, FrameAlignmentIsPerfectAtTheTruePoseAndWorseAway) {
   t.visibility.assign(size_t(k.height) * k.width, 1);
   const FrameAlignment same = MeasureFrameAlignment(d.patient, truth, t);
   EXPECT_DOUBLE_EQ(same.dice, 1.0);
-  EXPECT_DOUBLE_EQ(same.ligament_px, 0.0);
-  EXPECT_DOUBLE_EQ(same.ridge_px, 0.0);
-  EXPECT_DOUBLE_EQ(same.silhouette_px, 0.0);
+  for (int k = 0; k < 3; ++k) {
+    EXPECT_DOUBLE_EQ(same.mean_px[k], 0.0) << k;
+    EXPECT_DOUBLE_EQ(same.hausdorff_px[k], 0.0) << k;
+    EXPECT_DOUBLE_EQ(same.precision[k], 1.0) << k;
+    EXPECT_DOUBLE_EQ(same.sensitivity[k], 1.0) << k;
+  }
+  EXPECT_DOUBLE_EQ(same.reprojection_px, 0.0);
   Vec6 xi;
   xi << 8, 0, 0, 0, 0, 0;  // 8 mm sideways: an image shift of f * 8 / z, about 50 px
   const Mat4 moved_pose = MoveAboutPivot(truth, xi, d.patient.liver_moments.mean);
@@ -158,11 +162,34 @@ TEST(Eval, FrameAlignmentIsPerfectAtTheTruePoseAndWorseAway) {
                       moved_pose.topRightCorner<3, 1>();
   const double shift_px = k.fx * 8 / centre.z();
   EXPECT_LT(moved.dice, 0.95);
-  // A line moved by the shift lies at most about the shift away (less where it runs along it).
-  for (double px : {moved.ligament_px, moved.ridge_px, moved.silhouette_px}) {
-    EXPECT_GT(px, 3);
-    EXPECT_LT(px, 1.3 * shift_px);
+  // A line moved by the shift lies at most about the shift away (less where it runs along it),
+  // its farthest point farther (Hausdorff: the parts that came into view or left it count too),
+  // and its 12-px band overlaps the annotated one in part only.
+  for (int s = 0; s < 3; ++s) {
+    EXPECT_GT(moved.mean_px[s], 3) << s;
+    EXPECT_LT(moved.mean_px[s], 1.3 * shift_px) << s;
+    EXPECT_GT(moved.hausdorff_px[s], 0.5 * shift_px) << s;
+    EXPECT_LT(moved.precision[s], 0.9) << s;
+    EXPECT_LT(moved.sensitivity[s], 0.9) << s;
   }
+  // The annotation itself shifted by 40 px: no curve lies farther than that from its copy.
+  RealTarget shifted = t;
+  const size_t plane = size_t(k.height) * k.width;
+  for (int c = 0; c < kNumChannels; ++c)
+    for (int y = 0; y < k.height; ++y)
+      for (int x = k.width - 1; x >= 0; --x)
+        shifted.obs[c * plane + size_t(y) * k.width + x] =
+            x >= 40 ? t.obs[c * plane + size_t(y) * k.width + x - 40] : 0.f;
+  const FrameAlignment by40 = MeasureFrameAlignment(d.patient, truth, shifted);
+  for (int s = 0; s < 3; ++s) {
+    EXPECT_GT(by40.hausdorff_px[s], 5) << s;
+    EXPECT_LE(by40.hausdorff_px[s], 40) << s;
+    EXPECT_LE(by40.mean_px[s], 40) << s;
+  }
+  EXPECT_DOUBLE_EQ(moved.reprojection_px, 0.5 * (moved.hausdorff_px[0] + moved.hausdorff_px[1]));
+  const nlohmann::json j = FrameAlignmentJson(moved);
+  EXPECT_EQ(j["ridge_px"].get<double>(), moved.mean_px[1]);
+  EXPECT_EQ(j["p2ilf"]["silhouette"]["sensitivity"].get<double>(), moved.sensitivity[2]);
 }
 
 TEST(Eval, PlotsHaveAColumnOrRowPerGroupAndMarkMeanAndMedian) {
@@ -296,7 +323,11 @@ TEST(Eval, RegisterByCmaesNeedsNoAgentAndRefinesTheAgent) {
                                      "--target-pose", (tmp / "target.json").string(),
                                      "--init",        (tmp / "start.json").string(),
                                      "--out",         (tmp / "r.json").string(),
-                                     "--cmaes-size",  "64"};
+                                     "--search-coarse-width", "96",
+                                     "--search-fine-width", "192",
+                                     "--search-coarse-renders", "300",
+                                     "--search-fine-renders", "300",
+                                     "--search-restarts", "1"};
     args.insert(args.end(), extra.begin(), extra.end());
     return RunCli(args);
   };
@@ -320,8 +351,10 @@ TEST(Eval, RegisterByCmaesNeedsNoAgentAndRefinesTheAgent) {
   const auto rr = nlohmann::json::parse(ReadFileOrFail(tmp / "r.json"));
   EXPECT_EQ(rr["method"], "rl+cmaes");
   EXPECT_EQ(rr["steps"], 4);
-  EXPECT_TRUE(rr.contains("cmaes"));
-  EXPECT_EQ(rr["renders"].get<int>(), 5 + rr["cmaes"]["renders"].get<int>());
+  EXPECT_TRUE(rr.contains("search"));
+  // The agent's result, the one start: no bank to screen.
+  EXPECT_EQ(rr["search"]["origin"].get<std::string>().rfind("start 0", 0), 0u);
+  EXPECT_EQ(rr["renders"].get<int>(), 5 + rr["search"]["renders"].get<int>());
 }
 
 TEST(Eval, TheAlignmentFallbackReturnsTheVisitedStateThatBestMatchesTheTarget) {
@@ -336,12 +369,12 @@ TEST(Eval, TheAlignmentFallbackReturnsTheVisitedStateThatBestMatchesTheTarget) {
   RegisterConfig rc;
   rc.max_steps = 5;
   rc.threshold = 1.0;  // never passed: the fallback decides
-  const CmaesRegistrationConfig cc;
+  const FrameSearchConfig sc;
   const TargetRegistration paper =
-      RegisterTarget(Method::kRl, &policy, d.patient, d.bank, starts, views, rc, cc, 0.3);
+      RegisterTarget(Method::kRl, &policy, d.patient, d.bank, starts, views, rc, sc);
   rc.align_fallback = true;
   const TargetRegistration aligned =
-      RegisterTarget(Method::kRl, &policy, d.patient, d.bank, starts, views, rc, cc, 0.3);
+      RegisterTarget(Method::kRl, &policy, d.patient, d.bank, starts, views, rc, sc);
   ASSERT_EQ(aligned.rl.size(), 2u);
   EXPECT_EQ(paper.rl_best, MostConfident(paper.rl));
   // The same runs; every visited state rendered once more to be compared.
@@ -366,7 +399,7 @@ TEST(Eval, TheAlignmentFallbackReturnsTheVisitedStateThatBestMatchesTheTarget) {
   // A confident run is the paper's result, fallback or not.
   rc.threshold = 0.01;  // passed at the start
   const TargetRegistration confident =
-      RegisterTarget(Method::kRl, &policy, d.patient, d.bank, starts, views, rc, cc, 0.3);
+      RegisterTarget(Method::kRl, &policy, d.patient, d.bank, starts, views, rc, sc);
   EXPECT_TRUE(confident.rl[confident.rl_best].confident);
   EXPECT_EQ(confident.rl[confident.rl_best].chosen, 0);
   EXPECT_EQ(confident.renders, 2);
@@ -387,8 +420,12 @@ TEST(Eval, FramesOfPatientFourAreRegisteredAndMeasured) {
                                    "--frame-dir",     (data / "patient4" / "frames").string(),
                                    "--inits",         "2",
                                    "--methods",       "cmaes",
-                                   "--cmaes-size",    "64",
-                                   "--cmaes-renders", "300",
+                                   "--search-screen", "200",
+                                   "--search-coarse-width", "96",
+                                   "--search-fine-width", "240",
+                                   "--search-coarse-renders", "200",
+                                   "--search-fine-renders", "200",
+                                   "--search-restarts", "1",
                                    "--out",           out};
   EXPECT_EQ(RunCli({"lapreg", "eval-frames", "--patient", p4, "--poses", bank, "--frame-dir",
                     (tmp / "nowhere").string(), "--methods", "cmaes", "--out", out}),
@@ -402,7 +439,14 @@ TEST(Eval, FramesOfPatientFourAreRegisteredAndMeasured) {
     EXPECT_GT(m["dice"].get<double>(), f["start_dice_median"].get<double>());
     EXPECT_GT(m["dice"].get<double>(), 0.6);
     EXPECT_GT(m["ligament_px"].get<double>(), 0);
-    EXPECT_TRUE(fs::exists(tmp / "frames" / m["overlay"].get<std::string>()));
+    EXPECT_GT(m["reprojection_px"].get<double>(), 0);
+    for (const char* s : {"ligament", "ridge", "silhouette"}) {
+      EXPECT_GE(m["p2ilf"][s]["precision"].get<double>(), 0) << s;
+      EXPECT_LE(m["p2ilf"][s]["sensitivity"].get<double>(), 1) << s;
+    }
+    EXPECT_TRUE(m["search"].contains("origin"));
+    const cv::Mat overlay = cv::imread((tmp / "frames" / m["overlay"].get<std::string>()).string());
+    EXPECT_EQ(overlay.cols, 1920);
   }
 }
 

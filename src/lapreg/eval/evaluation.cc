@@ -5,6 +5,8 @@
 #include <cmath>
 #include <cstdio>
 #include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+#include <opencv2/ximgproc.hpp>
 #include <set>
 #include <sstream>
 
@@ -183,6 +185,25 @@ nlohmann::json EvalConfig::ToJson() const {
             {"population", cmaes.population},
             {"tol_step", cmaes.tol_step}}},
           {"refine_scale", refine_scale},
+          {"search",
+           {{"screen", search.screen},
+            {"keep", search.keep},
+            {"coarse_width", search.coarse_width},
+            {"coarse_renders", search.coarse_renders},
+            {"restarts", search.restarts},
+            {"fine_starts", search.fine_starts},
+            {"fine_width", search.fine_width},
+            {"fine_renders", search.fine_renders},
+            {"coarse_truncation", search.coarse_truncation},
+            {"fine_truncation", search.fine_truncation},
+            {"sigma_mm", search.sigma_mm},
+            {"sigma_deg", search.sigma_deg},
+            {"fine_scale", search.fine_scale},
+            {"weights",
+             {{"mask", search.alignment.mask_weight},
+              {"ligament", search.alignment.ligament_weight},
+              {"ridge", search.alignment.ridge_weight},
+              {"silhouette", search.alignment.silhouette_weight}}}}},
           {"tail_mean", tail_mean}};
 }
 
@@ -575,8 +596,7 @@ void WriteEvalReport(const EvalReport& report, const std::filesystem::path& dir)
 TargetRegistration RegisterTarget(Method method, Policy* policy, const Patient& patient,
                                   const PoseBank& bank, const std::vector<Mat4>& starts,
                                   const TargetViews& target, const RegisterConfig& rl_config,
-                                  const CmaesRegistrationConfig& cmaes_config,
-                                  double refine_scale) {
+                                  const FrameSearchConfig& search_config) {
   if (starts.empty()) throw std::invalid_argument("RegisterTarget: no start");
   if (method != Method::kCmaes && !policy) FailInput("--agent", "this method needs an agent");
   TargetRegistration out;
@@ -603,7 +623,8 @@ TargetRegistration RegisterTarget(Method method, Policy* policy, const Patient& 
         }
       const Renderer renderer(patient, ObservationSettings::Square(env.size));
       const auto [k, t] =
-          where[BestAligned(renderer, visited, target.agent_obs, target.agent_visibility)];
+          where[BestAligned(renderer, visited, target.agent_obs, target.agent_visibility,
+                            target.alignment)];
       out.rl_best = k;
       out.rl[k].chosen = t;
       out.rl[k].cam_from_model = out.rl[k].poses[t];
@@ -612,22 +633,51 @@ TargetRegistration RegisterTarget(Method method, Policy* policy, const Patient& 
     out.cam_from_model = out.rl[out.rl_best].cam_from_model;
   }
   if (method != Method::kRl) {
-    const Renderer renderer = CmaesRenderer(patient, cmaes_config);
-    const bool refine = method == Method::kRlCmaes;
-    CmaesRegistrationConfig cc = refine ? Refining(cmaes_config, refine_scale) : cmaes_config;
-    const std::vector<Mat4> from = refine ? std::vector<Mat4>{out.cam_from_model} : starts;
-    for (size_t k = 0; k < from.size(); ++k) {
-      cc.seed = StreamSeed(cmaes_config.seed, k);
-      CmaesRegistration r = RegisterCmaes(renderer, patient.liver_moments.mean, from[k],
-                                          target.cmaes_obs, target.cmaes_visibility, cc);
-      out.renders += r.renders;
-      if (!out.cmaes || r.cost < out.cmaes->cost) out.cmaes = std::move(r);
+    std::vector<Mat4> from = starts;
+    if (method == Method::kRlCmaes) {
+      from.clear();
+      for (const Registration& r : out.rl) from.push_back(r.cam_from_model);
     }
-    out.cam_from_model = out.cmaes->cam_from_model;
+    FrameSearchConfig sc = search_config;
+    sc.alignment = target.alignment;
+    out.search = SearchFrame(patient, from, bank.poses, target.search, sc);
+    out.renders += out.search->renders;
+    out.cam_from_model = out.search->cam_from_model;
   }
   out.seconds = SecondsSince(t0);
   return out;
 }
+
+namespace {
+
+// A structure's pixels at full resolution as 0/255 bytes: channel c of an observation, or the
+// union of both ridges for kChRidgeRight.
+cv::Mat FullResolutionStructure(const float* obs, int c, int H, int W) {
+  const size_t plane = size_t(H) * W;
+  cv::Mat on(H, W, CV_8U);
+  for (size_t i = 0; i < plane; ++i) {
+    const bool set = c == kChRidgeRight
+                         ? obs[kChRidgeRight * plane + i] > 0.5f || obs[kChRidgeLeft * plane + i] > 0.5f
+                         : obs[c * plane + i] > 0.5f;
+    on.data[i] = set ? 255 : 0;
+  }
+  return on;
+}
+
+cv::Mat DistanceToSet(const cv::Mat& on) {
+  cv::Mat dist;
+  cv::distanceTransform(255 - on, dist, cv::DIST_L2, cv::DIST_MASK_PRECISE);
+  return dist;
+}
+
+double MaxOver(const cv::Mat& on, const cv::Mat& dist) {
+  double m = 0;
+  for (size_t i = 0; i < on.total(); ++i)
+    if (on.data[i]) m = std::max(m, double(dist.ptr<float>()[i]));
+  return m;
+}
+
+}  // namespace
 
 FrameAlignment MeasureFrameAlignment(const Patient& patient, const Mat4& cam_from_model,
                                      const RealTarget& t) {
@@ -647,19 +697,54 @@ FrameAlignment MeasureFrameAlignment(const Patient& patient, const Mat4& cam_fro
     sum += int(r) + int(g);
   }
   a.dice = sum ? 2.0 * double(both) / double(sum) : 1.0;
-  auto distance = [&](const float* from, const float* to) {
-    const double d = MeanDistanceBetween(from, to, H, W);
-    return d < 0 ? NAN : d;
-  };
-  a.ligament_px = distance(tgt + kChLigament * plane, obs.data() + kChLigament * plane);
-  a.silhouette_px = distance(tgt + kChSilhouette * plane, obs.data() + kChSilhouette * plane);
-  std::vector<float> ridge_t(plane), ridge_r(plane);
-  for (size_t i = 0; i < plane; ++i) {
-    ridge_t[i] = std::max(tgt[kChRidgeRight * plane + i], tgt[kChRidgeLeft * plane + i]);
-    ridge_r[i] = std::max(obs[kChRidgeRight * plane + i], obs[kChRidgeLeft * plane + i]);
+  double reprojection_sum = 0;
+  int reprojection_count = 0;
+  for (int k = 0; k < 3; ++k) {
+    const int c = kFrameStructures[k];
+    const cv::Mat annotated = FullResolutionStructure(tgt, c, H, W);
+    if (cv::countNonZero(annotated) == 0) continue;  // NaN: the frame lacks it
+    const cv::Mat rendered = FullResolutionStructure(obs.data(), c, H, W);
+    if (cv::countNonZero(rendered) == 0) {
+      a.mean_px[k] = a.hausdorff_px[k] = H + W;
+      a.precision[k] = a.sensitivity[k] = 0;
+    } else {
+      const cv::Mat to_rendered = DistanceToSet(rendered);
+      double total = 0;
+      for (size_t i = 0; i < plane; ++i)
+        if (annotated.data[i]) total += to_rendered.ptr<float>()[i];
+      a.mean_px[k] = total / cv::countNonZero(annotated);
+      // The P2ILF measures, on the curves' centre lines.
+      cv::Mat annotated_line, rendered_line;
+      cv::ximgproc::thinning(annotated, annotated_line);
+      cv::ximgproc::thinning(rendered, rendered_line);
+      const cv::Mat to_annotated_line = DistanceToSet(annotated_line);
+      const cv::Mat to_rendered_line = DistanceToSet(rendered_line);
+      a.hausdorff_px[k] = std::max(MaxOver(annotated_line, to_rendered_line),
+                                   MaxOver(rendered_line, to_annotated_line));
+      const cv::Mat annotated_band = to_annotated_line <= kContourHalfWidth;
+      const cv::Mat rendered_band = to_rendered_line <= kContourHalfWidth;
+      const double overlap = cv::countNonZero(annotated_band & rendered_band);
+      a.precision[k] = overlap / cv::countNonZero(rendered_band);
+      a.sensitivity[k] = overlap / cv::countNonZero(annotated_band);
+    }
+    if (c != kChSilhouette) reprojection_sum += a.hausdorff_px[k], ++reprojection_count;
   }
-  a.ridge_px = distance(ridge_t.data(), ridge_r.data());
+  if (reprojection_count) a.reprojection_px = reprojection_sum / reprojection_count;
   return a;
+}
+
+nlohmann::json FrameAlignmentJson(const FrameAlignment& a) {
+  nlohmann::json j = {{"dice", a.dice},
+                      {"ligament_px", NumberOrNull(a.mean_px[0])},
+                      {"ridge_px", NumberOrNull(a.mean_px[1])},
+                      {"silhouette_px", NumberOrNull(a.mean_px[2])},
+                      {"reprojection_px", NumberOrNull(a.reprojection_px)}};
+  const char* names[3] = {"ligament", "ridge", "silhouette"};
+  for (int k = 0; k < 3; ++k)
+    j["p2ilf"][names[k]] = {{"hausdorff_px", NumberOrNull(a.hausdorff_px[k])},
+                            {"precision", NumberOrNull(a.precision[k])},
+                            {"sensitivity", NumberOrNull(a.sensitivity[k])}};
+  return j;
 }
 
 }  // namespace lapreg

@@ -11,6 +11,7 @@
 // measured seconds per batched step. CMA-ES runs one pair after another and is timed directly.
 #pragma once
 
+#include <array>
 #include <filesystem>
 #include <nlohmann/json.hpp>
 #include <optional>
@@ -23,6 +24,7 @@
 #include "lapreg/env/real_target.h"
 #include "lapreg/net/networks.h"
 #include "lapreg/optim/cmaes_registration.h"
+#include "lapreg/optim/frame_search.h"
 #include "lapreg/rl/agent.h"
 
 namespace lapreg {
@@ -61,6 +63,7 @@ struct EvalConfig {
   double refine_scale = 0.3;    // rl+cmaes: CMA-ES's step sizes relative to cmaes.sigma_*
   int tail_mean = 64;           // the "rl mean of last K" row: MeanPose of a run's last K states
   bool align_fallback = false;  // rl and rl+cmaes: RegisterConfig::align_fallback (--fallback)
+  FrameSearchConfig search;     // eval-frames' cmaes and rl+cmaes (optim/frame_search.h)
 
   nlohmann::json ToJson() const;
 };
@@ -123,39 +126,59 @@ nlohmann::json SummariseMethod(const MethodResults& r);
 /// histogram of steps per threshold), written whole or not at all.
 void WriteEvalReport(const EvalReport& report, const std::filesystem::path& dir);
 
-/// One target as each method sees it: at the agent's size and at CMA-ES's, with the real frame's
-/// visibility (empty: all visible), and its pose when known.
+/// One target as each method sees it: at the agent's size with the real frame's visibility
+/// (empty: all visible), at any width of the camera's aspect for the frame search, the cost's
+/// settings (a real frame's annotation or a complete render), and its pose when known.
 struct TargetViews {
-  std::vector<float> agent_obs, cmaes_obs;  // [6, S, S] each; empty when unused
-  std::vector<uint8_t> agent_visibility, cmaes_visibility;
+  std::vector<float> agent_obs;  // [6, S, S]; empty when unused
+  std::vector<uint8_t> agent_visibility;
+  TargetAtWidth search;
+  AlignmentSettings alignment;
   std::optional<Mat4> target_pose;
 };
 
 /// One target registered from K starts by one method: rl keeps its most confident result
-/// (batched), cmaes its lowest-cost one, rl+cmaes refines rl's with CMA-ES's step sizes scaled by
-/// `refine_scale`.
+/// (batched), cmaes is the frame search from the starts and the pose bank, rl+cmaes the frame
+/// search from the agent's results (every start's) and the pose bank.
 struct TargetRegistration {
   Mat4 cam_from_model;
   double seconds = 0;
-  int renders = 0;                         // observations rendered, the agent's included
-  std::vector<Registration> rl;            // per start; empty for cmaes
-  size_t rl_best = 0;                      // the most confident of them
-  std::optional<CmaesRegistration> cmaes;  // the kept CMA-ES run
+  int renders = 0;                          // observations rendered, the agent's included
+  std::vector<Registration> rl;             // per start; empty for cmaes
+  size_t rl_best = 0;                       // the most confident of them
+  std::optional<FrameSearchResult> search;  // cmaes and rl+cmaes
 };
 TargetRegistration RegisterTarget(Method method, Policy* policy, const Patient& patient,
                                   const PoseBank& bank, const std::vector<Mat4>& starts,
                                   const TargetViews& target, const RegisterConfig& rl_config,
-                                  const CmaesRegistrationConfig& cmaes_config, double refine_scale);
+                                  const FrameSearchConfig& search_config);
 
 /// Image-space agreement of a registered pose with a real frame's annotation, at the camera's
-/// full resolution: Dice of the liver masks and the mean distance (px) from each annotated
-/// structure's pixels to the rendered ones (ridge: both ridges together); instrument pixels are
-/// left out of both. NaN where the frame lacks the structure.
+/// full resolution; instrument pixels are left out of both images. Per structure (ligament,
+/// ridge: both ridges together, silhouette), NaN where the frame lacks it:
+///   mean_px       mean distance from the annotated pixels to the nearest rendered one;
+///   hausdorff_px  symmetric Hausdorff distance between the annotated and the rendered curves
+///                 (both thinned to their centre lines): P2ILF's reprojection error per contour;
+///   precision, sensitivity  of contours 12 px wide (each centre line widened to the pixels
+///                 within 6 px of it): overlap / rendered band, overlap / annotated band. (P2ILF's
+///                 2D measures draw both contours 12 px wide and then thin the prediction, which
+///                 caps sensitivity near 1/12; here both stay 12 px wide.)
+/// reprojection_px is P2ILF's reprojection error: the mean of hausdorff_px over the ligament and
+/// the ridge. A structure that the render lacks counts H + W px, precision and sensitivity 0.
+inline constexpr int kFrameStructures[3] = {kChLigament, kChRidgeRight, kChSilhouette};
+inline constexpr double kContourHalfWidth = 6;  // px: P2ILF's 12-px-wide contours
 struct FrameAlignment {
   double dice = 0;
-  double ligament_px = NAN, ridge_px = NAN, silhouette_px = NAN;
+  std::array<double, 3> mean_px = {NAN, NAN, NAN};  // ligament, ridge, silhouette
+  std::array<double, 3> hausdorff_px = {NAN, NAN, NAN};
+  std::array<double, 3> precision = {NAN, NAN, NAN};
+  std::array<double, 3> sensitivity = {NAN, NAN, NAN};
+  double reprojection_px = NAN;
 };
 FrameAlignment MeasureFrameAlignment(const Patient& patient, const Mat4& cam_from_model,
                                      const RealTarget& full_resolution_target);
+/// Its report fields: dice, ligament_px, ridge_px, silhouette_px (mean_px), reprojection_px,
+/// and per structure hausdorff_px, precision and sensitivity (null for NaN).
+nlohmann::json FrameAlignmentJson(const FrameAlignment& alignment);
 
 }  // namespace lapreg

@@ -4,7 +4,6 @@
 #include <stdexcept>
 
 #include "lapreg/env/moves.h"
-#include "lapreg/render/alignment.h"
 #include "lapreg/util/errors.h"
 
 namespace lapreg {
@@ -29,18 +28,16 @@ CmaesRegistration RegisterCmaes(const Renderer& renderer, const Vec3& pivot_mode
                                 const Mat4& start, const std::vector<float>& target,
                                 const std::vector<uint8_t>& visibility,
                                 const CmaesRegistrationConfig& config) {
-  const int S = config.size;
-  const size_t obs_size = size_t(kNumChannels) * S * S;
-  if (renderer.height() != S || renderer.width() != S)
-    throw std::invalid_argument("RegisterCmaes: the renderer's size is not config.size");
+  const int H = renderer.height(), W = renderer.width();
+  const size_t obs_size = size_t(kNumChannels) * H * W;
   if (target.size() != obs_size) throw std::invalid_argument("RegisterCmaes: target size");
-  if (!visibility.empty() && visibility.size() != size_t(S) * S)
+  if (!visibility.empty() && visibility.size() != size_t(H) * W)
     throw std::invalid_argument("RegisterCmaes: visibility size");
   if (!(config.sigma_mm > 0) || !(config.sigma_deg > 0))
     FailInput("--cmaes-sigma", "step sizes must be > 0");
   if (config.max_renders < 1) FailInput("--cmaes-renders", "must be >= 1");
 
-  const AlignmentTarget aligned(target.data(), S, S);
+  const AlignmentTarget aligned(target.data(), H, W, config.alignment);
   std::vector<float> renders;
   const BatchCost cost = [&](const std::vector<Eigen::VectorXd>& xs) {
     std::vector<Mat4> poses;

@@ -1,7 +1,8 @@
 // The optimisation baseline (issue 7; the paper's "CMA-ES Hausdorff optimization", its
 // ref. [17]): CMA-ES over the six degrees of freedom of the camera pose, minimising the
-// image-space alignment cost (render/alignment.h: 1 - IoU of the liver masks plus the symmetric
-// chamfer distance of the landmarks) between renders and the target. No network, no training.
+// image-space alignment cost (render/alignment.h: 1 - Dice of the liver masks plus the robust
+// symmetric chamfer distances of the landmarks) between renders and the target. No network, no
+// training. optim/frame_search.h runs it coarse to fine from many starts for real frames.
 //
 // Search space: a twist about the liver's centroid applied to the start pose (env/moves.h,
 // MoveAboutPivot), translation in units of `sigma_mm` and rotation in units of `sigma_deg`, so
@@ -15,6 +16,7 @@
 #include "lapreg/geometry/se3.h"
 #include "lapreg/model/patient.h"
 #include "lapreg/optim/cmaes.h"
+#include "lapreg/render/alignment.h"
 #include "lapreg/render/observation.h"
 
 namespace lapreg {
@@ -27,6 +29,7 @@ struct CmaesRegistrationConfig {
   int population = 0;      // CMA-ES lambda; 0 = its default (9 for six dimensions)
   double tol_step = 0.01;  // stop when the step size falls below this (in the units above)
   uint64_t seed = 0;
+  AlignmentSettings alignment;  // the cost; a real frame's comes with its target
 };
 
 struct CmaesRegistration {
@@ -40,9 +43,9 @@ struct CmaesRegistration {
   std::vector<std::pair<int, Mat4>> improvements;
 };
 
-/// Registers from `start` to `target` ([6, size, size], observation.h), whose invisible pixels
-/// (`visibility`: size*size bytes, 0 = hidden; empty = all visible) are hidden in every render.
-/// `renderer` must render at size x size.
+/// Registers from `start` to `target` ([6, H, W] at the renderer's size, observation.h), whose
+/// invisible pixels (`visibility`: H*W bytes, 0 = hidden; empty = all visible) are hidden in
+/// every render.
 CmaesRegistration RegisterCmaes(const Renderer& renderer, const Vec3& pivot_model,
                                 const Mat4& start, const std::vector<float>& target,
                                 const std::vector<uint8_t>& visibility,

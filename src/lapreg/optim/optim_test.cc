@@ -6,6 +6,8 @@
 #include "lapreg/env/moves.h"
 #include "lapreg/optim/cmaes.h"
 #include "lapreg/optim/cmaes_registration.h"
+#include "lapreg/optim/frame_search.h"
+#include "lapreg/util/errors.h"
 #include "lapreg/util/testing.h"
 
 namespace lapreg {
@@ -144,6 +146,58 @@ TEST(CmaesRegistration, RecoversAPerturbedPhantomPose) {
     if (renders <= shorter.max_renders) reached = pose;
   EXPECT_TRUE(s.cam_from_model.isApprox(reached));
   EXPECT_FALSE(s.cam_from_model.isApprox(r.cam_from_model));
+}
+
+TEST(FrameSearch, FindsRenderedTargetsFromTheBankAndFromFarStartsAlike) {
+  // A rendered target of the phantom; the search starts from a far pose and screens the bank
+  // (which holds the target's own pose). As a complete render and as an annotation (ridges in
+  // one class), it lands within a few mm; the same seed gives the same pose.
+  const auto& f = testing::SharedPhantom();
+  const Mat4 target_pose = f.bank.poses[123];
+  const Mat4 start = f.bank.poses[2345 % f.bank.poses.size()];
+  const double m0 = PoseError(RelativePose(target_pose, start), f.patient.liver_moments);
+  ASSERT_GT(m0, 300);
+  FrameSearchConfig c;
+  c.screen = 400;
+  c.keep = 3;
+  c.coarse_width = 96;
+  c.fine_width = 192;
+  c.coarse_renders = 250;
+  c.fine_renders = 250;
+  c.restarts = 1;
+  c.seed = 3;
+  for (bool annotated : {false, true}) {
+    const TargetAtWidth target = [&](int width) {
+      const Renderer renderer = SearchRenderer(f.patient, width);
+      RealTarget t;
+      t.height = renderer.height();
+      t.width = renderer.width();
+      t.obs.resize(size_t(kNumChannels) * t.height * t.width);
+      renderer.Observe({target_pose}, t.obs.data());
+      if (annotated) {
+        const size_t plane = size_t(t.height) * t.width;
+        for (size_t i = 0; i < plane; ++i) {
+          t.obs[kChRidgeRight * plane + i] += t.obs[kChRidgeLeft * plane + i];
+          t.obs[kChRidgeLeft * plane + i] = 0;
+        }
+      }
+      return t;
+    };
+    c.alignment = annotated ? AlignmentSettings::Annotated(true) : AlignmentSettings{};
+    const FrameSearchResult r = SearchFrame(f.patient, {start}, f.bank.poses, target, c);
+    const double m = PoseError(RelativePose(target_pose, r.cam_from_model), f.patient.liver_moments);
+    EXPECT_LT(m, 10) << "annotated " << annotated << ", from " << r.origin;
+    EXPECT_GT(r.alignment.dice, 0.97);
+    // Screening, three coarse starts and a restart of twice the budget, two fine runs at most.
+    EXPECT_LE(r.renders, 400 + 4 * 250 + 2 * 250 + 2 * 250 + 1 + 2 * 18);
+    const FrameSearchResult again = SearchFrame(f.patient, {start}, f.bank.poses, target, c);
+    EXPECT_TRUE(again.cam_from_model.isApprox(r.cam_from_model, 0));
+    EXPECT_EQ(again.renders, r.renders);
+  }
+  // Nothing to start from.
+  EXPECT_THROW(SearchFrame(f.patient, {}, {}, {}, c), std::invalid_argument);
+  c.fine_width = 4;
+  EXPECT_THROW(SearchFrame(f.patient, {start}, {}, {}, c), InputError);
 }
 
 }  // namespace

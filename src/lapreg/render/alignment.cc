@@ -2,113 +2,161 @@
 
 #include <algorithm>
 #include <cmath>
+#include <numeric>
 #include <opencv2/imgproc.hpp>
 #include <stdexcept>
 
 #include "lapreg/render/observation.h"
+#include "lapreg/util/errors.h"
 
 namespace lapreg {
 namespace {
 
-// Distance (px) of every pixel to the nearest on-pixel of a channel; empty Mat when it has none.
-cv::Mat DistanceTo(const float* channel, int H, int W) {
-  cv::Mat off(H, W, CV_8U);
-  bool any = false;
-  for (int i = 0; i < H * W; ++i) {
-    const bool on = channel[i] > 0.5f;
-    off.data[i] = on ? 0 : 255;
-    any |= on;
-  }
-  if (!any) return {};
+// A structure's pixels as 0/255 bytes: channel `c`, or the union of both ridges.
+cv::Mat StructurePixels(const float* obs, int c, bool merged_ridge, int H, int W) {
+  const size_t plane = size_t(H) * W;
+  cv::Mat on(H, W, CV_8U);
+  const float* a = obs + c * plane;
+  const float* b = merged_ridge ? obs + kChRidgeLeft * plane : a;
+  for (size_t i = 0; i < plane; ++i) on.data[i] = (a[i] > 0.5f || b[i] > 0.5f) ? 255 : 0;
+  return on;
+}
+
+// Distance (px) of every pixel to the nearest set pixel of `on`; empty Mat when none is set.
+cv::Mat DistanceTo(const cv::Mat& on, int mask_size) {
+  if (cv::countNonZero(on) == 0) return {};
   cv::Mat dist;
-  cv::distanceTransform(off, dist, cv::DIST_L2, cv::DIST_MASK_PRECISE);
+  cv::distanceTransform(255 - on, dist, cv::DIST_L2, mask_size);
   return dist;
 }
 
-// Mean distance from the on-pixels of `from` to those `dist` measures: < 0 when `from` has none,
-// H + W when `dist` is empty (the other image lacks them).
-double MeanDistance(const float* from, const cv::Mat& dist, int H, int W) {
+// Mean over the set pixels of `on` of min(dist, tau); < 0 when none is set.
+double MeanTruncated(const cv::Mat& on, const cv::Mat& dist, double tau) {
   double sum = 0;
   int count = 0;
-  for (int i = 0; i < H * W; ++i)
-    if (from[i] > 0.5f) {
-      if (!dist.empty()) sum += dist.ptr<float>()[i];
-      ++count;
-    }
-  if (!count) return -1;
-  return dist.empty() ? double(H + W) : sum / count;
+  const float* d = dist.ptr<float>();
+  for (size_t i = 0; i < on.total(); ++i)
+    if (on.data[i]) sum += std::min(double(d[i]), tau), ++count;
+  return count ? sum / count : -1;
+}
+
+bool MergedSlot(int s, const AlignmentSettings& a) { return a.merge_ridges && s == kChRidgeLeft; }
+
+double Weight(int s, const AlignmentSettings& a) {
+  switch (s) {
+    case kChLigament: return a.ligament_weight;
+    case kChSilhouette: return a.silhouette_weight;
+    default: return a.merge_ridges ? a.ridge_weight : 0.5 * a.ridge_weight;
+  }
 }
 
 }  // namespace
 
-AlignmentTarget::AlignmentTarget(const float* target, int H, int W)
-    : target_(target), height_(H), width_(W) {
-  for (int c = 0; c < 4; ++c) distance_[c] = DistanceTo(target + size_t(c) * H * W, H, W);
+AlignmentSettings AlignmentSettings::Annotated(bool ridges_merged) {
+  AlignmentSettings s;
+  s.merge_ridges = ridges_merged;
+  s.complete_target = false;
+  return s;
+}
+
+void AlignmentSettings::Validate() const {
+  for (double w : {mask_weight, ligament_weight, ridge_weight, silhouette_weight})
+    if (!(w >= 0) || !std::isfinite(w))
+      FailInput("--align-weights", "weights must be finite and >= 0");
+  if (!(truncation > 0 && truncation <= 1)) FailInput("--align-truncation", "must lie in (0, 1]");
+}
+
+AlignmentTarget::AlignmentTarget(const float* target, int H, int W,
+                                 const AlignmentSettings& settings)
+    : target_(target), height_(H), width_(W), settings_(settings) {
+  settings_.Validate();
+  tau_ = settings_.truncation * std::hypot(double(H), double(W));
+  for (int s = 0; s < 4; ++s) {
+    if (MergedSlot(s, settings_)) continue;
+    target_pixels_[s] =
+        StructurePixels(target, s, settings_.merge_ridges && s == kChRidgeRight, H, W);
+    distance_[s] = DistanceTo(target_pixels_[s], cv::DIST_MASK_PRECISE);
+  }
 }
 
 Alignment AlignmentTarget::Compare(const float* render) const {
   const int H = height_, W = width_;
   const size_t plane = size_t(H) * W;
   Alignment a;
-  int inter = 0, uni = 0;
+  int64_t both = 0, sum = 0;
   const float* mr = render + kChMask * plane;
   const float* mt = target_ + kChMask * plane;
   for (size_t i = 0; i < plane; ++i) {
     const bool r = mr[i] > 0.5f, t = mt[i] > 0.5f;
-    inter += r && t;
-    uni += r || t;
+    both += r && t;
+    sum += int(r) + int(t);
   }
-  a.iou = uni ? double(inter) / uni : 1.0;
-  double landmark_sum = 0;
-  int landmarks = 0;
-  for (int c = 0; c < 4; ++c) {
-    const float* rc = render + c * plane;
-    const double rt = MeanDistance(rc, distance_[c], H, W);
-    const double tr = MeanDistanceBetween(target_ + c * plane, rc, H, W);
-    if (rt < 0 && tr < 0) {
-      a.chamfer[c] = -1;
-      continue;
+  a.dice = sum ? 2.0 * double(both) / double(sum) : 1.0;
+  a.merged_ridges = settings_.merge_ridges;
+  a.cost = settings_.mask_weight * (1 - a.dice);
+  for (int s = 0; s < 4; ++s) {
+    if (MergedSlot(s, settings_)) continue;
+    const cv::Mat rendered =
+        StructurePixels(render, s, settings_.merge_ridges && s == kChRidgeRight, H, W);
+    const bool in_render = cv::countNonZero(rendered) > 0, in_target = !distance_[s].empty();
+    if (!in_target && (!in_render || !settings_.complete_target)) continue;
+    if (!in_target || !in_render) {
+      a.distance[s] = 1;
+    } else {
+      // The render's distances are needed at the target's pixels only, within tau: the 5x5
+      // chamfer mask is within 2 % of Euclidean and twice as fast as the exact transform.
+      const double to_target = MeanTruncated(rendered, distance_[s], tau_);
+      const double to_render =
+          MeanTruncated(target_pixels_[s], DistanceTo(rendered, cv::DIST_MASK_5), tau_);
+      a.distance[s] = 0.5 * (to_target + to_render) / tau_;
     }
-    a.chamfer[c] = (rt < 0 || tr < 0) ? double(H + W) : 0.5 * (rt + tr);
-    landmark_sum += (rt < 0 || tr < 0) ? 1.0 : std::min(1.0, a.chamfer[c] / W);
-    ++landmarks;
+    a.cost += Weight(s, settings_) * a.distance[s];
   }
-  a.cost = (1 - a.iou) + (landmarks ? landmark_sum / landmarks : 0.0);
   return a;
 }
 
-double MeanDistanceBetween(const float* from, const float* to, int H, int W) {
-  return MeanDistance(from, DistanceTo(to, H, W), H, W);
+Alignment CompareObservations(const float* render, const float* target, int H, int W,
+                              const AlignmentSettings& settings) {
+  return AlignmentTarget(target, H, W, settings).Compare(render);
 }
 
-Alignment CompareObservations(const float* render, const float* target, int H, int W) {
-  return AlignmentTarget(target, H, W).Compare(render);
-}
-
-size_t BestAligned(const Renderer& renderer, const std::vector<Mat4>& candidates,
-                   const std::vector<float>& target, const std::vector<uint8_t>& visibility) {
+std::vector<size_t> RankAligned(const Renderer& renderer, const std::vector<Mat4>& candidates,
+                                const std::vector<float>& target,
+                                const std::vector<uint8_t>& visibility,
+                                const AlignmentSettings& settings, size_t count) {
   const int H = renderer.height(), W = renderer.width();
   const size_t obs_size = size_t(kNumChannels) * H * W;
-  if (candidates.empty()) throw std::invalid_argument("BestAligned: no candidates");
-  if (target.size() != obs_size) throw std::invalid_argument("BestAligned: target size");
+  if (candidates.empty()) throw std::invalid_argument("RankAligned: no candidates");
+  if (target.size() != obs_size) throw std::invalid_argument("RankAligned: target size");
   if (!visibility.empty() && visibility.size() != size_t(H) * W)
-    throw std::invalid_argument("BestAligned: visibility size");
-  const AlignmentTarget aligned(target.data(), H, W);
+    throw std::invalid_argument("RankAligned: visibility size");
+  const AlignmentTarget aligned(target.data(), H, W, settings);
   constexpr size_t kChunk = 256;  // bounds memory: 256 observations at a time
   std::vector<float> renders;
-  double best_cost = INFINITY;
-  size_t best = 0;
+  std::vector<double> cost(candidates.size());
   for (size_t start = 0; start < candidates.size(); start += kChunk) {
     const std::vector<Mat4> chunk(candidates.begin() + start,
                                   candidates.begin() + std::min(candidates.size(), start + kChunk));
     renders.resize(chunk.size() * obs_size);
     renderer.Observe(chunk, renders.data(), visibility.empty() ? nullptr : visibility.data());
-    for (size_t k = 0; k < chunk.size(); ++k) {
-      const double cost = aligned.Compare(renders.data() + k * obs_size).cost;
-      if (cost < best_cost) best_cost = cost, best = start + k;
-    }
+#pragma omp parallel for schedule(dynamic)
+    for (int k = 0; k < int(chunk.size()); ++k)
+      cost[start + k] = aligned.Compare(renders.data() + k * obs_size).cost;
   }
-  return best;
+  std::vector<size_t> order(candidates.size());
+  std::iota(order.begin(), order.end(), size_t(0));
+  count = std::min(count, order.size());
+  std::partial_sort(order.begin(), order.begin() + count, order.end(), [&](size_t i, size_t j) {
+    return cost[i] < cost[j] || (cost[i] == cost[j] && i < j);
+  });
+  order.resize(count);
+  return order;
+}
+
+size_t BestAligned(const Renderer& renderer, const std::vector<Mat4>& candidates,
+                   const std::vector<float>& target, const std::vector<uint8_t>& visibility,
+                   const AlignmentSettings& settings) {
+  return RankAligned(renderer, candidates, target, visibility, settings, 1)[0];
 }
 
 }  // namespace lapreg

@@ -1,10 +1,20 @@
-// Image-space agreement of two observations (observation.h layout), without any pose: how well a
-// render covers a target. It scores --init search's candidate starts and is the CMA-ES
-// baseline's cost; eval-frames reports its terms.
+// Image-space agreement of a render with a target, both in the layout of observation.h, without
+// any pose: how well a render covers a target. The cost that CMA-ES (optim/cmaes_registration.h)
+// and the frame search (optim/frame_search.h) minimise, and by which --init search and
+// --fallback alignment rank renders.
 //
-// Cost = (1 - IoU of the liver masks) + the mean, over the landmark channels (ligament, ridges,
-// silhouette) that either image has, of the symmetric chamfer distance between them divided by
-// the image width; a channel that only one image has counts 1. Pixels are "on" above 0.5.
+//   cost = mask_weight (1 - Dice of the liver masks) + sum over the structures s compared of
+//          weight_s D_s,
+//   D_s  = 1/2 [mean over p in R_s of min(d_T(p), tau) + mean over q in T_s of min(d_R(q), tau)]
+//          / tau, in [0, 1],
+// with R_s and T_s the render's and the target's pixels of s (> 0.5), d_X the Euclidean distance
+// to the nearest pixel of X_s, and tau = truncation x the image diagonal. Both directions count,
+// so that a render which shows a short piece of an annotated landmark next to it is not taken
+// for a match; truncation bounds what a deformed lobe or a stray stroke can cost.
+// Structures: the ligament, the ridge (right and left apart, or their union when the target does
+// not tell them apart: merge_ridges) and the silhouette. D_s = 1 when only the target has s. When
+// only the render has it: 1 for a complete target (a render: what it lacks is not visible), and
+// left out for an annotated one (annotators leave structures out).
 #pragma once
 
 #include <array>
@@ -16,39 +26,66 @@
 
 namespace lapreg {
 
+struct AlignmentSettings {
+  double mask_weight = 1;    // of 1 - Dice
+  double ligament_weight = 1;
+  double ridge_weight = 1;   // the ridge's term, or the two ridges' together (each half of it)
+  double silhouette_weight = 1;
+  double truncation = 0.25;  // tau as a share of the image diagonal
+  bool merge_ridges = false;     // compare the union of right and left ridges
+  bool complete_target = true;   // false for annotations: see above
+
+  /// For a real frame's annotation: ridges merged when it draws them in one colour.
+  static AlignmentSettings Annotated(bool ridges_merged);
+  /// InputError naming the flags when a weight is negative or the truncation not in (0, 1].
+  void Validate() const;
+};
+
 struct Alignment {
-  double iou = 0;                 // liver masks; 1 when both are empty
-  std::array<double, 4> chamfer;  // px per landmark channel; < 0 when neither image has it
+  double dice = 0;  // liver masks; 1 when both are empty
+  // D_s per structure, indexed by channel (kChLigament, kChRidgeRight: the union when merged,
+  // kChRidgeLeft, kChSilhouette); < 0 where left out.
+  std::array<double, 4> distance = {-1, -1, -1, -1};
+  bool merged_ridges = false;  // distance[kChRidgeRight] is the union's
   double cost = 0;
 };
 
 /// One target compared with many renders (a search, an optimiser): the target's distance
 /// transforms are computed once. Keeps a pointer to `target` ([6, H, W]), which must outlive it.
+/// Compare is thread-safe.
 class AlignmentTarget {
  public:
-  AlignmentTarget(const float* target, int height, int width);
+  AlignmentTarget(const float* target, int height, int width, const AlignmentSettings& settings);
   Alignment Compare(const float* render) const;
+  const AlignmentSettings& settings() const { return settings_; }
 
  private:
   const float* target_;
   int height_, width_;
-  std::array<cv::Mat, 4> distance_;  // to the target's landmark pixels; empty when it has none
+  AlignmentSettings settings_;
+  double tau_;
+  std::array<cv::Mat, 4> target_pixels_;  // 0/255 bytes per structure (merged ridge in [1])
+  std::array<cv::Mat, 4> distance_;       // float distance to them; empty where the target has none
 };
 
-/// Mean distance (px) from the on-pixels of `from` to the nearest on-pixel of `to`, both [H, W]
-/// planes: < 0 when `from` has none, H + W when `to` has none. eval-frames' contour distance.
-double MeanDistanceBetween(const float* from, const float* to, int height, int width);
-
 /// Compares [6, H, W] observations `render` and `target`.
-Alignment CompareObservations(const float* render, const float* target, int height, int width);
+Alignment CompareObservations(const float* render, const float* target, int height, int width,
+                              const AlignmentSettings& settings = {});
 
 class Renderer;
 
-/// Index of the pose among `candidates` (not empty) whose render by `renderer` best matches
-/// `target` ([6, H, W] at the renderer's size) by the cost above; `visibility` (H*W bytes, or
-/// empty) hides the same pixels of every render. --init search's start among the pose bank, and
-/// the agent's fallback among the states it visited.
+/// Indices of the `count` poses among `candidates` whose renders by `renderer` best match `target`
+/// ([6, H, W] at the renderer's size), best first, by the cost above; `visibility` (H*W bytes, or
+/// empty) hides the same pixels of every render. Ties keep the candidates' order.
+std::vector<size_t> RankAligned(const Renderer& renderer, const std::vector<Mat4>& candidates,
+                                const std::vector<float>& target,
+                                const std::vector<uint8_t>& visibility,
+                                const AlignmentSettings& settings, size_t count);
+
+/// RankAligned's best (candidates not empty): --init search's start among the pose bank, and the
+/// agent's fallback among the states it visited.
 size_t BestAligned(const Renderer& renderer, const std::vector<Mat4>& candidates,
-                   const std::vector<float>& target, const std::vector<uint8_t>& visibility);
+                   const std::vector<float>& target, const std::vector<uint8_t>& visibility,
+                   const AlignmentSettings& settings = {});
 
 }  // namespace lapreg

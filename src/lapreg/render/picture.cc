@@ -2,6 +2,7 @@
 
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
+#include <opencv2/ximgproc.hpp>
 
 #include "lapreg/render/observation.h"
 #include "lapreg/util/atomic_output.h"
@@ -31,8 +32,9 @@ cv::Mat ObservationPicture(const float* obs, int H, int W) {
   return picture;
 }
 
-cv::Mat OverlayPicture(const cv::Mat& frame, const float* obs) {
-  const int H = frame.rows, W = frame.cols;
+namespace {
+
+cv::Mat ToBgr(const cv::Mat& frame) {
   cv::Mat out;
   if (frame.channels() == 1)
     cv::cvtColor(frame, out, cv::COLOR_GRAY2BGR);
@@ -41,6 +43,33 @@ cv::Mat OverlayPicture(const cv::Mat& frame, const float* obs) {
   else
     out = frame.clone();
   if (out.depth() != CV_8U) out.convertTo(out, CV_8U);
+  return out;
+}
+
+// 0/255 bytes of channel c of a full-resolution observation (both ridges for `c` = -1).
+cv::Mat Plane(const float* obs, int c, int H, int W) {
+  const size_t n = size_t(H) * W;
+  cv::Mat on(H, W, CV_8U);
+  for (size_t i = 0; i < n; ++i)
+    on.data[i] = (c < 0 ? obs[kChRidgeRight * n + i] > 0.5f || obs[kChRidgeLeft * n + i] > 0.5f
+                        : obs[c * n + i] > 0.5f)
+                     ? 255
+                     : 0;
+  return on;
+}
+
+// `on` widened to lines `width` px wide.
+cv::Mat Thick(const cv::Mat& on, int width) {
+  cv::Mat out;
+  cv::dilate(on, out, cv::getStructuringElement(cv::MORPH_ELLIPSE, {width, width}));
+  return out;
+}
+
+}  // namespace
+
+cv::Mat OverlayPicture(const cv::Mat& frame, const float* obs) {
+  const int H = frame.rows, W = frame.cols;
+  cv::Mat out = ToBgr(frame);
   const size_t npix = size_t(H) * W;
   const cv::Vec3b colours[4] = {{0, 0, 255}, {255, 160, 60}, {160, 40, 0}, {255, 255, 255}};
   for (int y = 0; y < H; ++y)
@@ -53,6 +82,68 @@ cv::Mat OverlayPicture(const cv::Mat& frame, const float* obs) {
       for (int c = 0; c < 4; ++c)
         if (obs[c * npix + i] > 0.5f) px = colours[c];
     }
+  return out;
+}
+
+
+cv::Mat ComparisonPicture(const cv::Mat& background, const float* annotation, const float* render,
+                          const std::string& title) {
+  const int H = background.rows, W = background.cols;
+  cv::Mat out = ToBgr(background);
+  const int line = std::max(2, W / 640);  // 3 px at 1920
+  // The annotation: translucent, as wide as drawn.
+  cv::Mat strokes = out.clone();
+  const std::pair<int, cv::Scalar> annotated[3] = {{kChLigament, {40, 40, 230}},
+                                                   {-1, {230, 90, 40}},
+                                                   {kChSilhouette, {235, 235, 235}}};
+  for (const auto& [c, colour] : annotated) {
+    cv::Mat on = Plane(annotation, c, H, W);
+    if (c == kChSilhouette) on = Thick(on, 3 * line);  // the target keeps its outer half only
+    strokes.setTo(colour, on);
+  }
+  cv::addWeighted(strokes, 0.55, out, 0.45, 0, out);
+  // The model: its liver's outline, then its structures, thin and opaque.
+  const cv::Mat mask = Plane(render, kChMask, H, W);
+  cv::Mat inner;
+  cv::erode(mask, inner, cv::Mat::ones(3, 3, CV_8U));
+  out.setTo(cv::Scalar(150, 200, 150), Thick(mask - inner, line));
+  const std::pair<int, cv::Scalar> model[4] = {{kChLigament, {0, 230, 255}},
+                                               {kChRidgeRight, {60, 220, 60}},
+                                               {kChRidgeLeft, {230, 230, 0}},
+                                               {kChSilhouette, {230, 60, 230}}};
+  for (const auto& [c, colour] : model) {
+    cv::Mat on = Plane(render, c, H, W);
+    // Landmarks render as bands as wide as their tubes; their centre lines read better.
+    if (c != kChSilhouette) cv::ximgproc::thinning(on, on);
+    out.setTo(colour, Thick(on, line));
+  }
+  // Legend.
+  const double scale = std::max(0.5, W / 2400.0);
+  const int row = int(34 * scale), pad = int(12 * scale);
+  const std::pair<std::string, cv::Scalar> entries[] = {
+      {title, {255, 255, 255}},
+      {"annotation: ligament", annotated[0].second},
+      {"annotation: ridge", annotated[1].second},
+      {"annotation: silhouette", annotated[2].second},
+      {"model: liver outline", {150, 200, 150}},
+      {"model: ligament", model[0].second},
+      {"model: right ridge", model[1].second},
+      {"model: left ridge", model[2].second},
+      {"model: silhouette", model[3].second}};
+  const int n = int(std::size(entries));
+  cv::Mat box = out(cv::Rect(0, 0, std::min(W, int(430 * scale)), std::min(H, n * row + 2 * pad)));
+  box *= 0.35;
+  for (int k = 0; k < n; ++k) {
+    const int y = pad + k * row + row * 3 / 4;
+    int x = pad;
+    if (k > 0) {
+      cv::rectangle(out, cv::Rect(x, y - row / 2, row, row / 3), entries[k].second, cv::FILLED);
+      x += row + pad;
+    }
+    cv::putText(out, entries[k].first, {x, y}, cv::FONT_HERSHEY_SIMPLEX, 0.8 * scale,
+                k ? cv::Scalar(235, 235, 235) : entries[k].second, std::max(1, int(2 * scale)),
+                cv::LINE_AA);
+  }
   return out;
 }
 

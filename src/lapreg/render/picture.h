@@ -5,6 +5,7 @@
 
 #include <filesystem>
 #include <opencv2/core.hpp>
+#include <string>
 
 namespace lapreg {
 
@@ -15,6 +16,15 @@ cv::Mat ObservationPicture(const float* observation, int height, int width);
 /// Draws a full-resolution observation (6 x H x W, H x W = the frame's size) over `frame`
 /// (8-bit grey, BGR or BGRA): landmarks and silhouette in colour, the liver mask tinted.
 cv::Mat OverlayPicture(const cv::Mat& frame, const float* observation);
+
+/// A registration's result against a real frame's annotation, both full-resolution observations
+/// of `background`'s size (8-bit grey, BGR or BGRA: the RGB frame, or a grey liver mask): the
+/// annotation as wide translucent strokes in its files' colours (ligament red, ridge blue,
+/// silhouette white), the model's liver outline and structures as thin lines in colours of their
+/// own (liver outline grey-green, ligament yellow, right ridge green, left ridge cyan, silhouette
+/// magenta), with a legend and `title` in the top-left corner.
+cv::Mat ComparisonPicture(const cv::Mat& background, const float* annotation, const float* render,
+                          const std::string& title);
 
 /// Writes a PNG atomically; InputError naming the file when it cannot.
 void WritePng(const std::filesystem::path& path, const cv::Mat& image);

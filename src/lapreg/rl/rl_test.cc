@@ -253,40 +253,6 @@ TEST(Train, TheCommandRefusesBadInputWithExitCodeTwo) {
 namespace lapreg {
 namespace {
 
-TEST(Alignment, IsZeroForTheSameViewAndGrowsWithMisalignment) {
-  const auto& d = Data();
-  const Mat4 ref = *d.patient.reference_pose;
-  const std::vector<float> a = ObserveOne(d.patient, ref, 64);
-  const Alignment same = CompareObservations(a.data(), a.data(), 64, 64);
-  EXPECT_DOUBLE_EQ(same.iou, 1.0);
-  EXPECT_DOUBLE_EQ(same.cost, 0.0);
-  double last = 0;
-  for (double mm : {5.0, 15.0, 30.0}) {
-    Mat4 moved = ref;
-    moved(0, 3) += mm;
-    const std::vector<float> b = ObserveOne(d.patient, moved, 64);
-    const Alignment al = CompareObservations(b.data(), a.data(), 64, 64);
-    EXPECT_GT(al.cost, last) << mm;
-    EXPECT_LT(al.iou, 1.0);
-    last = al.cost;
-  }
-  // A landmark only one image has costs as much as a landmark can.
-  std::vector<float> no_ligament = a;
-  std::fill_n(no_ligament.begin() + kChLigament * 64 * 64, 64 * 64, 0.f);
-  const Alignment missing = CompareObservations(no_ligament.data(), a.data(), 64, 64);
-  EXPECT_EQ(missing.chamfer[kChLigament], 128.0);
-  EXPECT_GT(missing.cost, 0.2);
-}
-
-TEST(Register, SearchFindsTheTargetsOwnPoseAmongCandidates) {
-  const auto& d = Data();
-  const std::vector<Mat4> candidates(d.bank.poses.begin(), d.bank.poses.begin() + 300);
-  const Renderer renderer(d.patient, ObservationSettings::Square(64));
-  for (size_t truth : {37, 290})
-    EXPECT_EQ(BestAligned(renderer, candidates, ObserveOne(d.patient, candidates[truth], 64), {}),
-              truth);
-}
-
 TEST(Register, TheCommandWritesResultAndOverlayOrRefusesBadInput) {
   const auto& d = Data();
   testing::TempDir tmp;
