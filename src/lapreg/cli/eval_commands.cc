@@ -237,7 +237,7 @@ void AddEvalCommands(CLI::App& app) {
         // The starts themselves, as a reference row.
         std::vector<double> start_dice;
         for (const Mat4& s : starts)
-          start_dice.push_back(MeasureFrameAlignment(l.patient, s, full_target).dice);
+          start_dice.push_back(FrameDice(l.patient, s, full_target));
         nlohmann::json fj = {{"frame", fc.frame},
                              {"start_dice_median", Median(start_dice)},
                              {"methods", nlohmann::json::array()}};

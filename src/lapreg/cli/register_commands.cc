@@ -74,6 +74,9 @@ void AddSearchOptions(CLI::App* cmd, FrameSearchConfig& c, std::string* weights)
   cmd->add_option("--search-coarse-renders", c.coarse_renders,
                   "Search: CMA-ES renders per coarse start")
       ->capture_default_str();
+  cmd->add_option("--search-restart-renders", c.restart_renders,
+                  "Search: CMA-ES renders of the first restart (doubled at each)")
+      ->capture_default_str();
   cmd->add_option("--search-fine-renders", c.fine_renders, "Search: CMA-ES renders per fine start")
       ->capture_default_str();
   cmd->add_option("--search-coarse-truncation", c.coarse_truncation,
@@ -135,15 +138,7 @@ TargetViews LoadTargetViews(const Patient& patient, const std::optional<Mat4>& t
   v.alignment.complete_target = target_pose.has_value();
   if (target_pose) {
     if (agent_size > 0) v.agent_obs = ObserveOne(patient, *target_pose, agent_size);
-    v.search = [&patient, pose = *target_pose](int width) {
-      const Renderer renderer = SearchRenderer(patient, width);
-      RealTarget t;
-      t.height = renderer.height();
-      t.width = renderer.width();
-      t.obs.resize(size_t(kNumChannels) * t.height * t.width);
-      renderer.Observe({pose}, t.obs.data());
-      return t;
-    };
+    v.search = RenderedTarget(patient, *target_pose);
     return v;
   }
   auto read = std::make_shared<FrameImages>(images ? *images : ReadFrame(patient, frame));

@@ -426,6 +426,7 @@ TEST(Eval, FramesOfPatientFourAreRegisteredAndMeasured) {
                                    "--search-coarse-renders", "200",
                                    "--search-fine-renders", "200",
                                    "--search-restarts", "1",
+                                   "--search-restart-renders", "300",
                                    "--out",           out};
   EXPECT_EQ(RunCli({"lapreg", "eval-frames", "--patient", p4, "--poses", bank, "--frame-dir",
                     (tmp / "nowhere").string(), "--methods", "cmaes", "--out", out}),

@@ -191,6 +191,7 @@ nlohmann::json EvalConfig::ToJson() const {
             {"coarse_width", search.coarse_width},
             {"coarse_renders", search.coarse_renders},
             {"restarts", search.restarts},
+            {"restart_renders", search.restart_renders},
             {"fine_starts", search.fine_starts},
             {"fine_width", search.fine_width},
             {"fine_renders", search.fine_renders},
@@ -650,20 +651,6 @@ TargetRegistration RegisterTarget(Method method, Policy* policy, const Patient& 
 
 namespace {
 
-// A structure's pixels at full resolution as 0/255 bytes: channel c of an observation, or the
-// union of both ridges for kChRidgeRight.
-cv::Mat FullResolutionStructure(const float* obs, int c, int H, int W) {
-  const size_t plane = size_t(H) * W;
-  cv::Mat on(H, W, CV_8U);
-  for (size_t i = 0; i < plane; ++i) {
-    const bool set = c == kChRidgeRight
-                         ? obs[kChRidgeRight * plane + i] > 0.5f || obs[kChRidgeLeft * plane + i] > 0.5f
-                         : obs[c * plane + i] > 0.5f;
-    on.data[i] = set ? 255 : 0;
-  }
-  return on;
-}
-
 cv::Mat DistanceToSet(const cv::Mat& on) {
   cv::Mat dist;
   cv::distanceTransform(255 - on, dist, cv::DIST_L2, cv::DIST_MASK_PRECISE);
@@ -677,33 +664,40 @@ double MaxOver(const cv::Mat& on, const cv::Mat& dist) {
   return m;
 }
 
+// The model at the target's full resolution, its instrument pixels hidden.
+std::vector<float> FullResolutionRender(const Patient& patient, const Mat4& cam_from_model,
+                                        const RealTarget& t) {
+  if (t.height != patient.intrinsics.height || t.width != patient.intrinsics.width)
+    throw std::invalid_argument("the target is not at the camera's full resolution");
+  std::vector<float> obs(size_t(kNumChannels) * t.height * t.width);
+  Renderer(patient, FullResolutionSettings(t.height, t.width))
+      .Observe({cam_from_model}, obs.data(), t.visibility.data());
+  return obs;
+}
+
 }  // namespace
+
+double FrameDice(const Patient& patient, const Mat4& cam_from_model, const RealTarget& t) {
+  const size_t plane = size_t(t.height) * t.width;
+  return MaskDice(FullResolutionRender(patient, cam_from_model, t).data() + kChMask * plane,
+                  t.obs.data() + kChMask * plane, plane);
+}
 
 FrameAlignment MeasureFrameAlignment(const Patient& patient, const Mat4& cam_from_model,
                                      const RealTarget& t) {
   const int H = t.height, W = t.width;
-  if (H != patient.intrinsics.height || W != patient.intrinsics.width)
-    throw std::invalid_argument("MeasureFrameAlignment: the target is not at full resolution");
   const size_t plane = size_t(H) * W;
-  std::vector<float> obs(kNumChannels * plane);
-  Renderer(patient, FullResolutionSettings(H, W))
-      .Observe({cam_from_model}, obs.data(), t.visibility.data());
+  const std::vector<float> obs = FullResolutionRender(patient, cam_from_model, t);
   const float* tgt = t.obs.data();
   FrameAlignment a;
-  int64_t both = 0, sum = 0;
-  for (size_t i = 0; i < plane; ++i) {
-    const bool r = obs[kChMask * plane + i] > 0.5f, g = tgt[kChMask * plane + i] > 0.5f;
-    both += r && g;
-    sum += int(r) + int(g);
-  }
-  a.dice = sum ? 2.0 * double(both) / double(sum) : 1.0;
+  a.dice = MaskDice(obs.data() + kChMask * plane, tgt + kChMask * plane, plane);
   double reprojection_sum = 0;
   int reprojection_count = 0;
   for (int k = 0; k < 3; ++k) {
     const int c = kFrameStructures[k];
-    const cv::Mat annotated = FullResolutionStructure(tgt, c, H, W);
+    const cv::Mat annotated = StructureMask(tgt, c, true, H, W);
     if (cv::countNonZero(annotated) == 0) continue;  // NaN: the frame lacks it
-    const cv::Mat rendered = FullResolutionStructure(obs.data(), c, H, W);
+    const cv::Mat rendered = StructureMask(obs.data(), c, true, H, W);
     if (cv::countNonZero(rendered) == 0) {
       a.mean_px[k] = a.hausdorff_px[k] = H + W;
       a.precision[k] = a.sensitivity[k] = 0;

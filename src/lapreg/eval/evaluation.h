@@ -177,6 +177,9 @@ struct FrameAlignment {
 };
 FrameAlignment MeasureFrameAlignment(const Patient& patient, const Mat4& cam_from_model,
                                      const RealTarget& full_resolution_target);
+/// MeasureFrameAlignment's Dice alone (eval-frames' row of the starts).
+double FrameDice(const Patient& patient, const Mat4& cam_from_model,
+                 const RealTarget& full_resolution_target);
 /// Its report fields: dice, ligament_px, ridge_px, silhouette_px (mean_px), reprojection_px,
 /// and per structure hausdorff_px, precision and sensitivity (null for NaN).
 nlohmann::json FrameAlignmentJson(const FrameAlignment& alignment);

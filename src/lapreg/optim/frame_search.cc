@@ -50,12 +50,25 @@ Renderer SearchRenderer(const Patient& patient, int width) {
   return Renderer(patient, s);
 }
 
+TargetAtWidth RenderedTarget(const Patient& patient, const Mat4& cam_from_model) {
+  return [&patient, cam_from_model](int width) {
+    const Renderer renderer = SearchRenderer(patient, width);
+    RealTarget t;
+    t.height = renderer.height();
+    t.width = renderer.width();
+    t.obs.resize(size_t(kNumChannels) * t.height * t.width);
+    renderer.Observe({cam_from_model}, t.obs.data());
+    return t;
+  };
+}
+
 void FrameSearchConfig::Validate() const {
   if (screen < 0) FailInput("--search-screen", "must be >= 0");
   if (keep < 0) FailInput("--search-keep", "must be >= 0");
   if (coarse_width < 8 || fine_width < 8 || coarse_width > 4096 || fine_width > 4096)
     FailInput("--search-width", "must lie in 8..4096");
-  if (coarse_renders < 1 || fine_renders < 1) FailInput("--cmaes-renders", "must be >= 1");
+  if (coarse_renders < 1 || restart_renders < 1 || fine_renders < 1)
+    FailInput("--search-coarse-renders", "render budgets must be >= 1");
   if (restarts < 0 || restarts > 8) FailInput("--search-restarts", "must lie in 0..8");
   if (fine_starts < 1) FailInput("--search-fine-starts", "must be >= 1");
   if (!(coarse_truncation > 0 && coarse_truncation <= 1) ||
@@ -124,7 +137,7 @@ FrameSearchResult SearchFrame(const Patient& patient, const std::vector<Mat4>& s
     const Candidate best = *std::min_element(coarse_results.begin(), coarse_results.end(), by_cost);
     CmaesRegistrationConfig rc = cc;
     rc.population = 9 << r;  // CMA-ES's default for six dimensions, doubled each restart
-    rc.max_renders = config.coarse_renders << r;
+    rc.max_renders = config.restart_renders << (r - 1);
     rc.seed = StreamSeed(config.seed, 0x200 + r);
     coarse_results.push_back(
         run(coarse, coarse_target, best, rc, best.origin + ", restart " + std::to_string(r)));

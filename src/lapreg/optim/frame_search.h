@@ -7,10 +7,11 @@
 //      starts, the agent's results).
 //   2. Coarse: CMA-ES from every start at `coarse_width` px, truncation `coarse_truncation`.
 //   3. Restarts (IPOP, Auger and Hansen 2005): CMA-ES again from the best coarse result with the
-//      initial step sizes and the population doubled, `restarts` times.
+//      initial step sizes, the population and the budget doubled each time, `restarts` times.
 //   4. Fine: the `fine_starts` best coarse results that lie apart, refined by CMA-ES at
-//      `fine_width` px (where a 12-px annotation stroke at 1080p is still 3 px) with steps scaled
+//      `fine_width` px (where a 12-px annotation stroke at 1080p is still 2 px) with steps scaled
 //      by `fine_scale` and truncation `fine_truncation`. The lowest fine cost wins.
+// The budgets: about 10 s a frame on 2 cores of the slowest machine we run (BENCHMARKS.md).
 // Renders keep the camera's aspect. "Apart": pose error m (se3.h) above `apart_m` mm^2.
 #pragma once
 
@@ -26,14 +27,15 @@
 namespace lapreg {
 
 struct FrameSearchConfig {
-  int screen = 2000;           // pose-bank poses screened (all when the bank is smaller)
+  int screen = 1000;           // pose-bank poses screened (all when the bank is smaller)
   int keep = 6;                // screened poses kept as starts
   int coarse_width = 160;      // px
-  int coarse_renders = 600;    // CMA-ES renders per coarse start and per restart
+  int coarse_renders = 150;    // CMA-ES renders per coarse start: a short run, to rank them
   int restarts = 2;            // IPOP restarts from the best coarse result
+  int restart_renders = 600;   // renders of the first restart, doubled at each
   int fine_starts = 2;         // coarse results refined at the fine size
-  int fine_width = 480;        // px
-  int fine_renders = 700;      // CMA-ES renders per fine start
+  int fine_width = 320;        // px
+  int fine_renders = 400;      // CMA-ES renders per fine start
   double coarse_truncation = 0.2;
   double fine_truncation = 0.05;
   double sigma_mm = 20, sigma_deg = 10;  // coarse initial steps
@@ -48,6 +50,10 @@ struct FrameSearchConfig {
 
 /// The target at `width` px of the camera's aspect ([6, H, W] with its visibility).
 using TargetAtWidth = std::function<RealTarget(int width)>;
+
+/// A rendered target: the patient at `cam_from_model`, as the search renders it. Keeps a reference
+/// to `patient`.
+TargetAtWidth RenderedTarget(const Patient& patient, const Mat4& cam_from_model);
 
 struct FrameSearchResult {
   Mat4 cam_from_model;

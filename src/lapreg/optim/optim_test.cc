@@ -158,22 +158,18 @@ TEST(FrameSearch, FindsRenderedTargetsFromTheBankAndFromFarStartsAlike) {
   const double m0 = PoseError(RelativePose(target_pose, start), f.patient.liver_moments);
   ASSERT_GT(m0, 300);
   FrameSearchConfig c;
-  c.screen = 400;
+  c.screen = 500;
   c.keep = 3;
   c.coarse_width = 96;
   c.fine_width = 192;
-  c.coarse_renders = 250;
-  c.fine_renders = 250;
+  c.coarse_renders = 150;
+  c.fine_renders = 400;
   c.restarts = 1;
+  c.restart_renders = 600;
   c.seed = 3;
   for (bool annotated : {false, true}) {
     const TargetAtWidth target = [&](int width) {
-      const Renderer renderer = SearchRenderer(f.patient, width);
-      RealTarget t;
-      t.height = renderer.height();
-      t.width = renderer.width();
-      t.obs.resize(size_t(kNumChannels) * t.height * t.width);
-      renderer.Observe({target_pose}, t.obs.data());
+      RealTarget t = RenderedTarget(f.patient, target_pose)(width);
       if (annotated) {
         const size_t plane = size_t(t.height) * t.width;
         for (size_t i = 0; i < plane; ++i) {
@@ -188,8 +184,9 @@ TEST(FrameSearch, FindsRenderedTargetsFromTheBankAndFromFarStartsAlike) {
     const double m = PoseError(RelativePose(target_pose, r.cam_from_model), f.patient.liver_moments);
     EXPECT_LT(m, 10) << "annotated " << annotated << ", from " << r.origin;
     EXPECT_GT(r.alignment.dice, 0.97);
-    // Screening, three coarse starts and a restart of twice the budget, two fine runs at most.
-    EXPECT_LE(r.renders, 400 + 4 * 250 + 2 * 250 + 2 * 250 + 1 + 2 * 18);
+    // Screening, four coarse starts, a restart and two fine runs at most, each CMA-ES run within
+    // a generation of its budget.
+    EXPECT_LE(r.renders, 500 + 4 * (150 + 9) + (600 + 18) + 2 * (400 + 9) + 1);
     const FrameSearchResult again = SearchFrame(f.patient, {start}, f.bank.poses, target, c);
     EXPECT_TRUE(again.cam_from_model.isApprox(r.cam_from_model, 0));
     EXPECT_EQ(again.renders, r.renders);

@@ -12,16 +12,6 @@
 namespace lapreg {
 namespace {
 
-// A structure's pixels as 0/255 bytes: channel `c`, or the union of both ridges.
-cv::Mat StructurePixels(const float* obs, int c, bool merged_ridge, int H, int W) {
-  const size_t plane = size_t(H) * W;
-  cv::Mat on(H, W, CV_8U);
-  const float* a = obs + c * plane;
-  const float* b = merged_ridge ? obs + kChRidgeLeft * plane : a;
-  for (size_t i = 0; i < plane; ++i) on.data[i] = (a[i] > 0.5f || b[i] > 0.5f) ? 255 : 0;
-  return on;
-}
-
 // Distance (px) of every pixel to the nearest set pixel of `on`; empty Mat when none is set.
 cv::Mat DistanceTo(const cv::Mat& on, int mask_size) {
   if (cv::countNonZero(on) == 0) return {};
@@ -30,13 +20,17 @@ cv::Mat DistanceTo(const cv::Mat& on, int mask_size) {
   return dist;
 }
 
-// Mean over the set pixels of `on` of min(dist, tau); < 0 when none is set.
+// Mean over the set pixels of `on` of min(dist, tau) (both of one size, possibly views into
+// larger images); < 0 when none is set.
 double MeanTruncated(const cv::Mat& on, const cv::Mat& dist, double tau) {
   double sum = 0;
   int count = 0;
-  const float* d = dist.ptr<float>();
-  for (size_t i = 0; i < on.total(); ++i)
-    if (on.data[i]) sum += std::min(double(d[i]), tau), ++count;
+  for (int y = 0; y < on.rows; ++y) {
+    const uint8_t* o = on.ptr<uint8_t>(y);
+    const float* d = dist.ptr<float>(y);
+    for (int x = 0; x < on.cols; ++x)
+      if (o[x]) sum += std::min(double(d[x]), tau), ++count;
+  }
   return count ? sum / count : -1;
 }
 
@@ -51,6 +45,15 @@ double Weight(int s, const AlignmentSettings& a) {
 }
 
 }  // namespace
+
+cv::Mat StructureMask(const float* obs, int c, bool merged_ridges, int H, int W) {
+  const size_t plane = size_t(H) * W;
+  cv::Mat on(H, W, CV_8U);
+  const float* a = obs + c * plane;
+  const float* b = merged_ridges && c == kChRidgeRight ? obs + kChRidgeLeft * plane : a;
+  for (size_t i = 0; i < plane; ++i) on.data[i] = (a[i] > 0.5f || b[i] > 0.5f) ? 255 : 0;
+  return on;
+}
 
 AlignmentSettings AlignmentSettings::Annotated(bool ridges_merged) {
   AlignmentSettings s;
@@ -73,9 +76,17 @@ AlignmentTarget::AlignmentTarget(const float* target, int H, int W,
   tau_ = settings_.truncation * std::hypot(double(H), double(W));
   for (int s = 0; s < 4; ++s) {
     if (MergedSlot(s, settings_)) continue;
-    target_pixels_[s] =
-        StructurePixels(target, s, settings_.merge_ridges && s == kChRidgeRight, H, W);
+    target_pixels_[s] = StructureMask(target, s, settings_.merge_ridges, H, W);
     distance_[s] = DistanceTo(target_pixels_[s], cv::DIST_MASK_PRECISE);
+    if (!distance_[s].empty()) {
+      // Render pixels farther than tau from every target pixel cost the same wherever they
+      // are: the render's distances are needed within tau of the target's bounding box only.
+      const int margin = int(std::ceil(tau_)) + 1;
+      const cv::Rect box = cv::boundingRect(target_pixels_[s]);
+      near_target_[s] = cv::Rect(box.x - margin, box.y - margin, box.width + 2 * margin,
+                                 box.height + 2 * margin) &
+                        cv::Rect(0, 0, W, H);
+    }
   }
 }
 
@@ -83,36 +94,47 @@ Alignment AlignmentTarget::Compare(const float* render) const {
   const int H = height_, W = width_;
   const size_t plane = size_t(H) * W;
   Alignment a;
-  int64_t both = 0, sum = 0;
-  const float* mr = render + kChMask * plane;
-  const float* mt = target_ + kChMask * plane;
-  for (size_t i = 0; i < plane; ++i) {
-    const bool r = mr[i] > 0.5f, t = mt[i] > 0.5f;
-    both += r && t;
-    sum += int(r) + int(t);
-  }
-  a.dice = sum ? 2.0 * double(both) / double(sum) : 1.0;
+  a.dice = MaskDice(render + kChMask * plane, target_ + kChMask * plane, plane);
   a.merged_ridges = settings_.merge_ridges;
   a.cost = settings_.mask_weight * (1 - a.dice);
   for (int s = 0; s < 4; ++s) {
     if (MergedSlot(s, settings_)) continue;
-    const cv::Mat rendered =
-        StructurePixels(render, s, settings_.merge_ridges && s == kChRidgeRight, H, W);
+    const cv::Mat rendered = StructureMask(render, s, settings_.merge_ridges, H, W);
     const bool in_render = cv::countNonZero(rendered) > 0, in_target = !distance_[s].empty();
     if (!in_target && (!in_render || !settings_.complete_target)) continue;
     if (!in_target || !in_render) {
       a.distance[s] = 1;
     } else {
-      // The render's distances are needed at the target's pixels only, within tau: the 5x5
-      // chamfer mask is within 2 % of Euclidean and twice as fast as the exact transform.
+      // The render's distances are needed at the target's pixels only, within tau, and are
+      // taken by the 3x3 chamfer mask (within 8 % of Euclidean, the fastest): the target's
+      // distances, computed once, are exact. Beyond near_target_ a render pixel is over tau
+      // from every target pixel.
       const double to_target = MeanTruncated(rendered, distance_[s], tau_);
+      const cv::Mat near = rendered(near_target_[s]);
+      const cv::Mat to_rendered = DistanceTo(near, cv::DIST_MASK_3);
       const double to_render =
-          MeanTruncated(target_pixels_[s], DistanceTo(rendered, cv::DIST_MASK_5), tau_);
-      a.distance[s] = 0.5 * (to_target + to_render) / tau_;
+          to_rendered.empty() ? tau_
+                              : MeanTruncated(target_pixels_[s](near_target_[s]), to_rendered, tau_);
+      // An annotation's silhouette is the part of the outline that its annotator drew: the render's
+      // outline elsewhere (at the image border, along the lobes the annotator left out) is no
+      // error, and the mask's Dice weighs it already. Only its coverage counts.
+      a.distance[s] = (s == kChSilhouette && !settings_.complete_target)
+                          ? to_render / tau_
+                          : 0.5 * (to_target + to_render) / tau_;
     }
     a.cost += Weight(s, settings_) * a.distance[s];
   }
   return a;
+}
+
+double MaskDice(const float* a, const float* b, size_t n) {
+  int64_t both = 0, sum = 0;
+  for (size_t i = 0; i < n; ++i) {
+    const bool x = a[i] > 0.5f, y = b[i] > 0.5f;
+    both += x && y;
+    sum += int(x) + int(y);
+  }
+  return sum ? 2.0 * double(both) / double(sum) : 1.0;
 }
 
 Alignment CompareObservations(const float* render, const float* target, int H, int W,

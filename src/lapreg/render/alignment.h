@@ -14,7 +14,8 @@
 // Structures: the ligament, the ridge (right and left apart, or their union when the target does
 // not tell them apart: merge_ridges) and the silhouette. D_s = 1 when only the target has s. When
 // only the render has it: 1 for a complete target (a render: what it lacks is not visible), and
-// left out for an annotated one (annotators leave structures out).
+// left out for an annotated one (annotators leave structures out). An annotated silhouette is
+// the part of the outline its annotator drew, so only its coverage counts (the second mean).
 #pragma once
 
 #include <array>
@@ -26,11 +27,13 @@
 
 namespace lapreg {
 
+// The weights: chosen on patient 4's frames 02 and 03 from a grid of factors of two
+// (BENCHMARKS.md, "Real frames"): the silhouette's term weighs twice a landmark's.
 struct AlignmentSettings {
   double mask_weight = 1;    // of 1 - Dice
   double ligament_weight = 1;
   double ridge_weight = 1;   // the ridge's term, or the two ridges' together (each half of it)
-  double silhouette_weight = 1;
+  double silhouette_weight = 2;
   double truncation = 0.25;  // tau as a share of the image diagonal
   bool merge_ridges = false;     // compare the union of right and left ridges
   bool complete_target = true;   // false for annotations: see above
@@ -66,7 +69,15 @@ class AlignmentTarget {
   double tau_;
   std::array<cv::Mat, 4> target_pixels_;  // 0/255 bytes per structure (merged ridge in [1])
   std::array<cv::Mat, 4> distance_;       // float distance to them; empty where the target has none
+  std::array<cv::Rect, 4> near_target_;   // their bounding box grown by tau
 };
+
+/// The pixels of one structure of a [6, H, W] observation as 0/255 bytes: channel `channel`, or
+/// for kChRidgeRight with `merged_ridges` the union of both ridges.
+cv::Mat StructureMask(const float* obs, int channel, bool merged_ridges, int height, int width);
+
+/// Dice of two [H, W] masks (on above 0.5): 2 |a and b| / (|a| + |b|), 1 when both are empty.
+double MaskDice(const float* a, const float* b, size_t num_pixels);
 
 /// Compares [6, H, W] observations `render` and `target`.
 Alignment CompareObservations(const float* render, const float* target, int height, int width,

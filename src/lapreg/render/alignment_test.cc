@@ -16,10 +16,7 @@ const testing::PhantomWithBank& Data() { return testing::SharedPhantom(); }
 
 // The phantom at `pose`, `width` px of the camera's aspect, as the frame search renders it.
 std::vector<float> Render(const Mat4& pose, int width) {
-  const Renderer renderer = SearchRenderer(Data().patient, width);
-  std::vector<float> obs(size_t(kNumChannels) * renderer.height() * renderer.width());
-  renderer.Observe({pose}, obs.data());
-  return obs;
+  return RenderedTarget(Data().patient, pose)(width).obs;
 }
 
 // An annotator's view of a render: both ridges in one class (channel 1), nothing in channel 2.

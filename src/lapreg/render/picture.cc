@@ -4,6 +4,7 @@
 #include <opencv2/imgproc.hpp>
 #include <opencv2/ximgproc.hpp>
 
+#include "lapreg/render/alignment.h"
 #include "lapreg/render/observation.h"
 #include "lapreg/util/atomic_output.h"
 #include "lapreg/util/errors.h"
@@ -46,18 +47,6 @@ cv::Mat ToBgr(const cv::Mat& frame) {
   return out;
 }
 
-// 0/255 bytes of channel c of a full-resolution observation (both ridges for `c` = -1).
-cv::Mat Plane(const float* obs, int c, int H, int W) {
-  const size_t n = size_t(H) * W;
-  cv::Mat on(H, W, CV_8U);
-  for (size_t i = 0; i < n; ++i)
-    on.data[i] = (c < 0 ? obs[kChRidgeRight * n + i] > 0.5f || obs[kChRidgeLeft * n + i] > 0.5f
-                        : obs[c * n + i] > 0.5f)
-                     ? 255
-                     : 0;
-  return on;
-}
-
 // `on` widened to lines `width` px wide.
 cv::Mat Thick(const cv::Mat& on, int width) {
   cv::Mat out;
@@ -94,16 +83,16 @@ cv::Mat ComparisonPicture(const cv::Mat& background, const float* annotation, co
   // The annotation: translucent, as wide as drawn.
   cv::Mat strokes = out.clone();
   const std::pair<int, cv::Scalar> annotated[3] = {{kChLigament, {40, 40, 230}},
-                                                   {-1, {230, 90, 40}},
+                                                   {kChRidgeRight, {230, 90, 40}},
                                                    {kChSilhouette, {235, 235, 235}}};
   for (const auto& [c, colour] : annotated) {
-    cv::Mat on = Plane(annotation, c, H, W);
+    cv::Mat on = StructureMask(annotation, c, true, H, W);
     if (c == kChSilhouette) on = Thick(on, 3 * line);  // the target keeps its outer half only
     strokes.setTo(colour, on);
   }
-  cv::addWeighted(strokes, 0.55, out, 0.45, 0, out);
+  cv::addWeighted(strokes, 0.8, out, 0.2, 0, out);
   // The model: its liver's outline, then its structures, thin and opaque.
-  const cv::Mat mask = Plane(render, kChMask, H, W);
+  const cv::Mat mask = StructureMask(render, kChMask, false, H, W);
   cv::Mat inner;
   cv::erode(mask, inner, cv::Mat::ones(3, 3, CV_8U));
   out.setTo(cv::Scalar(150, 200, 150), Thick(mask - inner, line));
@@ -112,7 +101,7 @@ cv::Mat ComparisonPicture(const cv::Mat& background, const float* annotation, co
                                                {kChRidgeLeft, {230, 230, 0}},
                                                {kChSilhouette, {230, 60, 230}}};
   for (const auto& [c, colour] : model) {
-    cv::Mat on = Plane(render, c, H, W);
+    cv::Mat on = StructureMask(render, c, false, H, W);
     // Landmarks render as bands as wide as their tubes; their centre lines read better.
     if (c != kChSilhouette) cv::ximgproc::thinning(on, on);
     out.setTo(colour, Thick(on, line));
