@@ -22,8 +22,10 @@
 #include <algorithm>
 #include <cctype>
 #include <cmath>
+#include <cstdint>
 #include <fstream>
 #include <sstream>
+#include <vector>
 
 #include "lapreg/util/atomic_output.h"
 #include "lapreg/util/errors.h"
@@ -71,6 +73,147 @@ std::string Lower(std::string s) {
   return s;
 }
 
+// PLY files are checked in full before VTK sees them: its reader trusts the header's counts and
+// the lists' lengths, and crashed on a truncated or altered file. The check walks every element
+// as the header declares it, so truncation is named as such, lists are bounded, and a face's
+// vertex indices must lie within the vertex count.
+struct PlyProperty {
+  int size = 0, count_size = 0;  // count_size > 0: a list, its count's size in bytes
+  bool count_signed = false, item_int = false, signed_item = false;
+  std::string name;
+};
+struct PlyElement {
+  std::string name;
+  int64_t count = 0;
+  std::vector<PlyProperty> properties;
+};
+
+int PlyTypeSize(const std::string& t) {
+  if (t == "char" || t == "uchar" || t == "int8" || t == "uint8") return 1;
+  if (t == "short" || t == "ushort" || t == "int16" || t == "uint16") return 2;
+  if (t == "int" || t == "uint" || t == "int32" || t == "uint32" || t == "float" ||
+      t == "float32")
+    return 4;
+  if (t == "double" || t == "float64") return 8;
+  return 0;
+}
+bool PlyTypeSigned(const std::string& t) { return t[0] != 'u'; }
+bool PlyTypeInt(const std::string& t) { return t.find("float") == std::string::npos && t != "double"; }
+
+void CheckPly(const fs::path& path) {
+  const std::string data = ReadFileOrFail(path);
+  auto bad = [&](const std::string& what) { FailInput(path, "malformed PLY: " + what); };
+  const size_t end = data.find("end_header");
+  if (data.compare(0, 3, "ply") != 0) bad("does not start with 'ply'");
+  if (end == std::string::npos) bad("truncated: no end_header");
+  std::istringstream header(data.substr(0, end));
+  std::string line, format;
+  std::vector<PlyElement> elements;
+  int64_t vertices = -1;
+  while (std::getline(header, line)) {
+    std::istringstream ls(line);
+    std::string key;
+    ls >> key;
+    if (key == "format") {
+      ls >> format;
+    } else if (key == "element") {
+      PlyElement e;
+      if (!(ls >> e.name >> e.count) || e.count < 0) bad("bad element line '" + line + "'");
+      if (e.name == "vertex") vertices = e.count;
+      elements.push_back(e);
+    } else if (key == "property") {
+      if (elements.empty()) bad("a property before any element");
+      PlyProperty p;
+      std::string type;
+      ls >> type;
+      if (type == "list") {
+        std::string count_type, item_type;
+        ls >> count_type >> item_type;
+        p.count_size = PlyTypeSize(count_type);
+        p.size = PlyTypeSize(item_type);
+        if (!p.count_size || !p.size || !PlyTypeInt(count_type))
+          bad("bad list property '" + line + "'");
+        p.count_signed = PlyTypeSigned(count_type);
+        p.item_int = PlyTypeInt(item_type);
+        p.signed_item = PlyTypeSigned(item_type);
+      } else {
+        p.size = PlyTypeSize(type);
+        if (!p.size) bad("unknown property type in '" + line + "'");
+      }
+      ls >> p.name;
+      elements.back().properties.push_back(p);
+    }
+  }
+  const bool ascii = format == "ascii", little = format == "binary_little_endian";
+  if (!ascii && !little && format != "binary_big_endian") bad("unknown format '" + format + "'");
+  size_t at = data.find('\n', end);
+  if (at == std::string::npos) bad("truncated after end_header");
+  ++at;
+  constexpr int64_t kMaxList = 1 << 16;
+  auto check_index = [&](const PlyElement& e, const PlyProperty& p, int64_t v, int64_t i) {
+    if (e.name == "face" && p.item_int && vertices >= 0 && (v < 0 || v >= vertices))
+      bad("face " + std::to_string(i) + " refers to vertex " + std::to_string(v) + " of " +
+          std::to_string(vertices));
+  };
+  if (ascii) {
+    std::istringstream body(data.substr(at));
+    for (const PlyElement& e : elements)
+      for (int64_t i = 0; i < e.count; ++i)
+        for (const PlyProperty& p : e.properties) {
+          const int64_t n = p.count_size ? -1 : 1;
+          double v = 0;
+          if (!(body >> v))
+            bad("truncated: " + e.name + " " + std::to_string(i) + " of " +
+                std::to_string(e.count));
+          if (n == 1) continue;
+          if (v < 0 || v > kMaxList || v != std::floor(v)) bad("bad list length in " + e.name);
+          for (int64_t k = 0; k < int64_t(v); ++k) {
+            double item = 0;
+            if (!(body >> item))
+              bad("truncated: " + e.name + " " + std::to_string(i) + " of " +
+                  std::to_string(e.count));
+            check_index(e, p, int64_t(item), i);
+          }
+        }
+    return;
+  }
+  // Binary: an integer of `size` bytes at `at`, in the file's byte order.
+  auto integer = [&](int size, bool is_signed) {
+    uint64_t u = 0;
+    for (int b = 0; b < size; ++b) {
+      const uint8_t byte = uint8_t(data[at + (little ? b : size - 1 - b)]);
+      u |= uint64_t(byte) << (8 * b);
+    }
+    at += size;
+    if (is_signed && size < 8 && (u >> (8 * size - 1)) & 1) u |= ~uint64_t(0) << (8 * size);
+    return int64_t(u);
+  };
+  for (const PlyElement& e : elements)
+    for (int64_t i = 0; i < e.count; ++i)
+      for (const PlyProperty& p : e.properties) {
+        auto need = [&](size_t bytes) {
+          if (data.size() - at < bytes)
+            bad("truncated: " + e.name + " " + std::to_string(i) + " of " +
+                std::to_string(e.count) + " (" + std::to_string(data.size()) + " bytes)");
+        };
+        if (!p.count_size) {
+          need(p.size);
+          at += p.size;
+          continue;
+        }
+        need(p.count_size);
+        const int64_t n = integer(p.count_size, p.count_signed);
+        if (n < 0 || n > kMaxList) bad("bad list length " + std::to_string(n) + " in " + e.name);
+        need(size_t(n) * p.size);
+        for (int64_t k = 0; k < n; ++k) {
+          if (p.item_int)
+            check_index(e, p, integer(p.size, p.signed_item), i);
+          else
+            at += p.size;
+        }
+      }
+}
+
 vtkSmartPointer<vtkDataSet> ReadDataSet(const fs::path& path) {
   const std::string ext = Lower(path.extension().string());
   if (ext == ".vtk") {
@@ -89,6 +232,7 @@ vtkSmartPointer<vtkDataSet> ReadDataSet(const fs::path& path) {
     return RunReader(r.Get(), path);
   }
   if (ext == ".ply") {
+    CheckPly(path);
     vtkNew<vtkPLYReader> r;
     return RunReader(r.Get(), path);
   }

@@ -3,12 +3,14 @@
 #include <gtest/gtest.h>
 
 #include <fstream>
+#include <random>
 
 #include "lapreg/geometry/pose_io.h"
 #include "lapreg/model/intrinsics_io.h"
 #include "lapreg/model/labelled.h"
 #include "lapreg/model/mesh_io.h"
 #include "lapreg/model/phantom.h"
+#include "lapreg/util/atomic_output.h"
 #include "lapreg/util/errors.h"
 #include "lapreg/util/testing.h"
 
@@ -109,6 +111,83 @@ TEST(MeshIo, BadFilesGiveOneClearError) {
   ExpectInputError([&] { ReadMesh(tmp / "junk.vtk"); }, "junk.vtk");
   Write(tmp / "junk.ply", "ply\nformat nonsense\n");
   ExpectInputError([&] { ReadMesh(tmp / "junk.ply"); }, "junk.ply");
+}
+
+// A tetrahedron as binary little-endian PLY (4 vertices, 4 faces), as VCGLIB writes patient 4's.
+std::string TetrahedronPly(bool ascii) {
+  const float v[4][3] = {{0, 0, 0}, {10, 0, 0}, {0, 10, 0}, {0, 0, 10}};
+  const int f[4][3] = {{0, 2, 1}, {0, 1, 3}, {0, 3, 2}, {1, 2, 3}};
+  std::string s = std::string("ply\nformat ") + (ascii ? "ascii" : "binary_little_endian") +
+                  " 1.0\nelement vertex 4\nproperty float x\nproperty float y\n"
+                  "property float z\nelement face 4\nproperty list uchar int vertex_indices\n"
+                  "end_header\n";
+  for (const auto& p : v)
+    if (ascii)
+      s += std::to_string(p[0]) + " " + std::to_string(p[1]) + " " + std::to_string(p[2]) + "\n";
+    else
+      s.append(reinterpret_cast<const char*>(p), sizeof p);
+  for (const auto& t : f) {
+    if (ascii) {
+      s += "3 " + std::to_string(t[0]) + " " + std::to_string(t[1]) + " " + std::to_string(t[2]) +
+           "\n";
+    } else {
+      s += char(3);
+      s.append(reinterpret_cast<const char*>(t), sizeof t);  // little-endian int32 on x86-64
+    }
+  }
+  return s;
+}
+
+TEST(MeshIo, TruncatedOrAlteredPlyFilesAreRefusedNotCrashed) {
+  TempDir tmp;
+  for (bool ascii : {false, true}) {
+    const std::string full = TetrahedronPly(ascii);
+    Write(tmp / "t.ply", full);
+    EXPECT_EQ(ReadMesh(tmp / "t.ply").faces.size(), 4u) << ascii;
+    // Every cut after the header: refused as truncation, never read past the end.
+    const size_t body = full.find("end_header") + 11;
+    for (size_t n = 0; n < full.size(); ++n) {
+      if (ascii && n == full.size() - 1) continue;  // only the last newline cut: still whole
+      Write(tmp / "cut.ply", full.substr(0, n));
+      ExpectInputError([&] { ReadMesh(tmp / "cut.ply"); }, n >= body ? "truncated" : "cut.ply");
+    }
+    // A face index beyond the vertices.
+    std::string bad = full;
+    if (ascii)
+      bad.replace(bad.rfind("3 1 2 3"), 7, "3 1 2 9");
+    else
+      bad[bad.size() - 4] = 9;
+    Write(tmp / "index.ply", bad);
+    ExpectInputError([&] { ReadMesh(tmp / "index.ply"); }, "refers to vertex 9 of 4");
+  }
+  // A list length larger than the file.
+  std::string big = TetrahedronPly(false);
+  big[big.find("end_header") + 11 + 48] = char(200);
+  Write(tmp / "list.ply", big);
+  ExpectInputError([&] { ReadMesh(tmp / "list.ply"); }, "truncated");
+}
+
+TEST(MeshIo, DamagedCopiesOfPatient4sLiverAreRefusedOrRead) {
+  LAPREG_REQUIRE_SHARED_DATA(data);
+  TempDir tmp;
+  const std::string liver = ReadFileOrFail(data / "patient4" / "model" / "liver.ply");
+  for (size_t n : {size_t(100), size_t(1000), size_t(20000)}) {
+    Write(tmp / "cut.ply", liver.substr(0, n));
+    ExpectInputError([&] { ReadMesh(tmp / "cut.ply"); }, "truncated");
+  }
+  // Twenty bytes changed at random, eight seeds: each copy is read or refused, never a crash.
+  for (uint32_t seed = 1; seed <= 8; ++seed) {
+    std::mt19937 rng(seed);
+    std::string damaged = liver;
+    std::uniform_int_distribution<size_t> at(0, liver.size() - 1);
+    for (int k = 0; k < 20; ++k) damaged[at(rng)] = char(rng() & 0xff);
+    Write(tmp / "damaged.ply", damaged);
+    try {
+      EXPECT_GT(ReadMesh(tmp / "damaged.ply").faces.size(), 0u) << seed;
+    } catch (const InputError& e) {
+      EXPECT_NE(std::string(e.what()).find("damaged.ply"), std::string::npos) << e.what();
+    }
+  }
 }
 
 TEST(Intrinsics, ReadsMatrixTextAndOpenCvCalibration) {
