@@ -68,8 +68,7 @@ nlohmann::json SearchJson(const FrameSearchResult& result);
 /// a reference to `patient`.
 TargetViews LoadTargetViews(const Patient& patient, const std::optional<Mat4>& target_pose,
                             const FrameChoice& frame, int agent_size,
-                            const AlignmentSettings& weights,
-                            const FrameImages* images = nullptr);
+                            const AlignmentSettings& weights, const FrameImages* images = nullptr);
 
 /// A grey picture of the target's liver (rendered at `target_pose`, or the frame's mask) at full
 /// resolution, for overlays without an RGB frame.

@@ -203,9 +203,9 @@ void AddEvalCommands(CLI::App& app) {
       report["config"]["inits"] = a->inits;
       report["config"]["frame_dir"] = a->frame.dir;
       std::string md =
-          "# lapreg eval-frames\n\nFrames of `" + a->frame.dir + "`, " +
-          std::to_string(a->inits) + " random initialisations each (seed " +
-          std::to_string(cfg.seed) + "); cmaes and rl+cmaes are the frame search "
+          "# lapreg eval-frames\n\nFrames of `" + a->frame.dir + "`, " + std::to_string(a->inits) +
+          " random initialisations each (seed " + std::to_string(cfg.seed) +
+          "); cmaes and rl+cmaes are the frame search "
           "(optim/frame_search.h), which adds the pose bank's best-matching poses to the starts. "
           "Measured at the camera's full resolution, instrument pixels left out of both images:\n\n"
           "- **Dice**: of the annotated and the rendered liver masks.\n"
@@ -215,8 +215,8 @@ void AddEvalCommands(CLI::App& app) {
           "annotated and the rendered curve (each thinned to its centre line), averaged over the "
           "ligament and the ridge; per structure in report.json (`hausdorff_px`).\n"
           "- **P / S**: precision and sensitivity of contours 12 px wide (P2ILF's width: each "
-          "centre line widened to the pixels within 6 px of it), overlap over the rendered and over "
-          "the annotated band; L ligament, R ridge, S silhouette. (The organisers thin the "
+          "centre line widened to the pixels within 6 px of it), overlap over the rendered and "
+          "over the annotated band; L ligament, R ridge, S silhouette. (The organisers thin the "
           "prediction before counting, which caps sensitivity near 1/12; here both bands stay 12 "
           "px wide.)\n\n"
           "A structure that the render lacks counts W + H px and P = S = 0.\n\n"
@@ -236,8 +236,7 @@ void AddEvalCommands(CLI::App& app) {
         const std::vector<Mat4> starts = RandomStarts(l.bank, a->inits, StreamSeed(cfg.seed, fi));
         // The starts themselves, as a reference row.
         std::vector<double> start_dice;
-        for (const Mat4& s : starts)
-          start_dice.push_back(FrameDice(l.patient, s, full_target));
+        for (const Mat4& s : starts) start_dice.push_back(FrameDice(l.patient, s, full_target));
         nlohmann::json fj = {{"frame", fc.frame},
                              {"start_dice_median", Median(start_dice)},
                              {"methods", nlohmann::json::array()}};
@@ -268,7 +267,9 @@ void AddEvalCommands(CLI::App& app) {
           }
           if (r.search) mj["search"] = SearchJson(*r.search);
           fj["methods"].push_back(mj);
-          auto ps = [&](int k) { return Px(100 * al.precision[k]) + " / " + Px(100 * al.sensitivity[k]); };
+          auto ps = [&](int k) {
+            return Px(100 * al.precision[k]) + " / " + Px(100 * al.sensitivity[k]);
+          };
           md += "| " + fc.frame + " | " + MethodName(method) + " | " + Px(100 * al.dice) + " % | " +
                 Px(al.mean_px[0]) + " | " + Px(al.mean_px[1]) + " | " + Px(al.mean_px[2]) + " | " +
                 Px(al.reprojection_px) + " | " + ps(0) + " | " + ps(1) + " | " + ps(2) + " | " +
@@ -277,16 +278,17 @@ void AddEvalCommands(CLI::App& app) {
               "frame %s %-9s Dice %5.1f %%  ligament %s px  ridge %s px  silhouette %s px  "
               "RPE %s px  %.1f s\n",
               fc.frame.c_str(), MethodName(method), 100 * al.dice, Px(al.mean_px[0]).c_str(),
-              Px(al.mean_px[1]).c_str(), Px(al.mean_px[2]).c_str(),
-              Px(al.reprojection_px).c_str(), r.seconds);
+              Px(al.mean_px[1]).c_str(), Px(al.mean_px[2]).c_str(), Px(al.reprojection_px).c_str(),
+              r.seconds);
           progress.Update(++done);
         }
         report["frames"].push_back(fj);
       }
       progress.Finish();
-      md += "\nOverlays: the annotation in its own colours (ligament red, ridge blue, silhouette "
-            "white) under the rendered model's outlines (ligament yellow, ridges green, "
-            "silhouette magenta), a legend in each: ";
+      md +=
+          "\nOverlays: the annotation in its own colours (ligament red, ridge blue, silhouette "
+          "white) under the rendered model's outlines (ligament yellow, ridges green, "
+          "silhouette magenta), a legend in each: ";
       for (const std::string& f : frames)
         for (Method m : cfg.methods) {
           const std::string png = f + "_" + MethodName(m) + ".png";

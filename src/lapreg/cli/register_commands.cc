@@ -261,8 +261,8 @@ void AddRegisterCommands(CLI::App& app) {
       starts.push_back(ReadPoseFile(a->init));
     }
 
-    const TargetRegistration result = RegisterTarget(method, policy ? &*policy : nullptr, patient,
-                                                     bank, starts, views, rc, sc);
+    const TargetRegistration result =
+        RegisterTarget(method, policy ? &*policy : nullptr, patient, bank, starts, views, rc, sc);
     const double m_final =
         target_pose
             ? PoseError(RelativePose(*target_pose, result.cam_from_model), patient.liver_moments)

@@ -179,7 +179,7 @@ void CheckSize(const TargetOptions& opt) {
   if (!opt.full_resolution && opt.width == 0 && (opt.size < 8 || opt.size > 1024))
     FailInput("--size", "must lie in 8..1024");
   if (!opt.full_resolution && opt.width != 0 && (opt.width < 8 || opt.width > 4096))
-    FailInput("--search-width", "must lie in 8..4096");
+    FailInput("--search-coarse-width / --search-fine-width", "must lie in 8..4096");
 }
 }  // namespace
 

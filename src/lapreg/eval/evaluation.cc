@@ -623,9 +623,8 @@ TargetRegistration RegisterTarget(Method method, Policy* policy, const Patient& 
           where.emplace_back(k, int(t));
         }
       const Renderer renderer(patient, ObservationSettings::Square(env.size));
-      const auto [k, t] =
-          where[BestAligned(renderer, visited, target.agent_obs, target.agent_visibility,
-                            target.alignment)];
+      const auto [k, t] = where[BestAligned(renderer, visited, target.agent_obs,
+                                            target.agent_visibility, target.alignment)];
       out.rl_best = k;
       out.rl[k].chosen = t;
       out.rl[k].cam_from_model = out.rl[k].poses[t];

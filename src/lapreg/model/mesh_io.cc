@@ -91,14 +91,15 @@ struct PlyElement {
 int PlyTypeSize(const std::string& t) {
   if (t == "char" || t == "uchar" || t == "int8" || t == "uint8") return 1;
   if (t == "short" || t == "ushort" || t == "int16" || t == "uint16") return 2;
-  if (t == "int" || t == "uint" || t == "int32" || t == "uint32" || t == "float" ||
-      t == "float32")
+  if (t == "int" || t == "uint" || t == "int32" || t == "uint32" || t == "float" || t == "float32")
     return 4;
   if (t == "double" || t == "float64") return 8;
   return 0;
 }
 bool PlyTypeSigned(const std::string& t) { return t[0] != 'u'; }
-bool PlyTypeInt(const std::string& t) { return t.find("float") == std::string::npos && t != "double"; }
+bool PlyTypeInt(const std::string& t) {
+  return t.find("float") == std::string::npos && t != "double";
+}
 
 void CheckPly(const fs::path& path) {
   const std::string data = ReadFileOrFail(path);

@@ -65,17 +65,20 @@ TargetAtWidth RenderedTarget(const Patient& patient, const Mat4& cam_from_model)
 void FrameSearchConfig::Validate() const {
   if (screen < 0) FailInput("--search-screen", "must be >= 0");
   if (keep < 0) FailInput("--search-keep", "must be >= 0");
-  if (coarse_width < 8 || fine_width < 8 || coarse_width > 4096 || fine_width > 4096)
-    FailInput("--search-width", "must lie in 8..4096");
-  if (coarse_renders < 1 || restart_renders < 1 || fine_renders < 1)
-    FailInput("--search-coarse-renders", "render budgets must be >= 1");
+  if (coarse_width < 8 || coarse_width > 4096)
+    FailInput("--search-coarse-width", "must lie in 8..4096");
+  if (fine_width < 8 || fine_width > 4096) FailInput("--search-fine-width", "must lie in 8..4096");
+  if (coarse_renders < 1) FailInput("--search-coarse-renders", "must be >= 1");
+  if (restart_renders < 1) FailInput("--search-restart-renders", "must be >= 1");
+  if (fine_renders < 1) FailInput("--search-fine-renders", "must be >= 1");
   if (restarts < 0 || restarts > 8) FailInput("--search-restarts", "must lie in 0..8");
   if (fine_starts < 1) FailInput("--search-fine-starts", "must be >= 1");
-  if (!(coarse_truncation > 0 && coarse_truncation <= 1) ||
-      !(fine_truncation > 0 && fine_truncation <= 1))
-    FailInput("--align-truncation", "must lie in (0, 1]");
+  if (!(coarse_truncation > 0 && coarse_truncation <= 1))
+    FailInput("--search-coarse-truncation", "must lie in (0, 1]");
+  if (!(fine_truncation > 0 && fine_truncation <= 1))
+    FailInput("--search-fine-truncation", "must lie in (0, 1]");
   if (!(sigma_mm > 0) || !(sigma_deg > 0) || !(fine_scale > 0))
-    FailInput("--cmaes-sigma", "step sizes must be > 0");
+    throw std::invalid_argument("FrameSearchConfig: step sizes must be > 0");
   alignment.Validate();
 }
 
@@ -169,8 +172,7 @@ FrameSearchResult SearchFrame(const Patient& patient, const std::vector<Mat4>& s
   out.origin = winner->origin;
   std::vector<float> obs(size_t(kNumChannels) * fine.height() * fine.width());
   fine.Observe({winner->pose}, obs.data(), fine_target.visibility.data());
-  out.alignment = AlignmentTarget(fine_target.obs.data(), fine.height(), fine.width(),
-                                  fc.alignment)
+  out.alignment = AlignmentTarget(fine_target.obs.data(), fine.height(), fine.width(), fc.alignment)
                       .Compare(obs.data());
   ++out.renders;
   return out;

@@ -27,15 +27,15 @@
 namespace lapreg {
 
 struct FrameSearchConfig {
-  int screen = 1000;           // pose-bank poses screened (all when the bank is smaller)
-  int keep = 6;                // screened poses kept as starts
-  int coarse_width = 160;      // px
-  int coarse_renders = 150;    // CMA-ES renders per coarse start: a short run, to rank them
-  int restarts = 2;            // IPOP restarts from the best coarse result
-  int restart_renders = 600;   // renders of the first restart, doubled at each
-  int fine_starts = 2;         // coarse results refined at the fine size
-  int fine_width = 320;        // px
-  int fine_renders = 400;      // CMA-ES renders per fine start
+  int screen = 1000;          // pose-bank poses screened (all when the bank is smaller)
+  int keep = 6;               // screened poses kept as starts
+  int coarse_width = 160;     // px
+  int coarse_renders = 150;   // CMA-ES renders per coarse start: a short run, to rank them
+  int restarts = 2;           // IPOP restarts from the best coarse result
+  int restart_renders = 600;  // renders of the first restart, doubled at each
+  int fine_starts = 2;        // coarse results refined at the fine size
+  int fine_width = 320;       // px
+  int fine_renders = 400;     // CMA-ES renders per fine start
   double coarse_truncation = 0.2;
   double fine_truncation = 0.05;
   double sigma_mm = 20, sigma_deg = 10;  // coarse initial steps
@@ -59,7 +59,7 @@ struct FrameSearchResult {
   Mat4 cam_from_model;
   Alignment alignment;  // at the fine size
   int renders = 0;
-  std::string origin;   // where the winner started: "start K", "bank K" or "restart K"
+  std::string origin;  // where the winner started: "start K", "bank K" or "restart K"
 };
 
 /// The search's renders at `width` px: the camera's aspect, a one-pixel silhouette band (as a

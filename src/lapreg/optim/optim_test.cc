@@ -181,7 +181,8 @@ TEST(FrameSearch, FindsRenderedTargetsFromTheBankAndFromFarStartsAlike) {
     };
     c.alignment = annotated ? AlignmentSettings::Annotated(true) : AlignmentSettings{};
     const FrameSearchResult r = SearchFrame(f.patient, {start}, f.bank.poses, target, c);
-    const double m = PoseError(RelativePose(target_pose, r.cam_from_model), f.patient.liver_moments);
+    const double m =
+        PoseError(RelativePose(target_pose, r.cam_from_model), f.patient.liver_moments);
     EXPECT_LT(m, 10) << "annotated " << annotated << ", from " << r.origin;
     EXPECT_GT(r.alignment.dice, 0.97);
     // Screening, four coarse starts, a restart and two fine runs at most, each CMA-ES run within

@@ -38,9 +38,12 @@ bool MergedSlot(int s, const AlignmentSettings& a) { return a.merge_ridges && s 
 
 double Weight(int s, const AlignmentSettings& a) {
   switch (s) {
-    case kChLigament: return a.ligament_weight;
-    case kChSilhouette: return a.silhouette_weight;
-    default: return a.merge_ridges ? a.ridge_weight : 0.5 * a.ridge_weight;
+    case kChLigament:
+      return a.ligament_weight;
+    case kChSilhouette:
+      return a.silhouette_weight;
+    default:
+      return a.merge_ridges ? a.ridge_weight : 0.5 * a.ridge_weight;
   }
 }
 
@@ -66,7 +69,8 @@ void AlignmentSettings::Validate() const {
   for (double w : {mask_weight, ligament_weight, ridge_weight, silhouette_weight})
     if (!(w >= 0) || !std::isfinite(w))
       FailInput("--align-weights", "weights must be finite and >= 0");
-  if (!(truncation > 0 && truncation <= 1)) FailInput("--align-truncation", "must lie in (0, 1]");
+  if (!(truncation > 0 && truncation <= 1))
+    FailInput("--search-coarse-truncation / --search-fine-truncation", "must lie in (0, 1]");
 }
 
 AlignmentTarget::AlignmentTarget(const float* target, int H, int W,
@@ -113,8 +117,9 @@ Alignment AlignmentTarget::Compare(const float* render) const {
       const cv::Mat near = rendered(near_target_[s]);
       const cv::Mat to_rendered = DistanceTo(near, cv::DIST_MASK_3);
       const double to_render =
-          to_rendered.empty() ? tau_
-                              : MeanTruncated(target_pixels_[s](near_target_[s]), to_rendered, tau_);
+          to_rendered.empty()
+              ? tau_
+              : MeanTruncated(target_pixels_[s](near_target_[s]), to_rendered, tau_);
       // An annotation's silhouette is the part of the outline that its annotator drew: the render's
       // outline elsewhere (at the image border, along the lobes the annotator left out) is no
       // error, and the mask's Dice weighs it already. Only its coverage counts.

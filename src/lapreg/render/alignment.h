@@ -30,13 +30,13 @@ namespace lapreg {
 // The weights: chosen on patient 4's frames 02 and 03 from a grid of factors of two
 // (BENCHMARKS.md, "Real frames"): the silhouette's term weighs twice a landmark's.
 struct AlignmentSettings {
-  double mask_weight = 1;    // of 1 - Dice
+  double mask_weight = 1;  // of 1 - Dice
   double ligament_weight = 1;
-  double ridge_weight = 1;   // the ridge's term, or the two ridges' together (each half of it)
+  double ridge_weight = 1;  // the ridge's term, or the two ridges' together (each half of it)
   double silhouette_weight = 2;
-  double truncation = 0.25;  // tau as a share of the image diagonal
-  bool merge_ridges = false;     // compare the union of right and left ridges
-  bool complete_target = true;   // false for annotations: see above
+  double truncation = 0.25;     // tau as a share of the image diagonal
+  bool merge_ridges = false;    // compare the union of right and left ridges
+  bool complete_target = true;  // false for annotations: see above
 
   /// For a real frame's annotation: ridges merged when it draws them in one colour.
   static AlignmentSettings Annotated(bool ridges_merged);

@@ -74,7 +74,6 @@ cv::Mat OverlayPicture(const cv::Mat& frame, const float* obs) {
   return out;
 }
 
-
 cv::Mat ComparisonPicture(const cv::Mat& background, const float* annotation, const float* render,
                           const std::string& title) {
   const int H = background.rows, W = background.cols;
