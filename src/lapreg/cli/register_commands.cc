@@ -237,7 +237,11 @@ void AddRegisterCommands(CLI::App& app) {
     // The target, as each method sees it.
     const std::optional<Mat4> target_pose =
         by_pose ? std::optional<Mat4>(ReadPoseFile(a->target_pose)) : std::nullopt;
-    const TargetViews views = LoadTargetViews(patient, target_pose, a->frame, S, sc.alignment);
+    // A real frame's files, read once for the target's views and the overlay.
+    const std::optional<FrameImages> images =
+        by_frame ? std::optional<FrameImages>(ReadFrame(patient, a->frame)) : std::nullopt;
+    const TargetViews views = LoadTargetViews(patient, target_pose, a->frame, S, sc.alignment,
+                                              images ? &*images : nullptr);
 
     // The starts.
     std::vector<Mat4> starts;
@@ -321,7 +325,7 @@ void AddRegisterCommands(CLI::App& app) {
       const cv::Mat picture =
           target_pose ? DrawModelOver(patient, result.cam_from_model, background, what)
                       : DrawComparison(patient, result.cam_from_model, background,
-                                       LoadFrameTarget(patient, a->frame, 0),
+                                       LoadFrameTarget(*images, a->frame, 0),
                                        a->frame.frame + ", " + MethodName(method), what);
       StagedPath json(a->out, StagedPath::Kind::kFile);
       WriteFileAtomic(json.path(), out.dump(2) + "\n");

@@ -262,7 +262,6 @@ RealTarget BuildRealTarget(const FrameImages& frame, const TargetOptions& opt) {
   RealTarget t;
   t.height = H;
   t.width = W;
-  t.ridges_merged = single_ridge;
   const size_t npix = size_t(H) * W;
   t.visibility.assign(npix, 1);
   if (!fd.tool.empty()) {

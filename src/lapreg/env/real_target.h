@@ -77,7 +77,6 @@ struct RealTarget {
   int height = 0, width = 0;
   std::vector<float> obs;           // [6, height, width]
   std::vector<uint8_t> visibility;  // [height, width], 1 = visible
-  bool ridges_merged = false;       // the files drew both ridges alike; the split is a guess
 };
 
 /// The height of images `width` px wide at the aspect of a camera's images (at least 8 px).

@@ -650,10 +650,12 @@ TargetRegistration RegisterTarget(Method method, Policy* policy, const Patient& 
 
 namespace {
 
-cv::Mat DistanceToSet(const cv::Mat& on) {
-  cv::Mat dist;
-  cv::distanceTransform(255 - on, dist, cv::DIST_L2, cv::DIST_MASK_PRECISE);
-  return dist;
+// `on` thinned to its centre line; `on` itself where thinning leaves nothing (a blob of a few
+// pixels, which Zhang-Suen can erase whole).
+cv::Mat CentreLine(const cv::Mat& on) {
+  cv::Mat line;
+  cv::ximgproc::thinning(on, line);
+  return cv::countNonZero(line) ? line : on;
 }
 
 double MaxOver(const cv::Mat& on, const cv::Mat& dist) {
@@ -701,17 +703,11 @@ FrameAlignment MeasureFrameAlignment(const Patient& patient, const Mat4& cam_fro
       a.mean_px[k] = a.hausdorff_px[k] = H + W;
       a.precision[k] = a.sensitivity[k] = 0;
     } else {
-      const cv::Mat to_rendered = DistanceToSet(rendered);
-      double total = 0;
-      for (size_t i = 0; i < plane; ++i)
-        if (annotated.data[i]) total += to_rendered.ptr<float>()[i];
-      a.mean_px[k] = total / cv::countNonZero(annotated);
+      a.mean_px[k] = MeanOverMask(annotated, DistanceToMask(rendered));
       // The P2ILF measures, on the curves' centre lines.
-      cv::Mat annotated_line, rendered_line;
-      cv::ximgproc::thinning(annotated, annotated_line);
-      cv::ximgproc::thinning(rendered, rendered_line);
-      const cv::Mat to_annotated_line = DistanceToSet(annotated_line);
-      const cv::Mat to_rendered_line = DistanceToSet(rendered_line);
+      const cv::Mat annotated_line = CentreLine(annotated), rendered_line = CentreLine(rendered);
+      const cv::Mat to_annotated_line = DistanceToMask(annotated_line);
+      const cv::Mat to_rendered_line = DistanceToMask(rendered_line);
       a.hausdorff_px[k] = std::max(MaxOver(annotated_line, to_rendered_line),
                                    MaxOver(rendered_line, to_annotated_line));
       const cv::Mat annotated_band = to_annotated_line <= kContourHalfWidth;

@@ -119,7 +119,6 @@ FrameSearchResult SearchFrame(const Patient& patient, const std::vector<Mat4>& s
   }
 
   // 2. Coarse CMA-ES from every start, 3. IPOP restarts from the best.
-  cc.size = config.coarse_width;
   cc.sigma_mm = config.sigma_mm;
   cc.sigma_deg = config.sigma_deg;
   cc.max_renders = config.coarse_renders;
@@ -157,7 +156,6 @@ FrameSearchResult SearchFrame(const Patient& patient, const std::vector<Mat4>& s
   if (fine_target.height != fine.height() || fine_target.width != fine.width())
     throw std::invalid_argument("SearchFrame: the target's size is not the fine renders'");
   CmaesRegistrationConfig fc = cc;
-  fc.size = config.fine_width;
   fc.alignment.truncation = config.fine_truncation;
   fc.sigma_mm = config.sigma_mm * config.fine_scale;
   fc.sigma_deg = config.sigma_deg * config.fine_scale;

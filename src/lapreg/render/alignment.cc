@@ -10,19 +10,16 @@
 #include "lapreg/util/errors.h"
 
 namespace lapreg {
-namespace {
+namespace {}  // namespace
 
-// Distance (px) of every pixel to the nearest set pixel of `on`; empty Mat when none is set.
-cv::Mat DistanceTo(const cv::Mat& on, int mask_size) {
+cv::Mat DistanceToMask(const cv::Mat& on, int mask_size) {
   if (cv::countNonZero(on) == 0) return {};
   cv::Mat dist;
   cv::distanceTransform(255 - on, dist, cv::DIST_L2, mask_size);
   return dist;
 }
 
-// Mean over the set pixels of `on` of min(dist, tau) (both of one size, possibly views into
-// larger images); < 0 when none is set.
-double MeanTruncated(const cv::Mat& on, const cv::Mat& dist, double tau) {
+double MeanOverMask(const cv::Mat& on, const cv::Mat& dist, double tau) {
   double sum = 0;
   int count = 0;
   for (int y = 0; y < on.rows; ++y) {
@@ -33,6 +30,8 @@ double MeanTruncated(const cv::Mat& on, const cv::Mat& dist, double tau) {
   }
   return count ? sum / count : -1;
 }
+
+namespace {
 
 bool MergedSlot(int s, const AlignmentSettings& a) { return a.merge_ridges && s == kChRidgeLeft; }
 
@@ -81,7 +80,7 @@ AlignmentTarget::AlignmentTarget(const float* target, int H, int W,
   for (int s = 0; s < 4; ++s) {
     if (MergedSlot(s, settings_)) continue;
     target_pixels_[s] = StructureMask(target, s, settings_.merge_ridges, H, W);
-    distance_[s] = DistanceTo(target_pixels_[s], cv::DIST_MASK_PRECISE);
+    distance_[s] = DistanceToMask(target_pixels_[s], cv::DIST_MASK_PRECISE);
     if (!distance_[s].empty()) {
       // Render pixels farther than tau from every target pixel cost the same wherever they
       // are: the render's distances are needed within tau of the target's bounding box only.
@@ -113,19 +112,17 @@ Alignment AlignmentTarget::Compare(const float* render) const {
       // taken by the 3x3 chamfer mask (within 8 % of Euclidean, the fastest): the target's
       // distances, computed once, are exact. Beyond near_target_ a render pixel is over tau
       // from every target pixel.
-      const double to_target = MeanTruncated(rendered, distance_[s], tau_);
       const cv::Mat near = rendered(near_target_[s]);
-      const cv::Mat to_rendered = DistanceTo(near, cv::DIST_MASK_3);
+      const cv::Mat to_rendered = DistanceToMask(near, cv::DIST_MASK_3);
       const double to_render =
-          to_rendered.empty()
-              ? tau_
-              : MeanTruncated(target_pixels_[s](near_target_[s]), to_rendered, tau_);
+          to_rendered.empty() ? tau_
+                              : MeanOverMask(target_pixels_[s](near_target_[s]), to_rendered, tau_);
       // An annotation's silhouette is the part of the outline that its annotator drew: the render's
       // outline elsewhere (at the image border, along the lobes the annotator left out) is no
       // error, and the mask's Dice weighs it already. Only its coverage counts.
       a.distance[s] = (s == kChSilhouette && !settings_.complete_target)
                           ? to_render / tau_
-                          : 0.5 * (to_target + to_render) / tau_;
+                          : 0.5 * (MeanOverMask(rendered, distance_[s], tau_) + to_render) / tau_;
     }
     a.cost += Weight(s, settings_) * a.distance[s];
   }

@@ -19,8 +19,10 @@
 #pragma once
 
 #include <array>
+#include <cmath>
 #include <cstdint>
 #include <opencv2/core.hpp>
+#include <opencv2/imgproc.hpp>
 #include <vector>
 
 #include "lapreg/geometry/se3.h"
@@ -75,6 +77,15 @@ class AlignmentTarget {
 /// The pixels of one structure of a [6, H, W] observation as 0/255 bytes: channel `channel`, or
 /// for kChRidgeRight with `merged_ridges` the union of both ridges.
 cv::Mat StructureMask(const float* obs, int channel, bool merged_ridges, int height, int width);
+
+/// Euclidean distance (px) of every pixel to the nearest set pixel of `on` (0/255 bytes): exact
+/// for cv::DIST_MASK_PRECISE, the 3x3 or 5x5 chamfer approximation for 3 or 5; an empty Mat when
+/// no pixel is set.
+cv::Mat DistanceToMask(const cv::Mat& on, int mask_size = cv::DIST_MASK_PRECISE);
+
+/// Mean over the set pixels of `on` of min(dist, tau), `dist` of `on`'s size (either may be a view
+/// into a larger image); < 0 when no pixel is set.
+double MeanOverMask(const cv::Mat& on, const cv::Mat& dist, double tau = INFINITY);
 
 /// Dice of two [H, W] masks (on above 0.5): 2 |a and b| / (|a| + |b|), 1 when both are empty.
 double MaskDice(const float* a, const float* b, size_t num_pixels);
