@@ -9,6 +9,8 @@ endif()
 
 option(LAPREG_BUILD_TESTS "Build the unit tests" ON)
 option(LAPREG_BUILD_BENCH "Build the Google Benchmark executables" ON)
+# ON (scripts/fuzz, with clang): the readers' libFuzzer harness, build-fuzz/lapreg_fuzz.
+option(LAPREG_BUILD_FUZZ "Build the libFuzzer harness of the file readers" OFF)
 # OFF: the CPU rasteriser without its AVX2 clone (for compilers without target_clones, and to
 # test the plain x86-64 path on a CPU that has AVX2).
 option(LAPREG_SIMD_CLONES "Compile the rasteriser's image code and the observation's pixel loops for AVX-512 and AVX2 too, chosen at run time" ON)
@@ -73,4 +75,7 @@ add_subdirectory(src/lapreg)
 if(LAPREG_BUILD_BENCH)
   find_package(benchmark REQUIRED)
   add_subdirectory(bench)
+endif()
+if(NOT LAPREG_DEVICE_KIT)
+  add_subdirectory(fuzz)
 endif()

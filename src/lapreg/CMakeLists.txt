@@ -3,6 +3,7 @@
 add_library(lapreg_util STATIC
   util/allocator.cc
   util/atomic_output.cc
+  util/isolated.cc
   util/npy.cc
   util/progress.cc
 )
@@ -170,6 +171,8 @@ if(LAPREG_BUILD_TESTS)
     render/surface_caps_test.cc
     rl/rl_test.cc
     util/allocator_test.cc
+    util/isolated_test.cc
+    util/npy_test.cc
     util/progress_test.cc
   )
   target_link_libraries(lapreg_tests PRIVATE lapreg_cli GTest::gtest GTest::gtest_main)

@@ -1,9 +1,17 @@
 #include <gtest/gtest.h>
+#include <sys/resource.h>
+#include <sys/wait.h>
+#include <unistd.h>
 
+#include <chrono>
+#include <csignal>
 #include <fstream>
+#include <functional>
 #include <nlohmann/json.hpp>
 #include <opencv2/imgcodecs.hpp>
+#include <random>
 #include <set>
+#include <thread>
 
 #include "lapreg/cli/commands.h"
 #include "lapreg/geometry/pose_io.h"
@@ -247,6 +255,151 @@ TEST_F(Cli, BadInputExitsTwoWithOneLineAndLeavesNoOutput) {
   EXPECT_TRUE(NothingBesides(
       t.path(), {"empty.obj", "nan.obj", "t.obj", "t.edges", "short.eseg", "nolig.eseg", "k.txt",
                  "bad_k.txt", "pose.json", "x.unknown", "bank"}));
+}
+
+// lapreg as its own process, as a user runs it: killed with SIGKILL after `kill_after_ms`
+// (negative: left to finish), its files limited to `file_limit` bytes (0: no limit).
+struct Process {
+  int code = -1;  // exit code, or -1 when killed
+  std::string err;
+};
+Process RunLapregProcess(const std::vector<std::string>& args, int kill_after_ms, size_t file_limit,
+                         const fs::path& err_file) {
+  const std::string binary = std::string(LAPREG_BINARY_DIR) + "/lapreg";
+  const pid_t pid = ::fork();
+  if (pid == 0) {
+    if (file_limit > 0) {
+      const struct rlimit lim = {file_limit, file_limit};
+      ::setrlimit(RLIMIT_FSIZE, &lim);
+    }
+    ::freopen("/dev/null", "w", stdout);
+    ::freopen(err_file.c_str(), "w", stderr);
+    std::vector<char*> argv = {const_cast<char*>(binary.c_str())};
+    for (const auto& a : args) argv.push_back(const_cast<char*>(a.c_str()));
+    argv.push_back(nullptr);
+    ::execv(binary.c_str(), argv.data());
+    ::_exit(127);
+  }
+  int status = 0;
+  const auto start = std::chrono::steady_clock::now();
+  while (::waitpid(pid, &status, WNOHANG) == 0) {
+    if (kill_after_ms >= 0 &&
+        std::chrono::steady_clock::now() - start >= std::chrono::milliseconds(kill_after_ms)) {
+      ::kill(pid, SIGKILL);
+      ::waitpid(pid, &status, 0);
+      break;
+    }
+    std::this_thread::sleep_for(std::chrono::milliseconds(5));
+  }
+  Process p;
+  p.code = WIFEXITED(status) ? WEXITSTATUS(status) : -1;
+  std::ifstream in(err_file);
+  p.err.assign(std::istreambuf_iterator<char>(in), {});
+  return p;
+}
+
+std::string Bytes(const fs::path& p) {
+  std::ifstream in(p, std::ios::binary);
+  return std::string(std::istreambuf_iterator<char>(in), {});
+}
+
+double Seconds(const std::function<void()>& f) {
+  const auto t0 = std::chrono::steady_clock::now();
+  f();
+  return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+}
+
+// SIGKILL at random points (seeded) leaves no output, the next run clears the killed one's
+// temporaries, and what it writes is what an uninterrupted run writes; past a file-size limit,
+// one line and nothing left behind.
+TEST(CrashSafety, KilledPosesLeaveNothingAndTheRerunWritesTheSameBank) {
+  const testing::PhantomWithBank& d = testing::SharedPhantom();
+  TempDir tmp;
+  const fs::path out = tmp / "b.bank";
+  const std::vector<std::string> args = {"poses",   "--patient", (d.tmp / "phantom").string(),
+                                         "--count", "3000",      "--seed",
+                                         "5",       "--out",     out.string()};
+  Process full;
+  const double seconds = Seconds([&] { full = RunLapregProcess(args, -1, 0, tmp / "err"); });
+  ASSERT_EQ(full.code, 0) << full.err;
+  const std::string reference = Bytes(out);
+  ASSERT_EQ(reference, Bytes(d.tmp / "bank"));  // the fixture's bank, made in-process
+  fs::remove(out);
+  std::mt19937 rng(1);
+  int killed = 0;
+  for (int k = 0; k < 3; ++k) {
+    const int ms = int(std::uniform_real_distribution<double>(0.05, 0.7)(rng) * seconds * 1000);
+    const Process p = RunLapregProcess(args, ms, 0, tmp / "err");
+    killed += p.code == -1;
+    // Killed before its rename: no bank; after it, or not killed: the whole bank.
+    EXPECT_TRUE(p.code == -1 || p.code == 0) << p.err;
+    if (fs::exists(out)) {
+      EXPECT_EQ(Bytes(out), reference) << "after a kill at " << ms << " ms";
+      fs::remove(out);
+    } else {
+      EXPECT_EQ(p.code, -1);
+    }
+  }
+  EXPECT_GE(killed, 1) << "every run finished before its kill";
+  ASSERT_EQ(RunLapregProcess(args, -1, 0, tmp / "err").code, 0);
+  EXPECT_EQ(Bytes(out), reference);
+  EXPECT_TRUE(NothingBesides(tmp.path(), {"b.bank", "err"}));
+
+  fs::remove(out);
+  const Process full_disk = RunLapregProcess(args, -1, 4096, tmp / "err");
+  EXPECT_EQ(full_disk.code, 2);
+  // Its progress lines, then one error line.
+  const std::string last =
+      full_disk.err.substr(full_disk.err.rfind('\n', full_disk.err.size() - 2) + 1);
+  EXPECT_EQ(last, "lapreg: " + out.string() + ": cannot write file\n") << full_disk.err;
+  EXPECT_TRUE(NothingBesides(tmp.path(), {"err"}));
+}
+
+TEST(CrashSafety, AKilledPretrainingResumesToTheUninterruptedWeights) {
+  const testing::PhantomWithBank& d = testing::SharedPhantom();
+  TempDir tmp;
+  Write(tmp / "net.json",
+        R"({"preset": "lite", "input_size": 64, "c1": 4, "c2": 8, "c3": 16, "aux_hidden": 8})");
+  auto args = [&](const fs::path& out) {
+    return std::vector<std::string>{"pretrain",
+                                    "--patient",
+                                    (d.tmp / "phantom").string(),
+                                    "--poses",
+                                    (d.tmp / "bank").string(),
+                                    "--net-config",
+                                    (tmp / "net.json").string(),
+                                    "--steps",
+                                    "300",
+                                    "--batch",
+                                    "2",
+                                    "--seed",
+                                    "3",
+                                    "--threads",
+                                    "1",
+                                    "--out",
+                                    out.string()};
+  };
+  Process full;
+  const double seconds =
+      Seconds([&] { full = RunLapregProcess(args(tmp / "a.pt"), -1, 0, tmp / "err"); });
+  ASSERT_EQ(full.code, 0) << full.err;
+  // Killed between its first checkpoint (step 100 of 300) and its end, then resumed.
+  std::mt19937 rng(2);
+  const fs::path out = tmp / "b.pt";
+  const int ms = int(std::uniform_real_distribution<double>(0.6, 0.9)(rng) * seconds * 1000);
+  EXPECT_EQ(RunLapregProcess(args(out), ms, 0, tmp / "err").code, -1) << "finished within " << ms;
+  ASSERT_TRUE(fs::exists(out)) << "no checkpoint before the kill at " << ms << " ms";
+  std::vector<std::string> a = args(out);
+  a.push_back("--resume");
+  const Process resumed = RunLapregProcess(a, -1, 0, tmp / "err");
+  ASSERT_EQ(resumed.code, 0) << resumed.err;
+  const CheckpointMeta meta = ReadCheckpointMeta(out, "pose_regressor");
+  EXPECT_EQ(meta.step, 300);
+  PoseRegressor x(meta.config), y(meta.config);
+  CheckpointReader(tmp / "a.pt", "").Load(*x, nullptr);
+  CheckpointReader(out, "").Load(*y, nullptr);
+  EXPECT_TRUE(testing::SameParameters(*x, *y));
+  EXPECT_TRUE(NothingBesides(tmp.path(), {"net.json", "a.pt", "b.pt", "err"}));
 }
 
 }  // namespace

@@ -16,12 +16,7 @@ namespace fs = std::filesystem;
 namespace lapreg::cli {
 namespace {}  // namespace
 
-cv::Mat ReadImage(const fs::path& path) {
-  ReadFileOrFail(path);  // existence and readability, with our message
-  cv::Mat image = cv::imread(path.string(), cv::IMREAD_UNCHANGED);
-  if (image.empty()) FailInput(path, "not a readable image");
-  return image;
-}
+cv::Mat ReadImage(const fs::path& path) { return ReadImageFile(path, cv::IMREAD_UNCHANGED); }
 
 cv::Mat DrawModelOver(const Patient& patient, const Mat4& cam_from_model, const cv::Mat& frame,
                       const std::string& what) {

@@ -1,6 +1,8 @@
 #include <gtest/gtest.h>
 
+#include <cmath>
 #include <fstream>
+#include <nlohmann/json.hpp>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
@@ -225,6 +227,62 @@ TEST(PoseBank, KeepsOnlyPosesShowingEnoughStructuresAndChecksItsFile) {
   EXPECT_THROW(ReadPoseBank(tmp / "cut", f.patient), InputError);
   std::ofstream(tmp / "junk") << "hello";
   EXPECT_THROW(ReadPoseBank(tmp / "junk", f.patient), InputError);
+}
+
+// A pose bank's bytes by its format (pose_bank.h), with a header and poses of our choosing.
+std::string BankBytes(const nlohmann::json& header, const std::vector<double>& payload) {
+  const std::string h = header.dump();
+  const uint32_t version = 1, hlen = uint32_t(h.size());
+  std::string out = "LAPRBANK";
+  out.append(reinterpret_cast<const char*>(&version), 4);
+  out.append(reinterpret_cast<const char*>(&hlen), 4);
+  out += h;
+  out.append(reinterpret_cast<const char*>(payload.data()), payload.size() * 8);
+  return out;
+}
+
+TEST(PoseBank, CorruptHeadersAndPosesAreRefusedByName) {
+  const Fixture& f = Phantom();
+  const nlohmann::json good = {
+      {"candidates", 10},    {"rot_deg", 20.0},  {"trans_mm", 50.0},
+      {"min_structures", 2}, {"min_pixels", 10}, {"size", 64},
+      {"seed", 1},           {"kept", 2},        {"patient_hash", f.bank.patient_hash}};
+  std::vector<double> poses;
+  for (int k = 0; k < 2; ++k)
+    for (int i = 0; i < 12; ++i) poses.push_back(f.bank.poses[k](i / 4, i % 4));
+  testing::TempDir tmp;
+  const fs::path file = tmp / "b";
+  auto write = [&](const std::string& bytes) {
+    std::ofstream(file, std::ios::binary).write(bytes.data(), bytes.size());
+  };
+  write(BankBytes(good, poses));
+  ASSERT_EQ(ReadPoseBank(file, f.patient).poses.size(), 2u);
+  const std::pair<std::string, nlohmann::json> fields[] = {
+      {"kept", 1152921504606846976LL},  // 2^60: kept * 96 bytes wraps around 64 bits
+      {"kept", -1},
+      {"candidates", 1e300},  // a float where an integer belongs
+      {"size", "64"},
+      {"size", 4},  // out of the range poses accepts
+      {"rot_deg", nullptr},
+  };
+  for (const auto& [key, value] : fields) {
+    nlohmann::json h = good;
+    h[key] = value;
+    write(BankBytes(h, poses));
+    testing::ExpectInputError([&] { ReadPoseBank(file, f.patient); }, file.string() + ": ");
+  }
+  nlohmann::json missing = good;
+  missing.erase("seed");
+  write(BankBytes(missing, poses));
+  testing::ExpectInputError([&] { ReadPoseBank(file, f.patient); }, "no integer \"seed\"");
+  std::vector<double> bad = poses;
+  bad[12 + 5] = std::nan("");
+  write(BankBytes(good, bad));
+  testing::ExpectInputError([&] { ReadPoseBank(file, f.patient); }, "pose 1 is not a rigid motion");
+  bad = poses;
+  bad[0] *= 2;
+  write(BankBytes(good, bad));
+  testing::ExpectInputError([&] { ReadPoseBank(file, f.patient); }, "pose 0 is not a rigid motion");
 }
 
 TEST(Augment, IsSeededAndKeepsTheFieldOfViewDark) {

@@ -1,5 +1,6 @@
 #include "lapreg/env/pose_bank.h"
 
+#include <algorithm>
 #include <cstring>
 #include <nlohmann/json.hpp>
 #include <random>
@@ -134,30 +135,47 @@ PoseBank ReadPoseBank(const std::filesystem::path& path, const Patient& patient)
   if (16 + size_t(hlen) > bytes.size()) FailInput(path, "truncated pose bank header");
   const auto header = nlohmann::json::parse(bytes.substr(16, hlen), nullptr, false);
   if (header.is_discarded() || !header.is_object()) FailInput(path, "corrupt pose bank header");
+  // Typed fields: a float where an integer belongs, or a count beyond what the file holds, is
+  // corruption rather than a value to convert or allocate.
+  auto field = [&](const char* key, bool integer) -> const nlohmann::json& {
+    const auto it = header.find(key);
+    if (it == header.end() || !(integer ? it->is_number_integer() : it->is_number()))
+      FailInput(path, std::string("corrupt pose bank header: no ") +
+                          (integer ? "integer" : "number") + " \"" + key + "\"");
+    return *it;
+  };
   PoseBank bank;
+  PoseBankParams& p = bank.params;
+  p.candidates = field("candidates", true).get<int64_t>();
+  p.rot_deg = field("rot_deg", false).get<double>();
+  p.trans_mm = field("trans_mm", false).get<double>();
+  p.min_structures = int(std::clamp<int64_t>(field("min_structures", true).get<int64_t>(), -1, 5));
+  p.min_pixels = int(std::clamp<int64_t>(field("min_pixels", true).get<int64_t>(), 0, 1 << 30));
+  p.size = int(std::clamp<int64_t>(field("size", true).get<int64_t>(), 0, 1 << 30));
+  p.seed = field("seed", true).get<uint64_t>();
+  bank.patient_hash = field("patient_hash", true).get<uint64_t>();
   try {
-    PoseBankParams& p = bank.params;
-    p.candidates = header.at("candidates");
-    p.rot_deg = header.at("rot_deg");
-    p.trans_mm = header.at("trans_mm");
-    p.min_structures = header.at("min_structures");
-    p.min_pixels = header.at("min_pixels");
-    p.size = header.at("size");
-    p.seed = header.at("seed");
-    bank.patient_hash = header.at("patient_hash");
-    const size_t kept = header.at("kept");
-    const size_t data = 16 + size_t(hlen);
-    if (bytes.size() != data + kept * 12 * 8)
-      FailInput(path, "truncated pose bank: expected " + std::to_string(kept) + " poses");
-    bank.poses.resize(kept);
-    for (size_t k = 0; k < kept; ++k) {
-      Mat4 T = Mat4::Identity();
-      for (int i = 0; i < 12; ++i)
-        std::memcpy(&T(i / 4, i % 4), bytes.data() + data + (k * 12 + i) * 8, 8);
-      bank.poses[k] = T;
-    }
-  } catch (const nlohmann::json::exception&) {
-    FailInput(path, "corrupt pose bank header");
+    p.Validate();
+  } catch (const InputError& e) {
+    FailInput(path, std::string("corrupt pose bank header: ") + e.what());
+  }
+  const int64_t kept = field("kept", true).get<int64_t>();
+  const size_t data = 16 + size_t(hlen);
+  constexpr size_t kPoseBytes = 12 * 8;
+  if (kept < 0 || (bytes.size() - data) % kPoseBytes != 0 ||
+      size_t(kept) != (bytes.size() - data) / kPoseBytes)
+    FailInput(path, "truncated pose bank: expected " + std::to_string(kept) + " poses, holds " +
+                        std::to_string(double(bytes.size() - data) / kPoseBytes));
+  bank.poses.resize(kept);
+  for (int64_t k = 0; k < kept; ++k) {
+    Mat4 T = Mat4::Identity();
+    for (int i = 0; i < 12; ++i)
+      std::memcpy(&T(i / 4, i % 4), bytes.data() + data + (k * 12 + i) * 8, 8);
+    const Mat3 R = T.topLeftCorner<3, 3>();
+    if (!T.allFinite() || (R * R.transpose() - Mat3::Identity()).norm() > 1e-6 ||
+        R.determinant() < 0)
+      FailInput(path, "corrupt pose bank: pose " + std::to_string(k) + " is not a rigid motion");
+    bank.poses[k] = T;
   }
   if (bank.patient_hash != PatientHash(patient))
     FailInput(path, "pose bank was made for another patient (or another version of it)");

@@ -6,6 +6,7 @@
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
+#include "lapreg/render/picture.h"
 #include "lapreg/util/atomic_output.h"
 #include "lapreg/util/errors.h"
 #include "lapreg/util/npy.h"
@@ -58,13 +59,7 @@ FrameFiles FrameFiles::Find(const fs::path& dir, const std::string& frame) {
 namespace {
 
 cv::Mat ReadImage(const fs::path& path, int flags, const Intrinsics& camera) {
-  ReadFileOrFail(path);
-  cv::Mat m;
-  try {
-    m = cv::imread(path.string(), flags);
-  } catch (const cv::Exception&) {
-  }
-  if (m.empty()) FailInput(path, "not a readable image");
+  const cv::Mat m = ReadImageFile(path, flags);
   if (m.cols != camera.width || m.rows != camera.height)
     FailInput(path, "is " + std::to_string(m.cols) + "x" + std::to_string(m.rows) +
                         " but the camera's frames are " + std::to_string(camera.width) + "x" +

@@ -1,10 +1,12 @@
 #include "lapreg/model/intrinsics_io.h"
 
+#include <cstring>
 #include <opencv2/core.hpp>
 #include <sstream>
 
 #include "lapreg/util/atomic_output.h"
 #include "lapreg/util/errors.h"
+#include "lapreg/util/isolated.h"
 
 namespace fs = std::filesystem;
 
@@ -17,7 +19,7 @@ bool IsOpenCvStorage(const fs::path& path) {
 }
 
 Intrinsics FromMatrix(const cv::Mat& K, const fs::path& path) {
-  if (K.rows != 3 || K.cols != 3) FailInput(path, "camera matrix must be 3x3");
+  if (K.rows != 3 || K.cols != 3 || K.channels() != 1) FailInput(path, "camera matrix must be 3x3");
   cv::Mat Kd;
   K.convertTo(Kd, CV_64F);
   Intrinsics k;
@@ -39,29 +41,62 @@ Intrinsics ReadIntrinsicsFile(const fs::path& path, std::optional<int> width,
   int file_w = 0, file_h = 0;
   if (IsOpenCvStorage(path)) {
     ReadFileOrFail(path);  // existence and readability, with our message
-    cv::FileStorage fs;
-    try {
-      fs.open(path.string(), cv::FileStorage::READ);
-    } catch (const cv::Exception& e) {
-      FailInput(path, "not a valid OpenCV calibration file");
-    }
-    if (!fs.isOpened()) FailInput(path, "not a valid OpenCV calibration file");
-    cv::Mat K;
-    for (const char* key : {"camera_matrix", "cameraMatrix", "K", "intrinsics"}) {
-      if (!fs[key].empty()) {
-        fs[key] >> K;
-        break;
+    // OpenCV's storage parser throws on malformed files, and crashed on some (scripts/fuzz): it
+    // runs isolated, handing back the matrix (9 doubles, or none) and the image size.
+    struct Parsed {
+      int rows = 0, cols = 0, channels = 0, width = 0, height = 0;
+      double k[9] = {};
+    } parsed;
+    const std::string bytes = RunIsolated(path, [&] {
+      Parsed out;
+      cv::setNumThreads(0);  // the child has none of the parent's worker threads
+      try {
+        cv::FileStorage fs(path.string(), cv::FileStorage::READ);
+        if (!fs.isOpened()) FailInput(path, "not a valid OpenCV calibration file");
+        cv::Mat K;
+        for (const char* key : {"camera_matrix", "cameraMatrix", "K", "intrinsics"}) {
+          if (!fs[key].empty()) {
+            fs[key] >> K;
+            break;
+          }
+        }
+        out.rows = K.rows, out.cols = K.cols, out.channels = K.channels();
+        if (out.rows == 3 && out.cols == 3 && out.channels == 1) {
+          cv::Mat Kd;
+          K.convertTo(Kd, CV_64F);
+          for (int i = 0; i < 9; ++i) out.k[i] = Kd.at<double>(i / 3, i % 3);
+        }
+        auto integer = [&](const char* key, int* value) {
+          const cv::FileNode node = fs[key];
+          if (node.empty()) return;
+          if (!node.isInt()) FailInput(path, std::string(key) + " must be an integer");
+          node >> *value;
+        };
+        integer("image_width", &out.width);
+        integer("image_height", &out.height);
+        const cv::FileNode size = fs["image_size"];
+        if (!size.empty()) {
+          if (!size.isSeq() || size.size() != 2 || !size[0].isInt() || !size[1].isInt())
+            FailInput(path, "image_size must be [width, height]");
+          size[0] >> out.width;
+          size[1] >> out.height;
+        }
+      } catch (const cv::Exception&) {
+        FailInput(path, "not a valid OpenCV calibration file");
       }
-    }
+      return std::string(reinterpret_cast<const char*>(&out), sizeof out);
+    });
+    if (bytes.size() != sizeof parsed) FailInput(path, "not a valid OpenCV calibration file");
+    std::memcpy(&parsed, bytes.data(), sizeof parsed);
+    file_w = parsed.width;
+    file_h = parsed.height;
+    cv::Mat K;
+    if (parsed.rows > 0)
+      K = parsed.rows == 3 && parsed.cols == 3 && parsed.channels == 1
+              ? cv::Mat(3, 3, CV_64F, parsed.k).clone()
+              : cv::Mat(1, 1, CV_64F);  // not 3x3: refused below
     if (K.empty()) FailInput(path, "no camera_matrix (or cameraMatrix, K) in calibration file");
     k = FromMatrix(K, path);
-    if (!fs["image_width"].empty()) fs["image_width"] >> file_w;
-    if (!fs["image_height"].empty()) fs["image_height"] >> file_h;
-    if (!fs["image_size"].empty()) {
-      std::vector<int> size;
-      fs["image_size"] >> size;
-      if (size.size() == 2) file_w = size[0], file_h = size[1];
-    }
   } else {
     std::istringstream in(ReadFileOrFail(path));
     std::vector<double> values;

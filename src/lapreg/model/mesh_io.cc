@@ -13,6 +13,7 @@
 #include <vtkPoints.h>
 #include <vtkPolyData.h>
 #include <vtkPolyDataWriter.h>
+#include <vtkSMPTools.h>
 #include <vtkSTLReader.h>
 #include <vtkSmartPointer.h>
 #include <vtkTriangleFilter.h>
@@ -23,12 +24,15 @@
 #include <cctype>
 #include <cmath>
 #include <cstdint>
+#include <cstring>
 #include <fstream>
+#include <limits>
 #include <sstream>
 #include <vector>
 
 #include "lapreg/util/atomic_output.h"
 #include "lapreg/util/errors.h"
+#include "lapreg/util/isolated.h"
 
 namespace fs = std::filesystem;
 
@@ -233,7 +237,6 @@ vtkSmartPointer<vtkDataSet> ReadDataSet(const fs::path& path) {
     return RunReader(r.Get(), path);
   }
   if (ext == ".ply") {
-    CheckPly(path);
     vtkNew<vtkPLYReader> r;
     return RunReader(r.Get(), path);
   }
@@ -286,7 +289,8 @@ TriMesh ReadObj(const fs::path& path) {
         }
         // 1-based; negative indices count back from the latest vertex.
         const long resolved = idx > 0 ? idx - 1 : long(mesh.vertices.size()) + idx;
-        if (idx == 0 || resolved < 0) bad("face index " + std::to_string(idx) + " out of range");
+        if (idx == 0 || resolved < 0 || resolved >= std::numeric_limits<int>::max())
+          bad("face index " + std::to_string(idx) + " out of range");
         ids.push_back(int(resolved));
       }
       if (ids.size() < 3) bad("a face needs at least three vertices");
@@ -294,37 +298,14 @@ TriMesh ReadObj(const fs::path& path) {
         mesh.faces.emplace_back(ids[0], ids[k], ids[k + 1]);
     }
   }
-  for (const auto& f : mesh.faces)
-    if (f.maxCoeff() >= int(mesh.vertices.size()))
-      FailInput(path, "face index " + std::to_string(f.maxCoeff() + 1) + " beyond the " +
-                          std::to_string(mesh.vertices.size()) + " vertices");
-  return mesh;
+  return mesh;  // face indices are checked against the vertices by CheckAndClean
 }
 
-void CheckAndClean(TriMesh& mesh, const fs::path& path) {
-  if (mesh.vertices.empty()) FailInput(path, "mesh has no points");
-  for (size_t i = 0; i < mesh.vertices.size(); ++i)
-    if (!mesh.vertices[i].allFinite())
-      FailInput(path, "vertex " + std::to_string(i) + " has a NaN or infinite coordinate");
-  DropDegenerateFaces(mesh);
-  if (mesh.faces.empty()) FailInput(path, "mesh has no triangles");
-}
-
-}  // namespace
-
-TriMesh ReadMesh(const fs::path& path) {
-  std::error_code ec;
-  if (!fs::exists(path, ec)) FailInput(path, "no such file");
-  if (!fs::is_regular_file(path, ec)) FailInput(path, "not a regular file");
-  if (!std::ifstream(path).good()) FailInput(path, "cannot open file");
-  if (fs::file_size(path, ec) == 0) FailInput(path, "empty file");
-  vtkObject::GlobalWarningDisplayOff();
-  if (Lower(path.extension().string()) == ".obj") {
-    TriMesh mesh = ReadObj(path);
-    CheckAndClean(mesh, path);
-    return mesh;
-  }
-
+// Through VTK: the data set's surface, triangulated. Runs in the isolated child (ReadMesh).
+TriMesh ReadWithVtk(const fs::path& path) {
+  // A forked child holds none of the parent's worker threads: a thread pool the parent started
+  // (TBB, through OpenCV) must not be waited on here.
+  vtkSMPTools::SetBackend("Sequential");
   vtkSmartPointer<vtkDataSet> ds = ReadDataSet(path);
   if (!ds || ds->GetNumberOfPoints() == 0) FailInput(path, "mesh has no points");
 
@@ -355,8 +336,73 @@ TriMesh ReadMesh(const fs::path& path) {
   polys->InitTraversal();
   while (polys->GetNextCell(ids)) {
     if (ids->GetNumberOfIds() != 3) continue;
-    mesh.faces.emplace_back(int(ids->GetId(0)), int(ids->GetId(1)), int(ids->GetId(2)));
+    // VTK does not check a legacy file's cells against its points: -1 marks one out of range
+    // for CheckAndClean.
+    auto id = [&](int k) {
+      const vtkIdType v = ids->GetId(k);
+      return v >= 0 && v < np ? int(v) : -1;
+    };
+    mesh.faces.emplace_back(id(0), id(1), id(2));
   }
+  return mesh;
+}
+
+// The mesh as bytes, across the child's pipe: vertex and face counts, then their arrays.
+std::string PackMesh(const TriMesh& mesh) {
+  const uint64_t counts[2] = {mesh.vertices.size(), mesh.faces.size()};
+  std::string out(reinterpret_cast<const char*>(counts), sizeof counts);
+  for (const auto& v : mesh.vertices) out.append(reinterpret_cast<const char*>(v.data()), 12);
+  for (const auto& f : mesh.faces) out.append(reinterpret_cast<const char*>(f.data()), 12);
+  return out;
+}
+
+TriMesh UnpackMesh(const std::string& bytes, const fs::path& path) {
+  uint64_t counts[2] = {0, 0};
+  if (bytes.size() >= sizeof counts) std::memcpy(counts, bytes.data(), sizeof counts);
+  if (bytes.size() < sizeof counts || (bytes.size() - sizeof counts) % 12 != 0 ||
+      counts[0] + counts[1] != (bytes.size() - sizeof counts) / 12)
+    FailInput(path, "malformed: its reader returned an inconsistent mesh");
+  TriMesh mesh;
+  mesh.vertices.resize(counts[0]);
+  mesh.faces.resize(counts[1]);
+  const char* p = bytes.data() + sizeof counts;
+  for (auto& v : mesh.vertices) std::memcpy(v.data(), p, 12), p += 12;
+  for (auto& f : mesh.faces) std::memcpy(f.data(), p, 12), p += 12;
+  return mesh;
+}
+
+void CheckAndClean(TriMesh& mesh, const fs::path& path) {
+  if (mesh.vertices.empty()) FailInput(path, "mesh has no points");
+  for (size_t i = 0; i < mesh.vertices.size(); ++i)
+    if (!mesh.vertices[i].allFinite())
+      FailInput(path, "vertex " + std::to_string(i) + " has a NaN or infinite coordinate");
+  const int nv = int(std::min<size_t>(mesh.vertices.size(), std::numeric_limits<int>::max()));
+  for (size_t i = 0; i < mesh.faces.size(); ++i)
+    if (mesh.faces[i].minCoeff() < 0 || mesh.faces[i].maxCoeff() >= nv)
+      FailInput(path, "face " + std::to_string(i) + " refers to a vertex beyond the " +
+                          std::to_string(mesh.vertices.size()) + " vertices");
+  DropDegenerateFaces(mesh);
+  if (mesh.faces.empty()) FailInput(path, "mesh has no triangles");
+}
+
+}  // namespace
+
+TriMesh ReadMesh(const fs::path& path) {
+  std::error_code ec;
+  if (!fs::exists(path, ec)) FailInput(path, "no such file");
+  if (!fs::is_regular_file(path, ec)) FailInput(path, "not a regular file");
+  if (!std::ifstream(path).good()) FailInput(path, "cannot open file");
+  if (fs::file_size(path, ec) == 0) FailInput(path, "empty file");
+  vtkObject::GlobalWarningDisplayOff();
+  if (Lower(path.extension().string()) == ".obj") {
+    TriMesh mesh = ReadObj(path);
+    CheckAndClean(mesh, path);
+    return mesh;
+  }
+
+  if (Lower(path.extension().string()) == ".ply") CheckPly(path);
+  // VTK's readers trust the file (scripts/fuzz crashed every one of them): in a child process.
+  TriMesh mesh = UnpackMesh(RunIsolated(path, [&] { return PackMesh(ReadWithVtk(path)); }), path);
   CheckAndClean(mesh, path);
   return mesh;
 }

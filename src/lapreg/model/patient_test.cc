@@ -1,8 +1,11 @@
 #include "lapreg/model/patient.h"
 
 #include <gtest/gtest.h>
+#include <sys/stat.h>
 
 #include <fstream>
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
 #include <random>
 
 #include "lapreg/geometry/pose_io.h"
@@ -10,6 +13,7 @@
 #include "lapreg/model/labelled.h"
 #include "lapreg/model/mesh_io.h"
 #include "lapreg/model/phantom.h"
+#include "lapreg/render/picture.h"
 #include "lapreg/util/atomic_output.h"
 #include "lapreg/util/errors.h"
 #include "lapreg/util/testing.h"
@@ -18,6 +22,7 @@ namespace lapreg {
 namespace {
 
 namespace fs = std::filesystem;
+using testing::ExpectInputError;
 using testing::TempDir;
 
 void Write(const fs::path& p, const std::string& text) { std::ofstream(p) << text; }
@@ -85,15 +90,6 @@ TEST(MeshIo, DropsAndCountsDegenerateFaces) {
   const TriMesh m = ReadMesh(tmp / "d.obj");
   EXPECT_EQ(m.faces.size(), 1u);
   EXPECT_GE(m.dropped_degenerate, 1);  // the collinear face; VTK may drop the repeated one itself
-}
-
-void ExpectInputError(const std::function<void()>& f, const std::string& needle) {
-  try {
-    f();
-    ADD_FAILURE() << "no InputError; expected one mentioning '" << needle << "'";
-  } catch (const InputError& e) {
-    EXPECT_NE(std::string(e.what()).find(needle), std::string::npos) << e.what();
-  }
 }
 
 TEST(MeshIo, BadFilesGiveOneClearError) {
@@ -190,6 +186,26 @@ TEST(MeshIo, DamagedCopiesOfPatient4sLiverAreRefusedOrRead) {
   }
 }
 
+// The decoders run in forked children (util/isolated.h). After the parent's thread pools have
+// run (OpenCV's parallel loops, as registration runs them), a child must neither wait on their
+// workers, which it does not have, nor fail: each read below would otherwise hang until its time
+// limit.
+TEST(MeshIo, DecodersInChildrenWorkAfterTheParentsThreadPoolsRan) {
+  TempDir tmp;
+  cv::Mat big(1080, 1920, CV_8UC4, cv::Scalar(10, 200, 30, 255)), blurred;
+  cv::GaussianBlur(big, blurred, {31, 31}, 8);  // a parallel loop, with its workers
+  cv::circle(big, {960, 540}, 300, cv::Scalar(255, 255, 255, 255), cv::FILLED);
+  ASSERT_TRUE(cv::imwrite((tmp / "frame.png").string(), big));
+  WriteVtk(tmp / "m.vtk", MakePhantom(0).liver.mesh);
+  for (int k = 0; k < 3; ++k) {
+    const cv::Mat grey = ReadImageFile(tmp / "frame.png", cv::IMREAD_GRAYSCALE);
+    ASSERT_EQ(grey.type(), CV_8UC1);
+    EXPECT_EQ(grey.at<uint8_t>(540, 960), 255);
+    EXPECT_EQ(ReadMesh(tmp / "m.vtk").faces.size(), MakePhantom(0).liver.mesh.faces.size());
+    cv::GaussianBlur(big, blurred, {31, 31}, 8);
+  }
+}
+
 TEST(Intrinsics, ReadsMatrixTextAndOpenCvCalibration) {
   TempDir tmp;
   Write(tmp / "k.txt", "1000 0 640\n0 1010 360\n0 0 1\n");
@@ -212,6 +228,40 @@ TEST(Intrinsics, ReadsMatrixTextAndOpenCvCalibration) {
   ExpectInputError([&] { ReadIntrinsicsFile(tmp / "neg.txt", 1280, 720); }, "must be positive");
   Write(tmp / "short.txt", "1 2 3\n");
   ExpectInputError([&] { ReadIntrinsicsFile(tmp / "short.txt", 1280, 720); }, "expected 9");
+}
+
+TEST(Intrinsics, MalformedOpenCvCalibrationIsRefusedWithItsName) {
+  TempDir tmp;
+  const std::string matrix =
+      "camera_matrix: !!opencv-matrix\n   rows: 3\n   cols: 3\n   dt: d\n   data: [ 1279.8, 0., "
+      "955.2, 0., 1279.8, 499.2, 0., 0., 1. ]\n";
+  const std::pair<std::string, std::string> cases[] = {
+      // OpenCV's parser throws on these: the throw becomes the file's one line.
+      {"%YAML:1.0\n---\ncamera_matrix: [1, 2\n", "not a valid OpenCV calibration file"},
+      {"%YAML:1.0\n---\ncamera_matrix: !!opencv-matrix\n   rows: 3\n   cols: 3\n   dt: d\n"
+       "   data: [ 1, 2, 3 ]\n",
+       "not a valid OpenCV calibration file"},
+      {"%YAML:1.0\n---\nimage_width: wide\nimage_height: 1080\n" + matrix,
+       "image_width must be an integer"},
+      {"%YAML:1.0\n---\nimage_size: [1920]\n" + matrix, "image_size must be [width, height]"},
+      {"%YAML:1.0\n---\nimage_width: 1920\nimage_height: 1080\ncamera_matrix: "
+       "!!opencv-matrix\n   rows: 2\n   cols: 2\n   dt: d\n   data: [ 1, 0, 0, 1 ]\n",
+       "camera matrix must be 3x3"},
+  };
+  for (const auto& [text, problem] : cases) {
+    SCOPED_TRACE(problem);
+    Write(tmp / "c.yaml", text);
+    ExpectInputError([&] { ReadIntrinsicsFile(tmp / "c.yaml", std::nullopt, std::nullopt); },
+                     "c.yaml: " + problem);
+  }
+}
+
+TEST(ReadFileOrFail, RefusesFifosAndDevicesInsteadOfBlocking) {
+  TempDir tmp;
+  ASSERT_EQ(::mkfifo((tmp / "pipe.json").c_str(), 0600), 0);
+  ExpectInputError([&] { ReadPoseFile(tmp / "pipe.json"); }, "pipe.json: not a regular file");
+  ExpectInputError([&] { ReadIntrinsicsFile("/dev/zero", 1920, 1080); },
+                   "/dev/zero: not a regular file");
 }
 
 TEST(PoseIo, RoundTripsAndRejectsMalformedFiles) {

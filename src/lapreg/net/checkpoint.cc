@@ -69,12 +69,17 @@ CheckpointReader::CheckpointReader(const fs::path& path, const std::string& kind
   if (j.value("version", 0) != kFormatVersion)
     FailInput(path, "checkpoint format version " + std::to_string(j.value("version", 0)) +
                         ", this lapreg reads " + std::to_string(kFormatVersion));
-  meta_.kind = j.value("kind", "");
-  if (!kind.empty() && meta_.kind != kind)
-    FailInput(path, "is a '" + meta_.kind + "' checkpoint, expected '" + kind + "'");
-  meta_.config = NetConfig::FromJson(j.at("config"), path.string());
-  meta_.step = j.value("step", int64_t{0});
-  meta_.extra = j.value("extra", nlohmann::json::object());
+  try {
+    meta_.kind = j.value("kind", "");
+    if (!kind.empty() && meta_.kind != kind)
+      FailInput(path, "is a '" + meta_.kind + "' checkpoint, expected '" + kind + "'");
+    meta_.config = NetConfig::FromJson(j.at("config"), path.string());
+    meta_.step = j.value("step", int64_t{0});
+    meta_.extra = j.value("extra", nlohmann::json::object());
+  } catch (const nlohmann::json::exception&) {
+    // A field of the wrong type, or a missing config.
+    FailInput(path, "not a lapreg checkpoint (bad header)");
+  }
 }
 
 CheckpointMeta ReadCheckpointMeta(const fs::path& path, const std::string& kind) {

@@ -1,5 +1,6 @@
 #include "lapreg/render/picture.h"
 
+#include <cstring>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 #include <opencv2/ximgproc.hpp>
@@ -8,6 +9,7 @@
 #include "lapreg/render/observation.h"
 #include "lapreg/util/atomic_output.h"
 #include "lapreg/util/errors.h"
+#include "lapreg/util/isolated.h"
 
 namespace lapreg {
 
@@ -133,6 +135,32 @@ cv::Mat ComparisonPicture(const cv::Mat& background, const float* annotation, co
                 cv::LINE_AA);
   }
   return out;
+}
+
+cv::Mat ReadImageFile(const std::filesystem::path& path, int flags) {
+  ReadFileOrFail(path);  // existence and readability, with our message
+  // Across the pipe: rows, cols and type, then the pixels.
+  const std::string bytes = RunIsolated(path, [&] {
+    cv::Mat m;
+    cv::setNumThreads(0);  // the child has none of the parent's worker threads
+    try {
+      m = cv::imread(path.string(), flags);
+    } catch (const cv::Exception&) {
+    }
+    if (m.empty()) FailInput(path, "not a readable image");
+    m = m.isContinuous() ? m : m.clone();
+    const int header[3] = {m.rows, m.cols, m.type()};
+    return std::string(reinterpret_cast<const char*>(header), sizeof header) +
+           std::string(reinterpret_cast<const char*>(m.data), m.total() * m.elemSize());
+  });
+  int header[3] = {0, 0, 0};
+  if (bytes.size() >= sizeof header) std::memcpy(header, bytes.data(), sizeof header);
+  const cv::Mat view(header[0], header[1], header[2],
+                     const_cast<char*>(bytes.data() + sizeof header));
+  if (bytes.size() < sizeof header || view.empty() ||
+      bytes.size() - sizeof header != view.total() * view.elemSize())
+    FailInput(path, "not a readable image");
+  return view.clone();
 }
 
 void WritePng(const std::filesystem::path& path, const cv::Mat& image) {

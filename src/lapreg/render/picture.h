@@ -26,6 +26,11 @@ cv::Mat OverlayPicture(const cv::Mat& frame, const float* observation);
 cv::Mat ComparisonPicture(const cv::Mat& background, const float* annotation, const float* render,
                           const std::string& title);
 
+/// Reads an image file with cv::imread's `flags`, its decoder in an isolated child process
+/// (util/isolated.h: the EXR and other decoders crashed or asked for gigabytes on damaged files);
+/// InputError naming the file when it is missing or not a readable image.
+cv::Mat ReadImageFile(const std::filesystem::path& path, int flags);
+
 /// Writes a PNG atomically; InputError naming the file when it cannot.
 void WritePng(const std::filesystem::path& path, const cv::Mat& image);
 

@@ -179,14 +179,13 @@ using VertexLanes = VertexLanesOf<Floats>;
 LAPREG_LANES_INLINE VertexLanes LoadVertexLanes(const float* const v[kLanes]) {
   Floats a[4];  // vertex l's attributes in lanes 0-3, vertex l + 4's in lanes 4-7
   for (int l = 0; l < 4; ++l)
-    a[l] = __builtin_shuffle(LoadVector<Floats>(v[l]), LoadVector<Floats>(v[l + 4]),
-                             Ints{2, 3, 4, 5, 10, 11, 12, 13});
+    a[l] = Shuffle(LoadVector<Floats>(v[l]), LoadVector<Floats>(v[l + 4]),
+                   Ints{2, 3, 4, 5, 10, 11, 12, 13});
   const Ints lo = {0, 8, 1, 9, 4, 12, 5, 13}, hi = {2, 10, 3, 11, 6, 14, 7, 15};
-  const Floats t0 = __builtin_shuffle(a[0], a[1], lo), t1 = __builtin_shuffle(a[0], a[1], hi);
-  const Floats t2 = __builtin_shuffle(a[2], a[3], lo), t3 = __builtin_shuffle(a[2], a[3], hi);
+  const Floats t0 = Shuffle(a[0], a[1], lo), t1 = Shuffle(a[0], a[1], hi);
+  const Floats t2 = Shuffle(a[2], a[3], lo), t3 = Shuffle(a[2], a[3], hi);
   const Ints even = {0, 1, 8, 9, 4, 5, 12, 13}, odd = {2, 3, 10, 11, 6, 7, 14, 15};
-  return {__builtin_shuffle(t0, t2, even), __builtin_shuffle(t0, t2, odd),
-          __builtin_shuffle(t1, t3, even), __builtin_shuffle(t1, t3, odd)};
+  return {Shuffle(t0, t2, even), Shuffle(t0, t2, odd), Shuffle(t1, t3, even), Shuffle(t1, t3, odd)};
 }
 
 // Lane l's face, as many lanes as F has: faces[l] for l < lanes (lanes >= 1), the lanes
@@ -276,7 +275,7 @@ struct LanePacker<Ints> {
   LAPREG_LANES_INLINE explicit LanePacker(Ints keep) : order(PackOrder(keep, &count)) {}
   template <class V>
   LAPREG_LANES_INLINE V operator()(V v) const {
-    return __builtin_shuffle(v, order);
+    return Shuffle(v, order);
   }
 };
 #if defined(__AVX512F__) && defined(__AVX512DQ__)
@@ -565,13 +564,13 @@ LAPREG_LANES_INLINE void TransformVertices(const ImageJob& job) {
     // is float 3 l + j, taken from a and b, then from c for the lanes beyond b.
     auto coordinate = [](F a, F b, F c, int j) {
       const I l = LaneIndices<I>(), from = 3 * l + j;
-      const F ab = __builtin_shuffle(a, b, from & 31);
-      return __builtin_shuffle(ab, c, from < 32 ? l : (from - 32) + 16);
+      const F ab = Shuffle(a, b, from & 31);
+      return Shuffle(ab, c, from < 32 ? l : (from - 32) + 16);
     };
     // Lanes 0-7 (half 0) or 8-15 (half 1) of p and q, as pairs (p_l, q_l).
     auto pairs = [](F p, F q, int half) {
       const I l = LaneIndices<I>();
-      return Pairs(__builtin_shuffle(p, q, (l >> 1) + 8 * half + ((l & 1) << 4)));
+      return Pairs(Shuffle(p, q, (l >> 1) + 8 * half + ((l & 1) << 4)));
     };
     for (; i0 + kWidth <= nv; i0 += kWidth) {
       const float* in = mv + 3 * i0;
@@ -588,8 +587,8 @@ LAPREG_LANES_INLINE void TransformVertices(const ImageJob& job) {
           // Output pair 8 q + m is vertex (8 q + m) / 3's pair (8 q + m) % 3.
           const Pairs m = {0, 1, 2, 3, 4, 5, 6, 7};
           const Pairs pair = 8 * q + m, v = pair / 3, k = pair % 3;
-          const Pairs first = __builtin_shuffle(xy, zx, v + ((k == 1) & 8));
-          StoreVector(out + 48 * half + 16 * q, __builtin_shuffle(first, yi, k == 2 ? v + 8 : m));
+          const Pairs first = Shuffle(xy, zx, v + ((k == 1) & 8));
+          StoreVector(out + 48 * half + 16 * q, Shuffle(first, yi, k == 2 ? v + 8 : m));
         }
       }
     }

@@ -1,6 +1,8 @@
 // Outputs that appear whole or not at all: a file or folder is written under a temporary name
 // beside its destination and renamed into place by Commit(). Destruction without Commit()
-// (an error, an exception) removes the temporary, so a failed command leaves nothing behind.
+// (an error, an exception) removes the temporary, so a failed command leaves nothing behind. A
+// process killed outright (SIGKILL, power) cannot: the next StagedPath for the same destination
+// removes the temporaries of processes that no longer run.
 #pragma once
 
 #include <filesystem>
@@ -32,7 +34,7 @@ class StagedPath {
 
 /// Writes `bytes` to `path` atomically.
 void WriteFileAtomic(const std::filesystem::path& path, std::string_view bytes);
-/// Reads a whole file; InputError when it is missing or unreadable.
+/// Reads a whole file; InputError when it is missing, not a regular file, or unreadable.
 std::string ReadFileOrFail(const std::filesystem::path& path);
 
 }  // namespace lapreg

@@ -36,6 +36,36 @@ LAPREG_LANES_INLINE auto Joined(V lo, V hi) {
   return __builtin_shufflevector(lo, hi, 0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11, 12, 13, 14, 15);
 }
 
+// GCC's __builtin_shuffle: lanes of v (or of a then b) picked by a run-time index vector,
+// indices taken modulo the lane count (twice it for two vectors). Clang has no such builtin
+// (its __builtin_shufflevector takes constant indices); there, for the fuzzing and sanitizer
+// builds, lane by lane.
+template <class V, class I>
+LAPREG_LANES_INLINE V Shuffle(V v, I index) {
+#if defined(__clang__)
+  constexpr int n = sizeof(V) / sizeof(v[0]);
+  V out;
+  for (int l = 0; l < n; ++l) out[l] = v[index[l] & (n - 1)];
+  return out;
+#else
+  return __builtin_shuffle(v, index);
+#endif
+}
+template <class V, class I>
+LAPREG_LANES_INLINE V Shuffle(V a, V b, I index) {
+#if defined(__clang__)
+  constexpr int n = sizeof(V) / sizeof(a[0]);
+  V out;
+  for (int l = 0; l < n; ++l) {
+    const int k = index[l] & (2 * n - 1);
+    out[l] = k < n ? a[k] : b[k - n];
+  }
+  return out;
+#else
+  return __builtin_shuffle(a, b, index);
+#endif
+}
+
 // Eight bytes in 32-bit lanes, zero-extended. Through 16-bit lanes: GCC 12 converts eight
 // bytes straight to 32-bit lanes by inserting them one at a time (30 instructions on AVX2 and
 // AVX-512), to 16-bit lanes and on in eight to ten.
@@ -67,9 +97,9 @@ inline constexpr PackTable kPack;
 // commutative).
 template <class Op>
 LAPREG_LANES_INLINE int32_t AcrossLanes(Ints v, Op op) {
-  v = op(v, __builtin_shuffle(v, Ints{4, 5, 6, 7, 0, 1, 2, 3}));
-  v = op(v, __builtin_shuffle(v, Ints{2, 3, 0, 1, 6, 7, 4, 5}));
-  v = op(v, __builtin_shuffle(v, Ints{1, 0, 3, 2, 5, 4, 7, 6}));
+  v = op(v, Shuffle(v, Ints{4, 5, 6, 7, 0, 1, 2, 3}));
+  v = op(v, Shuffle(v, Ints{2, 3, 0, 1, 6, 7, 4, 5}));
+  v = op(v, Shuffle(v, Ints{1, 0, 3, 2, 5, 4, 7, 6}));
   return v[0];
 }
 
@@ -117,7 +147,7 @@ LAPREG_LANES_INLINE Ints PackOrder(Ints keep, int* count) {
 // The lanes of v whose bits are set in `mask` (LaneBits), stored in order at out + *m (room for
 // a vector of v); *m counts them.
 LAPREG_LANES_INLINE void PackInto(Floats v, int mask, float* out, int* m) {
-  const Floats packed = __builtin_shuffle(v, PackOrderOf(mask));
+  const Floats packed = Shuffle(v, PackOrderOf(mask));
   std::memcpy(out + *m, &packed, sizeof packed);
   *m += __builtin_popcount(mask);
 }

@@ -1,6 +1,7 @@
 #include "lapreg/util/npy.h"
 
 #include <cstring>
+#include <limits>
 #include <numeric>
 #include <regex>
 
@@ -53,22 +54,30 @@ NpyArray ReadNpy(const std::filesystem::path& path) {
   std::smatch m;
   if (!std::regex_search(header, m, std::regex("'descr':\\s*'([<>|=]?)([a-z])(\\d+)'")))
     FailInput(path, "no dtype in .npy header");
-  const std::string endian = m[1], kind = m[2];
-  const int size = std::stoi(m[3]);
+  const std::string endian = m[1], kind = m[2], digits = m[3];
+  // Sizes and dimensions are bounded by the file's own length before any product is formed, so
+  // that no header can overflow them or ask for more memory than the file holds.
+  const int size = digits.size() == 1 ? digits[0] - '0' : 0;
   if (endian == ">") FailInput(path, "big-endian .npy arrays are not supported");
   if (std::regex_search(header, std::regex("'fortran_order':\\s*True")))
     FailInput(path, "Fortran-order .npy arrays are not supported");
   if (!std::regex_search(header, m, std::regex("'shape':\\s*\\(([^)]*)\\)")))
     FailInput(path, "no shape in .npy header");
+  if (size == 0) FailInput(path, "unsupported .npy dtype " + kind + digits);
   NpyArray arr;
   const std::string dims = m[1];
   const std::regex number("\\d+");
-  for (std::sregex_iterator it(dims.begin(), dims.end(), number), end; it != end; ++it)
-    arr.shape.push_back(std::stoll(it->str()));
-  const int64_t count =
-      std::accumulate(arr.shape.begin(), arr.shape.end(), int64_t{1}, std::multiplies<int64_t>());
   const size_t data_offset = offset + header_len;
-  if (bytes.size() - data_offset < size_t(count) * size) FailInput(path, "truncated .npy data");
+  const size_t capacity = (bytes.size() - data_offset) / size;  // elements the file holds
+  int64_t count = 1;
+  for (std::sregex_iterator it(dims.begin(), dims.end(), number), end; it != end; ++it) {
+    const std::string d = it->str();
+    const int64_t dim = d.size() > 15 ? std::numeric_limits<int64_t>::max() : std::stoll(d);
+    if (dim != 0 && count > int64_t(capacity) / dim)
+      FailInput(path, "truncated .npy data: the shape holds more than the file");
+    arr.shape.push_back(dim);
+    count *= dim;
+  }
   const char* p = bytes.data() + data_offset;
   arr.data.resize(count);
   auto convert = [&](auto tag) {

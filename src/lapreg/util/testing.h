@@ -7,8 +7,12 @@
 #error "define LAPREG_SOURCE_DIR (the checkout) to find ../shared/data"
 #endif
 
+#include <gtest/gtest.h>
+
 #include <cstdlib>
 #include <filesystem>
+#include <functional>
+#include <memory>
 #include <optional>
 #include <random>
 #include <string>
@@ -17,6 +21,7 @@
 #include "lapreg/env/pose_bank.h"
 #include "lapreg/net/checkpoint.h"
 #include "lapreg/net/networks.h"
+#include "lapreg/util/errors.h"
 
 namespace lapreg::testing {
 
@@ -34,6 +39,16 @@ inline std::optional<std::filesystem::path> SharedData() {
   const auto var##_opt = ::lapreg::testing::SharedData();                                   \
   if (!var##_opt) GTEST_SKIP() << "../shared/data is absent (set LAPREG_DATA to run this)"; \
   const std::filesystem::path var = *var##_opt
+
+/// Expects f to throw an InputError whose message contains `needle`.
+inline void ExpectInputError(const std::function<void()>& f, const std::string& needle) {
+  try {
+    f();
+    ADD_FAILURE() << "no InputError; expected one mentioning '" << needle << "'";
+  } catch (const InputError& e) {
+    EXPECT_NE(std::string(e.what()).find(needle), std::string::npos) << e.what();
+  }
+}
 
 /// A fresh folder removed at scope exit.
 class TempDir {
@@ -64,8 +79,9 @@ struct PhantomWithBank {
 };
 
 inline const PhantomWithBank& SharedPhantom() {
-  static const PhantomWithBank* shared = [] {
-    auto* p = new PhantomWithBank;
+  // Destroyed at exit, so that its folder does not outlive the test binary.
+  static const std::unique_ptr<PhantomWithBank> shared = [] {
+    auto p = std::make_unique<PhantomWithBank>();
     const std::filesystem::path dir = p->tmp / "phantom", bank = p->tmp / "bank";
     if (RunCli({"lapreg", "phantom", "--out", dir.string()}) != 0 ||
         RunCli({"lapreg", "poses", "--patient", dir.string(), "--count", "3000", "--seed", "5",
