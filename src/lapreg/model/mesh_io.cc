@@ -219,6 +219,136 @@ void CheckPly(const fs::path& path) {
       }
 }
 
+// Binary STL declares its triangle count, so its size is known: 84 + 50 n bytes. ASCII STL
+// ends with "endsolid". VTK reads either as far as it can, so truncation is checked here.
+void CheckStl(const fs::path& path) {
+  const std::string data = ReadFileOrFail(path);
+  const bool ascii = data.compare(0, 5, "solid") == 0 && data.find("facet") != std::string::npos;
+  if (ascii) {
+    if (data.find("endsolid") == std::string::npos)
+      FailInput(path, "malformed STL: truncated: no endsolid");
+    return;
+  }
+  if (data.size() < 84) FailInput(path, "malformed STL: truncated: shorter than its header");
+  uint32_t n = 0;
+  std::memcpy(&n, data.data() + 80, 4);
+  if (data.size() != 84 + 50 * uint64_t(n))
+    FailInput(path, "malformed STL: " +
+                        std::string(data.size() < 84 + 50 * uint64_t(n) ? "truncated: " : "") +
+                        "its header declares " + std::to_string(n) + " triangles (" +
+                        std::to_string(84 + 50 * uint64_t(n)) + " bytes), the file has " +
+                        std::to_string(data.size()));
+}
+
+// A legacy VTK file's geometry is checked to be all there before VTK reads it: its reader stops
+// silently where a file ends, leaving declared points unset (garbage, NaN) or cells missing. The
+// walk follows the sections that hold the geometry (POINTS; CELLS, POLYGONS, TRIANGLE_STRIPS,
+// LINES, VERTICES in the 4.x layout or with 5.1's OFFSETS and CONNECTIVITY; CELL_TYPES; 5.1's
+// METADATA blocks) and stops at the first attribute section, which lapreg does not read.
+void CheckLegacyVtk(const fs::path& path) {
+  const std::string data = ReadFileOrFail(path);
+  size_t at = 0;
+  auto bad = [&](const std::string& what) {
+    // A header line cut by the end of the file is truncation too.
+    FailInput(path, (at >= data.size() ? "truncated: " : "malformed VTK file: ") + what);
+  };
+  auto line = [&]() {  // the next non-empty line, without its end
+    while (at < data.size()) {
+      const size_t nl = std::min(data.find('\n', at), data.size());
+      std::string l = data.substr(at, nl - at);
+      at = nl + 1;
+      if (!l.empty() && l.back() == '\r') l.pop_back();
+      if (l.find_first_not_of(" \t") != std::string::npos) return l;
+    }
+    return std::string();
+  };
+  if (line().rfind("# vtk DataFile", 0) != 0) bad("does not start with '# vtk DataFile'");
+  line();  // the title
+  const std::string format = line();
+  const bool binary = format.rfind("BINARY", 0) == 0;
+  if (!binary && format.rfind("ASCII", 0) != 0)
+    bad("expected ASCII or BINARY, found '" + format + "'");
+  std::istringstream dataset(line());
+  std::string word, type;
+  dataset >> word >> type;
+  if (word != "DATASET") bad("no DATASET line");
+  if (type != "POLYDATA" && type != "UNSTRUCTURED_GRID") return;  // other data sets: VTK's
+  auto type_size = [&](const std::string& t) -> int {
+    if (t == "float" || t == "int" || t == "unsigned_int" || t == "vtktypeint32") return 4;
+    if (t == "double" || t == "long" || t == "unsigned_long" || t == "vtktypeint64") return 8;
+    if (t == "short" || t == "unsigned_short") return 2;
+    if (t == "char" || t == "unsigned_char" || t == "bit") return 1;
+    FailInput(path, "malformed VTK file: unknown data type '" + t + "'");
+  };
+  // `count` values of `t` after the current line: skipped, or the file is truncated.
+  auto values = [&](int64_t count, const std::string& t, const std::string& section) {
+    if (count < 0) bad(section + ": negative count");
+    if (count > int64_t(data.size()))  // each value takes a byte at least
+      FailInput(path, "truncated: " + section + " declares " + std::to_string(count) +
+                          " values, more than the file's " + std::to_string(data.size()) +
+                          " bytes hold");
+    if (binary) {
+      const uint64_t bytes = uint64_t(count) * type_size(t);
+      if (at + bytes > data.size())
+        FailInput(path, "truncated: " + section + " needs " + std::to_string(bytes) +
+                            " bytes, the file holds " + std::to_string(data.size() - at));
+      at += bytes;
+      return;
+    }
+    type_size(t);
+    for (int64_t k = 0; k < count; ++k) {
+      at = data.find_first_not_of(" \t\r\n", at);
+      if (at == std::string::npos)
+        FailInput(path, "truncated: " + section + " ends after " + std::to_string(k) + " of " +
+                            std::to_string(count) + " values");
+      at = std::min(data.find_first_of(" \t\r\n", at), data.size());
+    }
+  };
+  for (std::string l = line(); !l.empty(); l = line()) {
+    std::istringstream ls(l);
+    std::string key, t;
+    int64_t n = -1, m = -1;
+    ls >> key;
+    if (key == "POINTS") {
+      ls >> n >> t;
+      if (!ls) bad("expected 'POINTS n type'");
+      values(3 * n, t, "POINTS");
+    } else if (key == "CELLS" || key == "POLYGONS" || key == "TRIANGLE_STRIPS" || key == "LINES" ||
+               key == "VERTICES") {
+      ls >> n >> m;
+      if (!ls) bad("expected '" + key + " n size'");
+      const size_t before = at;
+      std::istringstream next(line());
+      std::string offsets;
+      next >> offsets >> t;
+      if (offsets == "OFFSETS") {  // 5.1: n offsets, then m connectivity entries
+        values(n, t, key + " OFFSETS");
+        std::istringstream conn(line());
+        std::string c;
+        conn >> c >> t;
+        if (c != "CONNECTIVITY") bad(key + ": expected CONNECTIVITY after OFFSETS");
+        values(m, t, key + " CONNECTIVITY");
+      } else {
+        at = before;
+        values(m, "int", key);
+      }
+    } else if (key == "CELL_TYPES") {
+      ls >> n;
+      if (!ls) bad("expected 'CELL_TYPES n'");
+      values(n, "int", key);
+    } else if (key == "METADATA") {
+      while (at < data.size()) {  // to its blank line
+        const size_t nl = std::min(data.find('\n', at), data.size());
+        const bool blank = data.find_first_not_of(" \t\r", at) >= nl;
+        at = nl + 1;
+        if (blank) break;
+      }
+    } else {
+      return;  // POINT_DATA, CELL_DATA, FIELD: attributes, unread
+    }
+  }
+}
+
 vtkSmartPointer<vtkDataSet> ReadDataSet(const fs::path& path) {
   const std::string ext = Lower(path.extension().string());
   if (ext == ".vtk") {
@@ -400,7 +530,10 @@ TriMesh ReadMesh(const fs::path& path) {
     return mesh;
   }
 
-  if (Lower(path.extension().string()) == ".ply") CheckPly(path);
+  const std::string ext = Lower(path.extension().string());
+  if (ext == ".ply") CheckPly(path);
+  if (ext == ".stl") CheckStl(path);
+  if (ext == ".vtk") CheckLegacyVtk(path);
   // VTK's readers trust the file (scripts/fuzz crashed every one of them): in a child process.
   TriMesh mesh = UnpackMesh(RunIsolated(path, [&] { return PackMesh(ReadWithVtk(path)); }), path);
   CheckAndClean(mesh, path);

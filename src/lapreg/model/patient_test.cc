@@ -13,6 +13,7 @@
 #include "lapreg/model/labelled.h"
 #include "lapreg/model/mesh_io.h"
 #include "lapreg/model/phantom.h"
+#include "lapreg/model/shapes.h"
 #include "lapreg/render/picture.h"
 #include "lapreg/util/atomic_output.h"
 #include "lapreg/util/errors.h"
@@ -161,6 +162,54 @@ TEST(MeshIo, TruncatedOrAlteredPlyFilesAreRefusedNotCrashed) {
   big[big.find("end_header") + 11 + 48] = char(200);
   Write(tmp / "list.ply", big);
   ExpectInputError([&] { ReadMesh(tmp / "list.ply"); }, "truncated");
+}
+
+// VTK's legacy and STL readers stop silently where a file ends: lapreg checks that the geometry
+// is all there first, and names the truncation.
+TEST(MeshIo, TruncatedVtkAndStlFilesAreRefusedAsTruncated) {
+  TempDir tmp;
+  const TriMesh sphere = MakeIcosphere({0, 0, 0}, 10, 1);
+  WriteVtk(tmp / "s.vtk", sphere);  // binary, DataFile 5.1 as VTK 9 writes it
+  const std::string vtk = ReadFileOrFail(tmp / "s.vtk");
+  const size_t geometry_end = vtk.find("CELL_DATA") != std::string::npos
+                                  ? vtk.find("CELL_DATA")
+                                  : vtk.size() - 1;  // the connectivity's last byte
+  for (size_t n = vtk.find("POINTS") + 20; n < geometry_end; n += 37) {
+    Write(tmp / "cut.vtk", vtk.substr(0, n));
+    ExpectInputError([&] { ReadMesh(tmp / "cut.vtk"); }, "cut.vtk: truncated");
+  }
+  std::string stl(80, ' ');
+  const uint32_t count = uint32_t(sphere.faces.size());
+  stl.append(reinterpret_cast<const char*>(&count), 4);
+  for (const auto& f : sphere.faces) {
+    float rec[12] = {};
+    for (int k = 0; k < 3; ++k)
+      for (int c = 0; c < 3; ++c) rec[3 + 3 * k + c] = sphere.vertices[f[k]][c];
+    stl.append(reinterpret_cast<const char*>(rec), sizeof rec);
+    stl.append(2, '\0');
+  }
+  Write(tmp / "s.stl", stl);
+  EXPECT_EQ(ReadMesh(tmp / "s.stl").faces.size(), sphere.faces.size());
+  for (size_t n : {size_t(50), size_t(84), size_t(100), stl.size() - 1}) {
+    Write(tmp / "cut.stl", stl.substr(0, n));
+    ExpectInputError([&] { ReadMesh(tmp / "cut.stl"); }, "cut.stl: malformed STL: truncated");
+  }
+  Write(tmp / "a.stl", "solid x\nfacet normal 0 0 1\nouter loop\nvertex 0 0 0\n");
+  ExpectInputError([&] { ReadMesh(tmp / "a.stl"); }, "a.stl: malformed STL: truncated");
+}
+
+TEST(MeshIo, CutCopiesOfPatient4sVtkPartsAreRefusedAsTruncated) {
+  LAPREG_REQUIRE_SHARED_DATA(data);
+  TempDir tmp;
+  for (const char* part : {"ligament.vtk", "bottom.vtk", "right_ridge.vtk"}) {
+    const std::string vtk = ReadFileOrFail(data / "patient4" / "model" / part);
+    // Cuts within the points and cells (ASCII, DataFile 5.1); after them only attributes go.
+    const size_t attributes = std::min(vtk.find("POINT_DATA"), vtk.find("CELL_DATA"));
+    for (int k = 1; k < 10; ++k) {
+      Write(tmp / "cut.vtk", vtk.substr(0, attributes * k / 10));
+      ExpectInputError([&] { ReadMesh(tmp / "cut.vtk"); }, "cut.vtk: truncated");
+    }
+  }
 }
 
 TEST(MeshIo, DamagedCopiesOfPatient4sLiverAreRefusedOrRead) {

@@ -4,6 +4,7 @@
 
 #include "lapreg/util/atomic_output.h"
 #include "lapreg/util/errors.h"
+#include "lapreg/util/isolated.h"
 
 namespace fs = std::filesystem;
 
@@ -13,13 +14,40 @@ constexpr int kFormatVersion = 1;
 
 torch::serialize::InputArchive OpenArchive(const fs::path& path) {
   ReadFileOrFail(path);  // existence and readability, with our message
+  // LibTorch's loader crashed on damaged files (its TorchScript type parser recursing without
+  // end): a child process loads the file first (util/isolated.h), and the parent's loading of
+  // the same bytes then repeats one that ended well.
+  RunIsolated(path, [&] {
+    at::set_num_threads(1);  // the child has none of the parent's OpenMP workers
+    try {
+      torch::serialize::InputArchive probe;
+      probe.load_from(path.string());
+    } catch (const std::exception&) {
+      FailInput(path, "not a lapreg checkpoint (unreadable or corrupt)");
+    }
+    return std::string();
+  });
   torch::serialize::InputArchive archive;
   try {
     archive.load_from(path.string());
-  } catch (const c10::Error&) {
+  } catch (const std::exception&) {
     FailInput(path, "not a lapreg checkpoint (unreadable or corrupt)");
   }
   return archive;
+}
+
+// A damaged archive throws c10::Error from its zip reader, and TorchScript's own errors from
+// its type parser: both become the file's InputError.
+template <typename F>
+auto Reading(const fs::path& path, const std::string& problem, F&& read) {
+  try {
+    return read();
+  } catch (const InputError&) {
+    throw;
+  } catch (const std::exception& e) {
+    std::string what = e.what();
+    FailInput(path, problem + ": " + what.substr(0, what.find('\n')));
+  }
 }
 }  // namespace
 
@@ -61,7 +89,9 @@ std::string SerializeCheckpoint(const CheckpointMeta& meta, torch::nn::Module& m
 CheckpointReader::CheckpointReader(const fs::path& path, const std::string& kind)
     : path_(path), archive_(OpenArchive(path)) {
   c10::IValue value;
-  if (!archive_.try_read("lapreg_meta", value) || !value.isString())
+  if (!Reading(path, "not a lapreg checkpoint (corrupt)",
+               [&] { return archive_.try_read("lapreg_meta", value); }) ||
+      !value.isString())
     FailInput(path, "not a lapreg checkpoint (no header)");
   const auto j = nlohmann::json::parse(value.toStringRef(), nullptr, false);
   if (j.is_discarded() || j.value("format", "") != "lapreg-checkpoint")
@@ -91,7 +121,7 @@ void CheckpointReader::Load(torch::nn::Module& model, torch::optim::Optimizer* o
   std::vector<std::pair<std::string, std::vector<int64_t>>> expected;
   for (const auto& p : model.named_parameters())
     expected.emplace_back(p.key(), p.value().sizes().vec());
-  try {
+  Reading(path_, "weights do not fit the network", [&] {
     torch::serialize::InputArchive weights;
     archive_.read("model", weights);
     model.load(weights);
@@ -105,29 +135,29 @@ void CheckpointReader::Load(torch::nn::Module& model, torch::optim::Optimizer* o
       archive_.read("optimizer", state);
       optimizer->load(state);
     }
-  } catch (const c10::Error& e) {
-    std::string what = e.what_without_backtrace();
-    what = what.substr(0, what.find('\n'));
-    FailInput(path_, "weights do not fit the network: " + what);
-  }
+  });
 }
 
 TensorMap CheckpointReader::Tensors() {
-  torch::serialize::InputArchive extra;
-  TensorMap out;
-  if (!archive_.try_read("tensors", extra)) return out;
-  c10::IValue names;
-  if (!extra.try_read("names", names) || !names.isString())
-    FailInput(path_, "checkpoint tensors have no index");
-  const auto index = nlohmann::json::parse(names.toStringRef(), nullptr, false);
-  if (!index.is_array()) FailInput(path_, "checkpoint tensors have a bad index");
-  for (const std::string& name : index) {
-    torch::Tensor t;
-    if (!extra.try_read(name, t, /*is_buffer=*/true))
-      FailInput(path_, "checkpoint lacks tensor '" + name + "'");
-    out[name] = t;
-  }
-  return out;
+  return Reading(path_, "checkpoint tensors unreadable", [&] {
+    torch::serialize::InputArchive extra;
+    TensorMap out;
+    if (!archive_.try_read("tensors", extra)) return out;
+    c10::IValue names;
+    if (!extra.try_read("names", names) || !names.isString())
+      FailInput(path_, "checkpoint tensors have no index");
+    const auto index = nlohmann::json::parse(names.toStringRef(), nullptr, false);
+    if (!index.is_array()) FailInput(path_, "checkpoint tensors have a bad index");
+    for (const auto& entry : index) {
+      if (!entry.is_string()) FailInput(path_, "checkpoint tensors have a bad index");
+      const std::string name = entry;
+      torch::Tensor t;
+      if (!extra.try_read(name, t, /*is_buffer=*/true))
+        FailInput(path_, "checkpoint lacks tensor '" + name + "'");
+      out[name] = t;
+    }
+    return out;
+  });
 }
 
 void MoveTraining(torch::nn::Module& model, torch::optim::Adam& optimizer,

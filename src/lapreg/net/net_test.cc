@@ -1,5 +1,6 @@
 #include <gtest/gtest.h>
 
+#include <fstream>
 #include <random>
 
 #include "lapreg/cli/commands.h"
@@ -296,6 +297,55 @@ TEST(Networks, ConfigFromJsonRoundTripsAndIsValidated) {
   EXPECT_THROW(NetConfig::FromJson(bad, "x"), InputError);
   bad.erase("c3");
   EXPECT_THROW(NetConfig::FromJson(bad, "x"), InputError);
+  // A damaged header: a float out of int's range, a width of a billion.
+  for (const auto& [key, value] : {std::pair<std::string, nlohmann::json>{"c1", 1e300},
+                                   {"c2", 1000000000},
+                                   {"input_size", "64"}}) {
+    nlohmann::json j = c.ToJson();
+    j[key] = value;
+    testing::ExpectInputError([&] { NetConfig::FromJson(j, "x"); }, "x: bad network config");
+  }
+}
+
+// Cut or altered copies of a checkpoint: each is loaded whole or refused with an InputError
+// naming it, never a crash or another exception.
+TEST(Checkpoint, DamagedCopiesAreLoadedOrRefused) {
+  testing::TempDir tmp;
+  NetConfig c = NetConfig::Preset("lite");
+  c.c1 = 4, c.c2 = 8, c.c3 = 16, c.aux_hidden = 8;
+  PoseRegressor model(c);
+  torch::optim::Adam adam(model->parameters(), torch::optim::AdamOptions(1e-3));
+  CheckpointMeta meta;
+  meta.kind = "pose_regressor";
+  meta.config = c;
+  SaveCheckpoint(tmp / "c.pt", meta, *model, &adam, {{"state", torch::arange(10)}});
+  std::string bytes;
+  {
+    std::ifstream in(tmp / "c.pt", std::ios::binary);
+    bytes.assign(std::istreambuf_iterator<char>(in), {});
+  }
+  auto attempt = [&](const std::string& damaged, const std::string& what) {
+    std::ofstream(tmp / "d.pt", std::ios::binary).write(damaged.data(), damaged.size());
+    try {
+      CheckpointReader reader(tmp / "d.pt", "pose_regressor");
+      PoseRegressor m(reader.meta().config);
+      torch::optim::Adam o(m->parameters(), torch::optim::AdamOptions(1e-3));
+      reader.Load(*m, &o);
+      reader.Tensors();
+    } catch (const InputError& e) {
+      EXPECT_NE(std::string(e.what()).find("d.pt"), std::string::npos) << what << e.what();
+    } catch (const std::exception& e) {
+      ADD_FAILURE() << what << ": not an InputError: " << e.what();
+    }
+  };
+  for (int k = 1; k < 20; ++k) attempt(bytes.substr(0, bytes.size() * k / 20), "cut");
+  for (uint32_t seed = 1; seed <= 64; ++seed) {
+    std::mt19937 rng(seed);
+    std::string damaged = bytes;
+    std::uniform_int_distribution<size_t> at(0, bytes.size() - 1);
+    for (int k = 0; k < 20; ++k) damaged[at(rng)] = char(rng() & 0xff);
+    attempt(damaged, "seed " + std::to_string(seed));
+  }
 }
 
 TEST(Pretrain, AnUntrainedRegressorLeavesPosesAsTheyAre) {

@@ -49,18 +49,28 @@ nlohmann::json NetConfig::ToJson() const {
 
 NetConfig NetConfig::FromJson(const nlohmann::json& j, const std::string& what) {
   NetConfig c;
-  try {
-    c.preset = j.at("preset");
-    c.input_size = j.at("input_size");
-    c.c1 = j.at("c1");
-    c.c2 = j.at("c2");
-    c.c3 = j.at("c3");
-    c.aux_hidden = j.at("aux_hidden");
-  } catch (const nlohmann::json::exception& e) {
-    FailInput(what, std::string("bad network config: ") + e.what());
-  }
-  if (c.input_size < 16 || c.input_size % 8 || c.c1 < 1 || c.c2 < 1 || c.c3 < 1 || c.aux_hidden < 1)
-    FailInput(what, "network config needs positive widths and an input size divisible by 8");
+  // Integers within bounds, checked before any conversion: a damaged checkpoint's header must
+  // not ask for a network of a billion channels (or a float cast out of range).
+  auto integer = [&](const char* key, int max) {
+    const auto it = j.find(key);
+    if (it == j.end() || !it->is_number_integer())
+      FailInput(what, std::string("bad network config: no integer \"") + key + "\"");
+    const int64_t v = it->get<int64_t>();
+    if (v < 1 || v > max)
+      FailInput(what, std::string("bad network config: \"") + key + "\" must lie in 1.." +
+                          std::to_string(max));
+    return int(v);
+  };
+  if (!j.is_object() || !j.contains("preset") || !j["preset"].is_string())
+    FailInput(what, "bad network config: no \"preset\" name");
+  c.preset = j["preset"];
+  c.input_size = integer("input_size", 1024);
+  c.c1 = integer("c1", 4096);
+  c.c2 = integer("c2", 4096);
+  c.c3 = integer("c3", 4096);
+  c.aux_hidden = integer("aux_hidden", 4096);
+  if (c.input_size < 16 || c.input_size % 8)
+    FailInput(what, "network config needs an input size divisible by 8, at least 16");
   return c;
 }
 
