@@ -9,6 +9,7 @@
 #include <functional>
 #include <nlohmann/json.hpp>
 #include <opencv2/imgcodecs.hpp>
+#include <optional>
 #include <random>
 #include <set>
 #include <thread>
@@ -257,14 +258,15 @@ TEST_F(Cli, BadInputExitsTwoWithOneLineAndLeavesNoOutput) {
                  "bad_k.txt", "pose.json", "x.unknown", "bank"}));
 }
 
-// lapreg as its own process, as a user runs it: killed with SIGKILL after `kill_after_ms`
-// (negative: left to finish), its files limited to `file_limit` bytes (0: no limit).
+// lapreg as its own process, as a user runs it: killed with SIGKILL `kill_after_ms` after its
+// start, or after `clock_from` appears when given (negative: left to finish), its files limited
+// to `file_limit` bytes (0: no limit).
 struct Process {
   int code = -1;  // exit code, or -1 when killed
   std::string err;
 };
 Process RunLapregProcess(const std::vector<std::string>& args, int kill_after_ms, size_t file_limit,
-                         const fs::path& err_file) {
+                         const fs::path& err_file, const fs::path& clock_from = {}) {
   const std::string binary = std::string(LAPREG_BINARY_DIR) + "/lapreg";
   const pid_t pid = ::fork();
   if (pid == 0) {
@@ -281,10 +283,12 @@ Process RunLapregProcess(const std::vector<std::string>& args, int kill_after_ms
     ::_exit(127);
   }
   int status = 0;
-  const auto start = std::chrono::steady_clock::now();
+  std::optional<std::chrono::steady_clock::time_point> start;
   while (::waitpid(pid, &status, WNOHANG) == 0) {
-    if (kill_after_ms >= 0 &&
-        std::chrono::steady_clock::now() - start >= std::chrono::milliseconds(kill_after_ms)) {
+    if (!start && (clock_from.empty() || fs::exists(clock_from)))
+      start = std::chrono::steady_clock::now();
+    if (kill_after_ms >= 0 && start &&
+        std::chrono::steady_clock::now() - *start >= std::chrono::milliseconds(kill_after_ms)) {
       ::kill(pid, SIGKILL);
       ::waitpid(pid, &status, 0);
       break;
@@ -383,11 +387,13 @@ TEST(CrashSafety, AKilledPretrainingResumesToTheUninterruptedWeights) {
   const double seconds =
       Seconds([&] { full = RunLapregProcess(args(tmp / "a.pt"), -1, 0, tmp / "err"); });
   ASSERT_EQ(full.code, 0) << full.err;
-  // Killed between its first checkpoint (step 100 of 300) and its end, then resumed.
+  // Killed at a random point after its first checkpoint (step 100 of 300), well before its end
+  // (a fifth of its whole time at most, of the two thirds left), then resumed.
   std::mt19937 rng(2);
   const fs::path out = tmp / "b.pt";
-  const int ms = int(std::uniform_real_distribution<double>(0.6, 0.9)(rng) * seconds * 1000);
-  EXPECT_EQ(RunLapregProcess(args(out), ms, 0, tmp / "err").code, -1) << "finished within " << ms;
+  const int ms = int(std::uniform_real_distribution<double>(0, 0.2)(rng) * seconds * 1000);
+  EXPECT_EQ(RunLapregProcess(args(out), ms, 0, tmp / "err", out).code, -1)
+      << "finished within " << ms << " ms of its first checkpoint";
   ASSERT_TRUE(fs::exists(out)) << "no checkpoint before the kill at " << ms << " ms";
   std::vector<std::string> a = args(out);
   a.push_back("--resume");

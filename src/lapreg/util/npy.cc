@@ -78,6 +78,8 @@ NpyArray ReadNpy(const std::filesystem::path& path) {
     arr.shape.push_back(dim);
     count *= dim;
   }
+  if (count > int64_t(capacity))  // a scalar (shape ()) needs one element too
+    FailInput(path, "truncated .npy data: the shape holds more than the file");
   const char* p = bytes.data() + data_offset;
   arr.data.resize(count);
   auto convert = [&](auto tag) {

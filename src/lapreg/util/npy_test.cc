@@ -36,10 +36,16 @@ TEST(Npy, RoundTripsAndRefusesShapesTheFileDoesNotHold) {
        "truncated .npy data: the shape holds more than the file"},
       {"{'descr': '<f4', 'fortran_order': False, 'shape': (7, ), }",
        "truncated .npy data: the shape holds more than the file"},
+      // A scalar of 8 bytes in a file of 24 fits; with no data it does not (below).
+      {"{'descr': '<f8', 'fortran_order': False, 'shape': (4, ), }",
+       "truncated .npy data: the shape holds more than the file"},
       {"{'descr': '<f99999999999', 'fortran_order': False, 'shape': (2, ), }",
        "unsupported .npy dtype f99999999999"},
       {"{'descr': '<c8', 'fortran_order': False, 'shape': (2, ), }", "unsupported .npy dtype c8"},
   };
+  const std::string scalar = NpyBytes("{'descr': '<f4', 'fortran_order': False, 'shape': (), }", 0);
+  std::ofstream(tmp / "s.npy", std::ios::binary).write(scalar.data(), scalar.size());
+  testing::ExpectInputError([&] { ReadNpy(tmp / "s.npy"); }, "s.npy: truncated .npy data");
   for (const auto& [dict, problem] : cases) {
     const std::string bytes = NpyBytes(dict, 24);
     std::ofstream(tmp / "b.npy", std::ios::binary).write(bytes.data(), bytes.size());
