@@ -177,7 +177,8 @@ void CheckPly(const fs::path& path) {
             if (!(body >> item))
               bad("truncated: " + e.name + " " + std::to_string(i) + " of " +
                   std::to_string(e.count));
-            check_index(e, p, int64_t(item), i);
+            // Out of int64's range (1e67, NaN): no vertex's index, and no value to convert.
+            check_index(e, p, std::abs(item) < 9e18 ? int64_t(item) : -1, i);
           }
         }
     return;
