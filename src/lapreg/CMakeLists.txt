@@ -182,8 +182,10 @@ if(LAPREG_BUILD_TESTS)
   include(GoogleTest)
   gtest_discover_tests(lapreg_tests DISCOVERY_TIMEOUT 60)
   if(LAPREG_WIDE_OBJECT)
+    # DW.ref.__gxx_personality_v0, which instrumented builds (scripts/test --sanitize) add, is
+    # a weak pointer to the C++ runtime's unwinding routine, not a function of ours.
     add_test(NAME WideObjectsDefineOnlyTheirEntries
-             COMMAND sh -c "s=$(\"$0\" -gCA --defined-only \"$@\") && echo \"$s\" && ! echo \"$s\" | grep -v ' T lapreg::[A-Za-z]*Wide('"
+             COMMAND sh -c "s=$(\"$0\" -gCA --defined-only \"$@\") && echo \"$s\" && ! echo \"$s\" | grep -v -e ' T lapreg::[A-Za-z]*Wide(' -e ' V DW.ref.__gxx_personality_v0$'"
                      ${CMAKE_NM} ${LAPREG_WIDE_OBJECT}
              COMMAND_EXPAND_LISTS)
   endif()

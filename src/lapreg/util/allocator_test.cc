@@ -10,6 +10,9 @@ namespace lapreg {
 namespace {
 
 TEST(Allocator, BlocksOfAFewMegabytesStayInTheHeap) {
+#if defined(__SANITIZE_ADDRESS__)
+  GTEST_SKIP() << "AddressSanitizer's allocator replaces glibc's heap (scripts/test --sanitize)";
+#endif
   constexpr size_t kBlock = 8 << 20;  // an activation of a network step
   KeepFreedMemoryInHeap();
   const size_t mapped_before = mallinfo2().hblkhd;
