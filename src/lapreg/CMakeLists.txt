@@ -98,6 +98,7 @@ add_library(lapreg_core STATIC
   geometry/pose_io.cc
   model/intrinsics_io.cc
   model/labelled.cc
+  model/deformation.cc
   model/mesh_io.cc
   model/patient.cc
   model/phantom.cc
@@ -106,6 +107,7 @@ add_library(lapreg_core STATIC
   optim/cmaes_registration.cc
   optim/frame_search.cc
   render/alignment.cc
+  render/annotation_style.cc
   render/dilation.cc
   render/observation.cc
   render/picture.cc
@@ -114,6 +116,7 @@ add_library(lapreg_core STATIC
   env/oracle.cc
   env/pose_bank.cc
   env/real_target.cc
+  env/synthetic_frame.cc
 )
 target_link_libraries(lapreg_core
   PUBLIC lapreg_render lapreg_util nlohmann_json::nlohmann_json ${OpenCV_LIBS}
@@ -160,11 +163,13 @@ if(LAPREG_BUILD_TESTS)
     env/env_test.cc
     eval/eval_test.cc
     geometry/se3_test.cc
+    model/deformation_test.cc
     model/patient_test.cc
     net/net_test.cc
     net/networks_device_test.cc
     optim/optim_test.cc
     render/alignment_test.cc
+    render/annotation_style_test.cc
     render/dilation_test.cc
     render/observation_test.cc
     render/rasterizer_test.cc

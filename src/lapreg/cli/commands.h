@@ -24,7 +24,7 @@ int RunCli(const std::vector<std::string>& args);  // args[0] is the program nam
 namespace cli {
 // Each Add* registers a subcommand whose callback does the work.
 void AddPatientCommands(CLI::App& app);   // info, phantom, import-labelled, init-patient
-void AddRenderCommands(CLI::App& app);    // render, overlay
+void AddRenderCommands(CLI::App& app);    // render, overlay, synth-frames
 void AddEnvCommands(CLI::App& app);       // poses, rollout, target
 void AddNetCommands(CLI::App& app);       // pretrain, train
 void AddRegisterCommands(CLI::App& app);  // register

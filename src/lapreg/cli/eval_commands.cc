@@ -4,11 +4,13 @@
 #include <chrono>
 #include <cstdio>
 #include <iostream>
+#include <map>
 #include <nlohmann/json.hpp>
 #include <opencv2/imgproc.hpp>
 #include <set>
 
 #include "lapreg/cli/commands.h"
+#include "lapreg/env/synthetic_frame.h"
 #include "lapreg/geometry/pose_io.h"
 #include "lapreg/net/pretrain.h"
 #include "lapreg/render/picture.h"
@@ -219,10 +221,23 @@ void AddEvalCommands(CLI::App& app) {
           "over the annotated band; L ligament, R ridge, S silhouette. (The organisers thin the "
           "prediction before counting, which caps sensitivity near 1/12; here both bands stay 12 "
           "px wide.)\n\n"
+          "- **m mm²**: where the frame has its true pose (NN_pose.json, as `lapreg synth-frames` "
+          "writes), the pose error of the paper's Eq. 2 against it; \"the truth\" rows measure "
+          "the true pose itself against the (deformed, annotated) frame.\n\n"
           "A structure that the render lacks counts W + H px and P = S = 0.\n\n"
           "| frame | method | Dice | ligament px | ridge px | silhouette px | RPE px | "
-          "P / S L | P / S R | P / S S | seconds | renders |\n"
-          "|---|---|---|---|---|---|---|---|---|---|---|---|\n";
+          "P / S L | P / S R | P / S S | m mm² | seconds | renders |\n"
+          "|---|---|---|---|---|---|---|---|---|---|---|---|---|\n";
+      // The rows' alignment columns, shared by the methods and the truth.
+      auto alignment_cells = [](const FrameAlignment& al) {
+        auto ps = [&](int k) {
+          return Px(100 * al.precision[k]) + " / " + Px(100 * al.sensitivity[k]);
+        };
+        return Px(100 * al.dice) + " % | " + Px(al.mean_px[0]) + " | " + Px(al.mean_px[1]) + " | " +
+               Px(al.mean_px[2]) + " | " + Px(al.reprojection_px) + " | " + ps(0) + " | " + ps(1) +
+               " | " + ps(2) + " | ";
+      };
+      std::map<std::string, std::vector<double>> truth_m;  // per method, frames with a truth
       Progress progress("eval-frames", int64_t(frames.size() * cfg.methods.size()),
                         "registrations");
       int done = 0;
@@ -241,7 +256,14 @@ void AddEvalCommands(CLI::App& app) {
                              {"start_dice_median", Median(start_dice)},
                              {"methods", nlohmann::json::array()}};
         md += "| " + fc.frame + " | the starts (median) | " + Px(100 * Median(start_dice)) +
-              " % | | | | | | | | | |\n";
+              " % | | | | | | | | | | |\n";
+        const std::optional<Mat4> truth = FramePoseFile(fc.dir, fc.frame);
+        if (truth) {
+          const FrameAlignment al = MeasureFrameAlignment(l.patient, *truth, full_target);
+          fj["truth"] = FrameAlignmentJson(al);
+          fj["truth"]["cam_from_model"] = PoseToJson(*truth);
+          md += "| " + fc.frame + " | the truth | " + alignment_cells(al) + "0 | | |\n";
+        }
         const cv::Mat background = TargetBackground(l.patient, std::nullopt, fc);
         for (Method method : cfg.methods) {
           FrameSearchConfig sc = cfg.search;
@@ -266,25 +288,51 @@ void AddEvalCommands(CLI::App& app) {
             mj["p_terminate"] = best.p_terminate[best.chosen];
           }
           if (r.search) mj["search"] = SearchJson(*r.search);
+          double m = NAN;
+          if (truth) {
+            m = PoseError(RelativePose(*truth, r.cam_from_model), l.patient.liver_moments);
+            mj["m"] = m;
+            truth_m[MethodName(method)].push_back(m);
+          }
           fj["methods"].push_back(mj);
-          auto ps = [&](int k) {
-            return Px(100 * al.precision[k]) + " / " + Px(100 * al.sensitivity[k]);
-          };
-          md += "| " + fc.frame + " | " + MethodName(method) + " | " + Px(100 * al.dice) + " % | " +
-                Px(al.mean_px[0]) + " | " + Px(al.mean_px[1]) + " | " + Px(al.mean_px[2]) + " | " +
-                Px(al.reprojection_px) + " | " + ps(0) + " | " + ps(1) + " | " + ps(2) + " | " +
-                Px(r.seconds) + " | " + std::to_string(r.renders) + " |\n";
+          md += "| " + fc.frame + " | " + MethodName(method) + " | " + alignment_cells(al) + Px(m) +
+                " | " + Px(r.seconds) + " | " + std::to_string(r.renders) + " |\n";
           std::printf(
               "frame %s %-9s Dice %5.1f %%  ligament %s px  ridge %s px  silhouette %s px  "
-              "RPE %s px  %.1f s\n",
+              "RPE %s px%s  %.1f s\n",
               fc.frame.c_str(), MethodName(method), 100 * al.dice, Px(al.mean_px[0]).c_str(),
               Px(al.mean_px[1]).c_str(), Px(al.mean_px[2]).c_str(), Px(al.reprojection_px).c_str(),
-              r.seconds);
+              truth ? ("  m " + Px(m) + " mm^2").c_str() : "", r.seconds);
           progress.Update(++done);
         }
         report["frames"].push_back(fj);
       }
       progress.Finish();
+      if (!truth_m.empty()) {
+        md +=
+            "\nAgainst the true poses:\n\n| method | frames | median m mm² | m < 50 mm² | m < 10 "
+            "mm² |\n|---|---|---|---|---|\n";
+        nlohmann::json summary = nlohmann::json::object();
+        for (const auto& [method, ms] : truth_m) {
+          const double below50 =
+              std::count_if(ms.begin(), ms.end(), [](double m) { return m < 50; }) /
+              double(ms.size());
+          const double below10 =
+              std::count_if(ms.begin(), ms.end(), [](double m) { return m < 10; }) /
+              double(ms.size());
+          summary[method] = {{"frames", ms.size()},
+                             {"m_median", Median(ms)},
+                             {"below_50", below50},
+                             {"below_10", below10}};
+          md += "| " + method + " | " + std::to_string(ms.size()) + " | " + Px(Median(ms)) + " | " +
+                Px(100 * below50) + " % | " + Px(100 * below10) + " % |\n";
+          std::printf(
+              "%-9s against the true poses: median m %.1f mm^2, m<50 %.0f %%, m<10 %.0f %% "
+              "(%zu frames)\n",
+              method.c_str(), Median(ms), 100 * below50, 100 * below10, ms.size());
+        }
+        report["truth"] = summary;
+      }
       md +=
           "\nOverlays: the annotation in its own colours (ligament red, ridge blue, silhouette "
           "white) under the rendered model's outlines (ligament yellow, ridges green, "

@@ -1,15 +1,20 @@
-// Subcommands that draw: render, overlay, and the demo.
+// Subcommands that draw: render, overlay, synth-frames.
+#include <algorithm>
 #include <chrono>
 #include <iostream>
+#include <nlohmann/json.hpp>
 #include <opencv2/imgcodecs.hpp>
 
 #include "lapreg/cli/commands.h"
+#include "lapreg/env/synthetic_frame.h"
 #include "lapreg/geometry/pose_io.h"
 #include "lapreg/render/observation.h"
 #include "lapreg/render/picture.h"
 #include "lapreg/util/atomic_output.h"
 #include "lapreg/util/errors.h"
 #include "lapreg/util/npy.h"
+#include "lapreg/util/progress.h"
+#include "lapreg/util/seeding.h"
 
 namespace fs = std::filesystem;
 
@@ -113,6 +118,108 @@ void AddRenderCommands(CLI::App& app) {
       const auto [patient, T] = LoadPatientAndPose(a->patient, a->at);
       WritePng(a->out, DrawModelOver(patient, T, ReadImage(a->image), a->image));
       std::cout << "wrote " << a->out << "\n";
+    });
+  }
+  {
+    auto* cmd = app.add_subcommand(
+        "synth-frames",
+        "Synthetic annotated frames with a known pose: a deformed model drawn as an annotator "
+        "draws a frame, with instruments and a monocular-like depth (for eval-frames)");
+    struct Args {
+      std::string patient, poses, out;
+      int count = 10;
+      uint64_t seed = 0;
+      SyntheticFrameConfig cfg;
+      bool no_deform = false, plain = false, no_instruments = false, no_depth = false,
+           raw_depth = false;
+    };
+    auto a = std::make_shared<Args>();
+    SyntheticFrameConfig& c = a->cfg;
+    cmd->add_option("--patient", a->patient, "Patient folder")->required();
+    cmd->add_option("--poses", a->poses, "Pose bank: frames are drawn from its evaluation split")
+        ->required();
+    cmd->add_option("--count", a->count, "Frames")->capture_default_str();
+    cmd->add_option("--seed", a->seed, "Seed (poses, deformations, styles)")->capture_default_str();
+    cmd->add_option("--out", a->out, "Frame folder to write")->required();
+    cmd->add_flag("--no-deform", a->no_deform, "The undeformed model");
+    cmd->add_option("--deform-magnitude", c.deformation.magnitude,
+                    "Largest displacement, share of the liver's largest side (drawn in [m/2, m])")
+        ->capture_default_str();
+    cmd->add_option("--deform-bumps", c.deformation.bumps, "Gaussian bumps of the field")
+        ->capture_default_str();
+    cmd->add_flag("--plain", a->plain, "The render's own structures, not annotation strokes");
+    cmd->add_option("--merge-ridges", c.annotation.p_merge_ridges,
+                    "Probability that both ridges are drawn as one")
+        ->capture_default_str();
+    cmd->add_option("--drop", c.annotation.p_drop, "Probability that a structure is left out")
+        ->capture_default_str();
+    cmd->add_flag("--no-instruments", a->no_instruments, "No instruments");
+    cmd->add_option("--instruments", c.instrument.p, "Probability of instruments in a frame")
+        ->capture_default_str();
+    cmd->add_flag("--no-depth", a->no_depth, "No depth files");
+    cmd->add_flag("--raw-depth", a->raw_depth, "The renderer's depth, not restyled");
+    cmd->callback([=] {
+      if (a->count < 1 || a->count > 10000) FailInput("--count", "must lie in 1..10000");
+      SyntheticFrameConfig cfg = a->cfg;
+      cfg.deform = !a->no_deform;
+      cfg.annotate = !a->plain;
+      cfg.instruments = !a->no_instruments;
+      cfg.depth = !a->no_depth;
+      cfg.style_depth = !a->raw_depth;
+      cfg.Validate();
+      const Patient patient = LoadPatient(a->patient);
+      const PoseBank bank = ReadPoseBank(a->poses, patient);
+      std::vector<int> pool = bank.Indices(Split::kEval);
+      if (int(pool.size()) < a->count)
+        FailInput(a->poses,
+                  "has " + std::to_string(pool.size()) + " evaluation poses, fewer than --count");
+      std::mt19937_64 draw(a->seed);
+      std::shuffle(pool.begin(), pool.end(), draw);
+      const int H = patient.intrinsics.height, W = patient.intrinsics.width;
+      const int digits = a->count > 100 ? int(std::to_string(a->count - 1).size()) : 2;
+      StagedPath staged(a->out, StagedPath::Kind::kDirectory);
+      nlohmann::json frames = nlohmann::json::array();
+      Progress progress("synth-frames", a->count, "frames");
+      for (int i = 0; i < a->count; ++i) {
+        std::string name = std::to_string(i);
+        name.insert(0, std::max(0, digits - int(name.size())), '0');
+        const Mat4& pose = bank.poses[pool[i]];
+        const uint64_t deform_seed = StreamSeed(a->seed, 2 * uint64_t(i));
+        const DeformedPatient deformed = cfg.deform
+                                             ? DeformPatient(patient, cfg.deformation, deform_seed)
+                                             : DeformedPatient{patient, 0};
+        std::mt19937_64 rng(StreamSeed(a->seed, 2 * uint64_t(i) + 1));
+        const SyntheticFrame f = SynthesiseFrame(deformed.patient, pose, H, W, cfg, rng);
+        WriteSyntheticFrame(staged.path(), name, f, pose);
+        frames.push_back({{"frame", name},
+                          {"bank_index", pool[i]},
+                          {"cam_from_model", PoseToJson(pose)},
+                          {"max_displacement_mm", deformed.max_displacement_mm},
+                          {"ridges_merged", f.strokes.ridges_merged},
+                          {"instrument_share", cv::countNonZero(f.tools) / double(H * W)},
+                          {"depth", !f.depth.empty()}});
+        progress.Update(i + 1);
+      }
+      progress.Finish();
+      const nlohmann::json config = {{"patient", a->patient},
+                                     {"poses", a->poses},
+                                     {"seed", a->seed},
+                                     {"deform", cfg.deform},
+                                     {"deform_magnitude", cfg.deformation.magnitude},
+                                     {"deform_bumps", cfg.deformation.bumps},
+                                     {"deform_sigma", cfg.deformation.sigma},
+                                     {"annotate", cfg.annotate},
+                                     {"merge_ridges", cfg.annotation.p_merge_ridges},
+                                     {"drop", cfg.annotation.p_drop},
+                                     {"stroke_share_of_width", cfg.annotation.stroke},
+                                     {"instruments", cfg.instruments ? cfg.instrument.p : 0.0},
+                                     {"depth", cfg.depth},
+                                     {"style_depth", cfg.style_depth}};
+      WriteFileAtomic(staged.path() / "synth.json",
+                      nlohmann::json{{"config", config}, {"frames", frames}}.dump(1) + "\n");
+      staged.Commit();
+      std::cout << "wrote " << a->count << " frames to " << a->out
+                << " (NN_*.png, NN_depth.npy, NN_pose.json; synth.json)\n";
     });
   }
 }

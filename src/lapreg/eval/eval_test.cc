@@ -475,5 +475,69 @@ TEST(Eval, FramesOfPatientFourAreRegisteredAndMeasured) {
   }
 }
 
+// Synthetic frames carry their true pose: eval-frames measures the pose error beside the image
+// measures, and the true pose itself as a row. On undeformed, unstyled frames the search finds
+// the pose; on deformed, annotated ones the truth still fits its frame well.
+TEST(Eval, SyntheticFramesAreMeasuredAgainstTheirTruePoses) {
+  const auto& phantom = testing::SharedPhantom();
+  testing::TempDir tmp;
+  const std::string patient = phantom.patient.dir.string();
+  const std::string bank = (phantom.tmp / "bank").string();
+  const std::string plain = (tmp / "plain").string(), styled = (tmp / "styled").string();
+  ASSERT_EQ(RunCli({"lapreg", "synth-frames", "--patient", patient, "--poses", bank, "--count", "2",
+                    "--seed", "3", "--no-deform", "--plain", "--no-instruments", "--raw-depth",
+                    "--out", plain}),
+            0);
+  ASSERT_EQ(RunCli({"lapreg", "synth-frames", "--patient", patient, "--poses", bank, "--count", "2",
+                    "--seed", "3", "--instruments", "1", "--out", styled}),
+            0);
+  const auto synth = nlohmann::json::parse(ReadFileOrFail(tmp / "styled" / "synth.json"));
+  ASSERT_EQ(synth["frames"].size(), 2u);
+  for (const auto& f : synth["frames"]) EXPECT_GT(f["max_displacement_mm"].get<double>(), 5);
+  auto eval = [&](const std::string& frames, const std::string& out) {
+    return RunCli({"lapreg",
+                   "eval-frames",
+                   "--patient",
+                   patient,
+                   "--poses",
+                   bank,
+                   "--frame-dir",
+                   frames,
+                   "--inits",
+                   "2",
+                   "--methods",
+                   "cmaes",
+                   "--search-screen",
+                   "300",
+                   "--search-coarse-width",
+                   "96",
+                   "--search-fine-width",
+                   "240",
+                   "--search-restart-renders",
+                   "300",
+                   "--seed",
+                   "1",
+                   "--out",
+                   out});
+  };
+  ASSERT_EQ(eval(plain, (tmp / "e_plain").string()), 0);
+  ASSERT_EQ(eval(styled, (tmp / "e_styled").string()), 0);
+  const auto p = nlohmann::json::parse(ReadFileOrFail(tmp / "e_plain" / "report.json"));
+  EXPECT_EQ(p["truth"]["cmaes"]["frames"].get<int>(), 2);
+  for (const auto& f : p["frames"]) {
+    EXPECT_GT(f["truth"]["dice"].get<double>(), 0.99);  // the render itself
+    EXPECT_LT(f["methods"][0]["m"].get<double>(), 50);
+  }
+  const auto s = nlohmann::json::parse(ReadFileOrFail(tmp / "e_styled" / "report.json"));
+  for (const auto& f : s["frames"]) {
+    EXPECT_GT(f["truth"]["dice"].get<double>(), 0.8);  // a deformed liver at its rigid pose
+    EXPECT_LT(f["truth"]["dice"].get<double>(), 0.995);
+    EXPECT_GE(f["methods"][0]["m"].get<double>(), 0);
+  }
+  const std::string md = ReadFileOrFail(tmp / "e_styled" / "report.md");
+  EXPECT_NE(md.find("| the truth |"), std::string::npos);
+  EXPECT_NE(md.find("Against the true poses"), std::string::npos);
+}
+
 }  // namespace
 }  // namespace lapreg

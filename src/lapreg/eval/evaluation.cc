@@ -6,13 +6,13 @@
 #include <cstdio>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
-#include <opencv2/ximgproc.hpp>
 #include <set>
 #include <sstream>
 
 #include "lapreg/eval/plots.h"
 #include "lapreg/geometry/mean_pose.h"
 #include "lapreg/render/alignment.h"
+#include "lapreg/render/annotation_style.h"
 #include "lapreg/render/observation.h"
 #include "lapreg/util/atomic_output.h"
 #include "lapreg/util/errors.h"
@@ -649,14 +649,6 @@ TargetRegistration RegisterTarget(Method method, Policy* policy, const Patient& 
 }
 
 namespace {
-
-// `on` thinned to its centre line; `on` itself where thinning leaves nothing (a blob of a few
-// pixels, which Zhang-Suen can erase whole).
-cv::Mat CentreLine(const cv::Mat& on) {
-  cv::Mat line;
-  cv::ximgproc::thinning(on, line);
-  return cv::countNonZero(line) ? line : on;
-}
 
 double MaxOver(const cv::Mat& on, const cv::Mat& dist) {
   double m = 0;
