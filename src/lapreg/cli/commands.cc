@@ -34,6 +34,27 @@ void cli::AddFallbackOption(CLI::App* cmd, std::string* value) {
       ->capture_default_str();
 }
 
+void cli::AddSimToRealOptions(CLI::App* cmd, AugmentConfig& a) {
+  cmd->add_option("--deform", a.deformed_models,
+                  "Sim-to-real: deformed copies of the patient that targets are rendered from "
+                  "(0 = none)")
+      ->capture_default_str();
+  cmd->add_option("--deform-magnitude", a.deformation.magnitude,
+                  "Their largest displacement, share of the liver's largest side")
+      ->capture_default_str();
+  cmd->add_option("--annotation-style", a.p_annotation,
+                  "Sim-to-real: probability that a target's lines are redrawn as annotation "
+                  "strokes (ridges merged, then split as a real frame's)")
+      ->capture_default_str();
+  cmd->add_option("--instruments", a.p_instruments,
+                  "Sim-to-real: probability of instruments hiding every channel of a target")
+      ->capture_default_str();
+  cmd->add_option("--depth-style", a.p_depth_style,
+                  "Sim-to-real: probability that a target's depth is restyled as a monocular "
+                  "estimate (scale, shift, gamma, blur, noise; sometimes dropped)")
+      ->capture_default_str();
+}
+
 bool cli::AlignFallback(const std::string& value) {
   if (value != "confidence" && value != "alignment")
     FailInput("--fallback", "expected confidence or alignment, got '" + value + "'");

@@ -101,6 +101,10 @@ void AddComputeOptions(CLI::App* cmd, std::string* device, bool* bf16);
 /// --fallback confidence|alignment (RegisterConfig::align_fallback) into `value`, which
 /// AlignFallback reads (InputError unless one of the two).
 void AddFallbackOption(CLI::App* cmd, std::string* value);
+
+/// --deform, --deform-magnitude, --annotation-style, --instruments, --depth-style: the
+/// sim-to-real augmentations of pretrain's and train's targets (env/augment.h).
+void AddSimToRealOptions(CLI::App* cmd, AugmentConfig& augment);
 bool AlignFallback(const std::string& value);
 /// The agent of `agent` (AgentCheckpoint) on `device`; when `bf16`, its bfloat16 copy for
 /// inference (Bf16InferencePolicy).

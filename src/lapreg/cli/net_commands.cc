@@ -72,6 +72,7 @@ void AddTrainCommand(CLI::App& app) {
       ->capture_default_str();
   cmd->add_option("--checkpoint-every", c.checkpoint_every, "Updates between checkpoints")
       ->capture_default_str();
+  AddSimToRealOptions(cmd, c.augment);
   cmd->add_option("--eval-pairs", c.eval_pairs, "Held-out pairs evaluated at the end")
       ->capture_default_str();
   AddComputeOptions(cmd, &c.device, &c.bf16);
@@ -136,6 +137,7 @@ void AddNetCommands(CLI::App& app) {
   cmd->add_option("--near-mm", a->cfg.near_mm, "Largest translation of those motions")
       ->capture_default_str();
   cmd->add_option("--seed", a->cfg.seed, "Seed")->capture_default_str();
+  AddSimToRealOptions(cmd, a->cfg.augment);
   cmd->add_option("--threads", a->threads, "CPU threads (0 = all)")->capture_default_str();
   AddComputeOptions(cmd, &a->cfg.device, &a->cfg.bf16);
   cmd->add_option("--out", a->out, "Checkpoint file (encoder.pt)")->required();

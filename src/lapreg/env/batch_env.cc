@@ -15,6 +15,7 @@ void EnvConfig::Validate() const {
   if (empty_pixels < 0) FailInput("empty_pixels", "must be >= 0");
   if (!(steps.coarse_mm > 0 && steps.fine_mm > 0 && steps.coarse_deg > 0 && steps.fine_deg > 0))
     FailInput("step sizes", "must be positive");
+  augment.Validate();
 }
 
 namespace {
@@ -25,7 +26,10 @@ ObservationSettings RenderSettings(const EnvConfig& c) {
 }  // namespace
 
 BatchEnv::BatchEnv(const Patient& patient, const PoseBank& bank, const EnvConfig& config)
-    : config_(config), renderer_(patient, RenderSettings(config)), moments_(patient.liver_moments) {
+    : config_(config),
+      renderer_(patient, RenderSettings(config)),
+      target_models_(patient, renderer_.settings(), config.augment, config.seed),
+      moments_(patient.liver_moments) {
   for (int k : bank.Indices(config_.split)) bank_poses_.push_back(bank.poses[k]);
   const int N = config_.num_envs, H = config_.size;
   for (int i = 0; i < N; ++i) rngs_.emplace_back(config_.seed + uint64_t(i));
@@ -110,10 +114,10 @@ void BatchEnv::RenderEpisodeStarts(const std::vector<int>& envs) {
   const int64_t H = config_.size, K = int64_t(envs.size());
   torch::Tensor t = torch::empty({K, kNumChannels, H, H});
   torch::Tensor o = torch::empty({K, kNumChannels, H, H});
-  renderer_.Observe(targets, t.data_ptr<float>(), Visibility());
-  renderer_.Observe(starts, o.data_ptr<float>(), Visibility());
   std::vector<std::mt19937_64*> rngs;
   for (int i : envs) rngs.push_back(&rngs_[i]);
+  target_models_.Observe(targets, rngs, t.data_ptr<float>(), Visibility());
+  renderer_.Observe(starts, o.data_ptr<float>(), Visibility());
   AugmentTargets(t, config_.augment, rngs);
   const torch::Tensor idx = torch::tensor(std::vector<int64_t>(envs.begin(), envs.end()));
   target.index_copy_(0, idx, t);

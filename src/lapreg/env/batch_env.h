@@ -46,7 +46,8 @@ struct EnvConfig {
   double success_m = 10.0;  // mm^2; an episode succeeds below it (the curriculum lowers it)
   int empty_pixels = 0;     // a view with at most this many liver pixels is empty
   RewardConfig reward;
-  AugmentConfig augment;        // applied to targets (enable for training)
+  AugmentConfig augment;        // applied to targets (enable for training); its deformed copies
+                                // are made from `seed`
   Split split = Split::kTrain;  // which half of the pose bank episodes draw from
 
   void Validate() const;
@@ -118,6 +119,7 @@ class BatchEnv {
 
   EnvConfig config_;
   Renderer renderer_;
+  TargetModels target_models_;  // targets: the patient or its deformed copies (augment.h)
   PointMoments moments_;
   std::vector<Mat4> bank_poses_;  // of the split
   std::vector<std::mt19937_64> rngs_;

@@ -320,6 +320,95 @@ TEST(Augment, IsSeededAndKeepsTheFieldOfViewDark) {
   EXPECT_TRUE(torch::equal(t, base));
 }
 
+// The sim-to-real augmentations alone (the paper's off): seeded; instruments remove the liver,
+// its lines and its depth together; annotation strokes stay on the rendered structures.
+TEST(Augment, SimToRealIsSeededAndInstrumentsHideEveryChannelAlike) {
+  const Fixture& f = Phantom();
+  const int S = 96, B = 8;
+  const Renderer r(f.patient, ObservationSettings::Square(S));
+  std::vector<Mat4> poses;
+  const std::vector<int> eval = f.bank.Indices(Split::kEval);
+  for (int i = 0; i < B; ++i) poses.push_back(f.bank.poses[eval[i]]);
+  torch::Tensor base = torch::empty({B, kNumChannels, S, S});
+  r.Observe(poses, base.data_ptr<float>());
+  AugmentConfig cfg;
+  cfg.enabled = true;
+  cfg.p_morphology = cfg.p_erase = cfg.p_depth_occlusion = cfg.p_fov = 0;
+  auto augment = [&](const AugmentConfig& c, uint64_t seed) {
+    std::vector<std::mt19937_64> rngs;
+    for (int i = 0; i < B; ++i) rngs.emplace_back(seed + i);
+    std::vector<std::mt19937_64*> ptrs;
+    for (auto& g : rngs) ptrs.push_back(&g);
+    torch::Tensor t = base.clone();
+    AugmentTargets(t, c, ptrs);
+    return t;
+  };
+  using torch::indexing::Slice;
+  AugmentConfig tools = cfg;
+  tools.p_instruments = 1;
+  const torch::Tensor a = augment(tools, 1);
+  EXPECT_TRUE(torch::equal(a, augment(tools, 1)));
+  EXPECT_FALSE(torch::equal(a, augment(tools, 2)));
+  // Where the liver was removed, every channel is empty.
+  const torch::Tensor removed = (base.select(1, kChMask) > 0.5) & (a.select(1, kChMask) < 0.5);
+  EXPECT_GT(removed.sum().item<int64_t>(), 50);
+  EXPECT_EQ((a.sum(1) * removed).sum().item<float>(), 0.0f);
+  // Nothing is added, and the depth is normalised again over what is left.
+  EXPECT_EQ((a.select(1, kChMask) > base.select(1, kChMask)).sum().item<int64_t>(), 0);
+  EXPECT_LE(a.max().item<float>(), 1.0f);
+
+  AugmentConfig strokes = cfg;
+  strokes.p_annotation = 1;
+  strokes.annotation.p_drop = 0;
+  const torch::Tensor s = augment(strokes, 3);
+  EXPECT_TRUE(torch::equal(s, augment(strokes, 3)));
+  // The ridge lines, merged and split again, lie on the rendered ridges (1 px at 96 px) and keep
+  // most of them unless broken; mask and depth are untouched.
+  const torch::Tensor ridges_in = base.slice(1, kChRidgeRight, kChRidgeLeft + 1).amax(1);
+  const torch::Tensor ridges_out = s.slice(1, kChRidgeRight, kChRidgeLeft + 1).amax(1);
+  const torch::Tensor near = torch::max_pool2d(ridges_in.unsqueeze(1), 3, 1, 1).squeeze(1);
+  EXPECT_EQ((ridges_out * (1 - near)).sum().item<float>(), 0.0f);
+  EXPECT_GT(ridges_out.sum().item<float>(), 0.2 * ridges_in.sum().item<float>());
+  EXPECT_TRUE(torch::equal(s.select(1, kChMask), base.select(1, kChMask)));
+  EXPECT_TRUE(torch::equal(s.select(1, kChDepth), base.select(1, kChDepth)));
+
+  AugmentConfig depth = cfg;
+  depth.p_depth_style = 1;
+  depth.depth.p_drop = 0;
+  const torch::Tensor d = augment(depth, 4);
+  EXPECT_FALSE(torch::equal(d.select(1, kChDepth), base.select(1, kChDepth)));
+  EXPECT_EQ((d.select(1, kChDepth) * (1 - base.select(1, kChMask))).abs().sum().item<float>(),
+            0.0f);
+}
+
+// Deformed copies: a target drawn from one differs from the undeformed render of its pose; the
+// same seed gives the same targets, and a run without copies is unchanged by the option's code.
+TEST(Env, TargetsFromDeformedCopiesAreSeeded) {
+  const Fixture& f = Phantom();
+  EnvConfig c;
+  c.num_envs = 4;
+  c.size = 64;
+  c.seed = 9;
+  c.augment.enabled = true;
+  c.augment.p_morphology = c.augment.p_erase = c.augment.p_depth_occlusion = c.augment.p_fov = 0;
+  BatchEnv plain(f.patient, f.bank, c);
+  c.augment.deformed_models = 6;
+  BatchEnv a(f.patient, f.bank, c), b(f.patient, f.bank, c);
+  const std::vector<int> eval = f.bank.Indices(Split::kEval);
+  for (int i = 0; i < 4; ++i)
+    for (BatchEnv* e : {&plain, &a, &b})
+      e->StartEpisode(i, f.bank.poses[eval[i]], f.bank.poses[eval[i + 4]]);
+  EXPECT_TRUE(torch::equal(a.target, b.target));
+  EXPECT_TRUE(torch::equal(a.obs, plain.obs));  // the current views: the undeformed model
+  int deformed = 0;
+  for (int i = 0; i < 4; ++i) deformed += !torch::equal(a.target[i], plain.target[i]);
+  EXPECT_GE(deformed, 2);  // each target draws one of 7 models, 6 deformed
+  const std::vector<float> own = ObserveOne(f.patient, f.bank.poses[eval[0]], 64);
+  EXPECT_TRUE(std::equal(own.begin(), own.end(), plain.target[0].data_ptr<float>()));
+  c.augment.deformed_models = -1;
+  testing::ExpectInputError([&] { BatchEnv e(f.patient, f.bank, c); }, "--deform");
+}
+
 TEST(RealTarget, Patient4Frame02) {
   LAPREG_REQUIRE_SHARED_DATA(data);
   const fs::path frames = data / "patient4" / "frames";

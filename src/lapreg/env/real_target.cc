@@ -194,6 +194,43 @@ RealTarget BuildRealTarget(const FrameFiles& files, const Intrinsics& camera,
   return BuildRealTarget(FrameImages::Read(files, camera, options), options);
 }
 
+void SplitMergedRidge(cv::Mat& right, cv::Mat& left, const cv::Mat& ligament, const cv::Mat& liver,
+                      RightLobe right_lobe) {
+  const int H = right.rows, W = right.cols;
+  const cv::Mat ridge = right.clone();
+  left = cv::Mat::zeros(H, W, CV_8U);
+  std::vector<cv::Point> lig;
+  cv::findNonZero(ligament, lig);
+  if (lig.size() < 2) return;
+  cv::Mat pts(int(lig.size()), 2, CV_32F);
+  for (size_t i = 0; i < lig.size(); ++i)
+    pts.at<float>(int(i), 0) = float(lig[i].x), pts.at<float>(int(i), 1) = float(lig[i].y);
+  cv::PCA pca(pts, cv::Mat(), cv::PCA::DATA_AS_ROW, 1);
+  const float mx = pca.mean.at<float>(0), my = pca.mean.at<float>(1);
+  const float dx = pca.eigenvectors.at<float>(0, 0), dy = pca.eigenvectors.at<float>(0, 1);
+  auto side = [&](int x, int y) { return dx * (y - my) - dy * (x - mx) > 0; };
+  // Which side is the image's left? Compare with a point far to the left on the line's row.
+  const bool left_side = side(int(mx) - 4 * W, int(my));
+  bool right_side;
+  if (right_lobe == RightLobe::kImageLeft) {
+    right_side = left_side;
+  } else if (right_lobe == RightLobe::kImageRight) {
+    right_side = !left_side;
+  } else {
+    long balance = 0;
+    for (int y = 0; y < H; ++y)
+      for (int x = 0; x < W; ++x)
+        if (liver.at<uint8_t>(y, x)) balance += side(x, y) ? 1 : -1;
+    right_side = balance >= 0;
+  }
+  for (int y = 0; y < H; ++y)
+    for (int x = 0; x < W; ++x)
+      if (ridge.at<uint8_t>(y, x) && side(x, y) != right_side) {
+        right.at<uint8_t>(y, x) = 0;
+        left.at<uint8_t>(y, x) = 1;
+      }
+}
+
 RealTarget BuildRealTarget(const FrameImages& frame, const TargetOptions& opt) {
   CheckSize(opt);
   const FrameImages::Data& fd = *frame.data_;
@@ -217,42 +254,9 @@ RealTarget BuildRealTarget(const FrameImages& frame, const TargetOptions& opt) {
   cv::dilate(small[kChSilhouette], small[kChSilhouette], cv::Mat::ones(3, 3, CV_8U));
   small[kChSilhouette] &= (liver == 0) / 255;
 
-  if (single_ridge) {
-    const cv::Mat ridge = small[kChRidgeRight].clone();
-    small[kChRidgeRight] = ridge.clone();
-    small[kChRidgeLeft] = cv::Mat::zeros(H, W, CV_8U);
-    std::vector<cv::Point> lig;
-    cv::findNonZero(small[kChLigament], lig);
-    if (lig.size() >= 2) {
-      cv::Mat pts(int(lig.size()), 2, CV_32F);
-      for (size_t i = 0; i < lig.size(); ++i)
-        pts.at<float>(int(i), 0) = float(lig[i].x), pts.at<float>(int(i), 1) = float(lig[i].y);
-      cv::PCA pca(pts, cv::Mat(), cv::PCA::DATA_AS_ROW, 1);
-      const float mx = pca.mean.at<float>(0), my = pca.mean.at<float>(1);
-      const float dx = pca.eigenvectors.at<float>(0, 0), dy = pca.eigenvectors.at<float>(0, 1);
-      auto side = [&](int x, int y) { return dx * (y - my) - dy * (x - mx) > 0; };
-      // Which side is the image's left? Compare with a point far to the left on the line's row.
-      const bool left_side = side(int(mx) - 4 * W, int(my));
-      bool right_side;
-      if (opt.right_lobe == RightLobe::kImageLeft) {
-        right_side = left_side;
-      } else if (opt.right_lobe == RightLobe::kImageRight) {
-        right_side = !left_side;
-      } else {
-        long balance = 0;
-        for (int y = 0; y < H; ++y)
-          for (int x = 0; x < W; ++x)
-            if (liver.at<uint8_t>(y, x)) balance += side(x, y) ? 1 : -1;
-        right_side = balance >= 0;
-      }
-      for (int y = 0; y < H; ++y)
-        for (int x = 0; x < W; ++x)
-          if (ridge.at<uint8_t>(y, x) && side(x, y) != right_side) {
-            small[kChRidgeRight].at<uint8_t>(y, x) = 0;
-            small[kChRidgeLeft].at<uint8_t>(y, x) = 1;
-          }
-    }
-  }
+  if (single_ridge)
+    SplitMergedRidge(small[kChRidgeRight], small[kChRidgeLeft], small[kChLigament], liver,
+                     opt.right_lobe);
 
   RealTarget t;
   t.height = H;

@@ -28,6 +28,7 @@
 
 #include <filesystem>
 #include <memory>
+#include <opencv2/core.hpp>
 #include <optional>
 #include <string>
 #include <vector>
@@ -102,6 +103,12 @@ class FrameImages {
 
 /// The target at `options.size` (or the camera's resolution) from frame images read earlier.
 RealTarget BuildRealTarget(const FrameImages& frame, const TargetOptions& options);
+
+/// The ridge split rule above, in place, at any size: `right` (0/1 bytes) holds both ridges on
+/// entry; the pixels on the left lobe's side of the ligament's line move to `left` (made anew).
+/// Synthetic annotations with merged ridges (env/augment.h) are split by it as real frames are.
+void SplitMergedRidge(cv::Mat& right, cv::Mat& left, const cv::Mat& ligament, const cv::Mat& liver,
+                      RightLobe right_lobe);
 
 /// Read and build in one: InputError as FrameImages::Read.
 RealTarget BuildRealTarget(const FrameFiles& files, const Intrinsics& camera,

@@ -132,6 +132,29 @@ TEST(Pretrain, ResumingContinuesExactlyAndCheckpointsAreChecked) {
   EXPECT_THROW(ReadCheckpointMeta(tmp / "missing.pt", ""), InputError);
 }
 
+// Pre-training on sim-to-real targets: the settings are recorded, the same seed reproduces the
+// weights, and the targets differ from plain ones (the weights do too).
+TEST(Pretrain, SimToRealTargetsAreRecordedAndSeeded) {
+  const testing::PhantomWithBank& d = Data();
+  testing::TempDir tmp;
+  PretrainConfig cfg = TinyPretraining(2);
+  Pretrain(d.patient, d.bank, cfg, tmp / "plain.pt", false, nullptr);
+  cfg.augment.deformed_models = 3;
+  cfg.augment.p_annotation = cfg.augment.p_instruments = cfg.augment.p_depth_style = 1;
+  Pretrain(d.patient, d.bank, cfg, tmp / "a.pt", false, nullptr);
+  Pretrain(d.patient, d.bank, cfg, tmp / "b.pt", false, nullptr);
+  const CheckpointMeta meta = ReadCheckpointMeta(tmp / "a.pt", "pose_regressor");
+  const nlohmann::json& sim = meta.extra.at("hyper_parameters").at("sim_to_real");
+  EXPECT_EQ(sim.at("deformed_models").get<int>(), 3);
+  EXPECT_EQ(sim.at("p_instruments").get<double>(), 1.0);
+  PoseRegressor plain(meta.config), a(meta.config), b(meta.config);
+  CheckpointReader(tmp / "plain.pt", "").Load(*plain, nullptr);
+  CheckpointReader(tmp / "a.pt", "").Load(*a, nullptr);
+  CheckpointReader(tmp / "b.pt", "").Load(*b, nullptr);
+  EXPECT_TRUE(testing::SameParameters(*a, *b));
+  EXPECT_FALSE(testing::SameParameters(*a, *plain));
+}
+
 TEST(Pretrain, AStopRequestSavesAResumableCheckpoint) {
   const testing::PhantomWithBank& d = Data();
   testing::TempDir tmp;

@@ -40,9 +40,11 @@ Mat4 NearPose(const Mat4& cam_from_model, const Vec3& centroid_model, double deg
   return MoveAboutPivot(cam_from_model, xi, centroid_model);
 }
 
+// `models` renders the targets when given (deformed copies, augment.h), else `renderer` does.
 Batch MakeBatch(const Renderer& renderer, const PointMoments& liver, const std::vector<Mat4>& poses,
                 const std::vector<int>& split, int B, std::mt19937_64& rng,
-                const AugmentConfig* augment, const PretrainConfig* near) {
+                const AugmentConfig* augment, const PretrainConfig* near,
+                const TargetModels* models = nullptr) {
   Batch b;
   std::uniform_real_distribution<double> u01;
   for (int i = 0; i < B; ++i) {
@@ -57,15 +59,19 @@ Batch MakeBatch(const Renderer& renderer, const PointMoments& liver, const std::
   const int64_t S = renderer.height();
   b.current = torch::empty({B, kNumChannels, S, S});
   b.target = torch::empty({B, kNumChannels, S, S});
-  renderer.Observe(b.cur, b.current.data_ptr<float>());
-  renderer.Observe(b.tgt, b.target.data_ptr<float>());
+  // Rendering draws nothing from rng, so the generators may be made first.
+  std::vector<std::mt19937_64> gens;
+  std::vector<std::mt19937_64*> ptrs;
   if (augment) {
-    std::vector<std::mt19937_64> gens;
     for (int i = 0; i < B; ++i) gens.emplace_back(rng());
-    std::vector<std::mt19937_64*> ptrs;
     for (auto& g : gens) ptrs.push_back(&g);
-    AugmentTargets(b.target, *augment, ptrs);
   }
+  renderer.Observe(b.cur, b.current.data_ptr<float>());
+  if (models && augment)
+    models->Observe(b.tgt, ptrs, b.target.data_ptr<float>(), nullptr);
+  else
+    renderer.Observe(b.tgt, b.target.data_ptr<float>());
+  if (augment) AugmentTargets(b.target, *augment, ptrs);
   b.delta = torch::empty({B, 3, 4}, torch::kFloat64);
   b.mean = torch::empty({B, 3}, torch::kFloat64);
   b.second = torch::empty({B, 3, 3}, torch::kFloat64);
@@ -125,6 +131,7 @@ nlohmann::json PretrainConfig::ToJson() const {
           {"near_deg", near_deg},
           {"near_mm", near_mm},
           {"augment", augment.enabled},
+          {"sim_to_real", augment.SimToRealJson()},
           {"bf16", bf16}};
 }
 
@@ -177,6 +184,7 @@ PretrainResult Pretrain(const Patient& patient, const PoseBank& bank, const Pret
     FailInput("--near-share", "must lie in [0, 1]");
   if (!(cfg.near_deg >= 0)) FailInput("--near-deg", "must be >= 0");
   if (!(cfg.near_mm >= 0)) FailInput("--near-mm", "must be >= 0");
+  cfg.augment.Validate();
   NetConfig net = NetConfig::Preset(cfg.preset);
   if (!cfg.net_config.empty()) {
     const auto j = nlohmann::json::parse(ReadFileOrFail(cfg.net_config), nullptr, false);
@@ -208,6 +216,7 @@ PretrainResult Pretrain(const Patient& patient, const PoseBank& bank, const Pret
                net.ToJson().dump().c_str());
 
   const Renderer renderer(patient, ObservationSettings::Square(net.input_size));
+  const TargetModels models(patient, renderer.settings(), cfg.augment, cfg.seed);
   const std::vector<int> train = bank.Indices(Split::kTrain);
   if (train.size() < 2) FailInput("pose bank", "needs at least two training poses");
 
@@ -240,7 +249,7 @@ PretrainResult Pretrain(const Patient& patient, const PoseBank& bank, const Pret
     }
     std::mt19937_64 rng(StreamSeed(cfg.seed, uint64_t(step)));
     const Batch b = MakeBatch(renderer, patient.liver_moments, bank.poses, train, cfg.batch, rng,
-                              &cfg.augment, &cfg);
+                              &cfg.augment, &cfg, &models);
     const torch::Tensor pred = model->forward(b.current.to(device), b.target.to(device));
     const torch::Tensor err =
         CorrectionPointError(pred, b.delta.to(device), b.mean.to(device), b.second.to(device));

@@ -133,6 +133,29 @@ TrainConfig TinyTraining() {
   return c;
 }
 
+TEST(Train, TheSimToRealSettingsAreSavedAndOlderRunsReadWithout) {
+  TrainConfig c;
+  c.augment.deformed_models = 5;
+  c.augment.deformation.magnitude = 0.08;
+  c.augment.p_annotation = 0.7;
+  c.augment.p_instruments = 0.4;
+  c.augment.p_depth_style = 0.3;
+  nlohmann::json j = c.ToJson();
+  const TrainConfig back = TrainConfig::FromJson(j, "x");
+  EXPECT_EQ(back.augment.deformed_models, 5);
+  EXPECT_EQ(back.augment.deformation.magnitude, 0.08);
+  EXPECT_EQ(back.augment.p_annotation, 0.7);
+  EXPECT_EQ(back.augment.p_instruments, 0.4);
+  EXPECT_EQ(back.augment.p_depth_style, 0.3);
+  EXPECT_TRUE(back.augment.enabled);
+  j.erase("sim_to_real");  // a run from before them
+  const TrainConfig old = TrainConfig::FromJson(j, "x");
+  EXPECT_EQ(old.augment.deformed_models, 0);
+  EXPECT_EQ(old.augment.p_annotation, 0);
+  c.augment.p_instruments = 2;
+  testing::ExpectInputError([&] { c.Validate(); }, "must lie in [0, 1]");
+}
+
 TEST(Train, ATinyRunLogsCheckpointsAndEvaluates) {
   const auto& d = Data();
   testing::TempDir tmp;

@@ -28,6 +28,7 @@ namespace lapreg {
 void TrainConfig::Validate() const {
   if (steps < 1) FailInput("--steps", "must be >= 1");
   if (minutes < 0) FailInput("--minutes", "must be >= 0");
+  augment.Validate();
   if (num_envs < 1) FailInput("--envs", "must be >= 1");
   if (rollout < num_envs || rollout % num_envs)
     FailInput("--rollout", "must be a positive multiple of --envs");
@@ -64,6 +65,7 @@ nlohmann::json TrainConfig::ToJson() const {
   LAPREG_TRAIN_FIELDS(X)
 #undef X
   j["bf16"] = bf16;  // not read back: a run-time choice, as the device is
+  j["sim_to_real"] = augment.SimToRealJson();
   return j;
 }
 
@@ -73,6 +75,8 @@ TrainConfig TrainConfig::FromJson(const nlohmann::json& j, const std::string& wh
 #define X(f) j.at(#f).get_to(c.f);
     LAPREG_TRAIN_FIELDS(X)
 #undef X
+    // Runs from before the sim-to-real augmentations have none.
+    if (j.contains("sim_to_real")) c.augment.ReadSimToReal(j.at("sim_to_real"));
   } catch (const nlohmann::json::exception& e) {
     FailInput(what, std::string("bad training config: ") + e.what());
   }
@@ -168,7 +172,7 @@ TrainResult Train(const Patient& patient, const PoseBank& bank, const fs::path& 
   ec.seed = cfg.seed;
   ec.size = net.input_size;
   ec.max_steps = cfg.max_steps;
-  ec.augment.enabled = true;
+  ec.augment = cfg.augment;
   ec.split = Split::kTrain;
   BatchEnv env(patient, bank, ec);
   const int N = env.size(), T = cfg.rollout / cfg.num_envs;

@@ -19,6 +19,7 @@
 #include <string>
 #include <vector>
 
+#include "lapreg/env/augment.h"
 #include "lapreg/env/pose_bank.h"
 #include "lapreg/model/patient.h"
 #include "lapreg/rl/agent.h"
@@ -62,6 +63,12 @@ struct TrainConfig {
   // Operation
   int checkpoint_every = 1;  // updates between checkpoints written to disk
   int eval_pairs = 200;      // held-out pose pairs evaluated at the end (0 = none)
+  // Targets' augmentation (env/augment.h): the paper's, always on; the sim-to-real ones as set
+  AugmentConfig augment = [] {
+    AugmentConfig a;
+    a.enabled = true;
+    return a;
+  }();
 
   void Validate() const;
   nlohmann::json ToJson() const;
