@@ -222,6 +222,7 @@ PretrainResult Pretrain(const Patient& patient, const PoseBank& bank, const Pret
 
   PretrainResult result;
   Progress progress("pretrain", cfg.steps, "steps", meta.step);
+  progress.SetTimeBudget(60 * cfg.minutes);  // this session's, as the loop below stops
   // A resumed run shows its checkpoint's last validation until it measures its own.
   auto saved = [&](const char* key) {
     const auto it = meta.extra.find(key);

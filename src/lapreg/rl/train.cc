@@ -274,6 +274,7 @@ TrainResult Train(const Patient& patient, const PoseBank& bank, const fs::path& 
   snapshot();
 
   Progress progress("train", cfg.steps, "steps", run.step);
+  if (cfg.minutes > 0) progress.SetTimeBudget(60 * cfg.minutes - seconds());  // over all sessions
   TrainResult result;
   std::vector<Action> actions(N);
   double last_update_seconds = 0;

@@ -2,6 +2,7 @@
 
 #include <unistd.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 
@@ -20,10 +21,16 @@ std::string FormatDuration(double s) {
   return buf;
 }
 
-ProgressRate MeasureRate(int64_t start, int64_t done, int64_t total, double seconds) {
+ProgressRate MeasureRate(int64_t start, int64_t done, int64_t total, double seconds,
+                         double budget_seconds) {
   ProgressRate r;
   if (seconds > 0) r.per_second = double(done - start) / seconds;
   if (r.per_second > 0) r.eta_seconds = double(total - done) / r.per_second;
+  const double left = std::max(0.0, budget_seconds - seconds);
+  if (std::isfinite(left) && !(r.eta_seconds <= left)) {
+    r.eta_seconds = left;
+    r.budget_binds = true;
+  }
   return r;
 }
 
@@ -54,14 +61,14 @@ void Progress::Finish(const std::string& note) { Print(done_, note, true); }
 
 void Progress::Print(int64_t done, const std::string& note, bool final) {
   const double s = Seconds();
-  const ProgressRate rate = MeasureRate(start_done_, done, total_, s);
+  const ProgressRate rate = MeasureRate(start_done_, done, total_, s, budget_);
   // Slow items (registrations, pre-training steps) still show a rate: two significant digits.
   const int digits = rate.per_second >= 10 ? 0 : rate.per_second >= 1 ? 1 : 2;
-  std::fprintf(stderr, "%s%s %lld/%lld %s  %.*f/s  %s %s  %s%s", tty_ ? "\r\033[K" : "",
-               label_.c_str(), (long long)done, (long long)total_, unit_.c_str(), digits,
-               rate.per_second, final ? "took" : "ETA",
-               FormatDuration(final ? s : rate.eta_seconds).c_str(), note.c_str(),
-               (final || !tty_) ? "\n" : "");
+  std::fprintf(
+      stderr, "%s%s %lld/%lld %s  %.*f/s  %s %s%s  %s%s", tty_ ? "\r\033[K" : "", label_.c_str(),
+      (long long)done, (long long)total_, unit_.c_str(), digits, rate.per_second,
+      final ? "took" : "ETA", FormatDuration(final ? s : rate.eta_seconds).c_str(),
+      !final && rate.budget_binds ? " (budget)" : "", note.c_str(), (final || !tty_) ? "\n" : "");
   std::fflush(stderr);
 }
 

@@ -20,6 +20,19 @@ TEST(Progress, ARateCountsOnlyTheItemsDoneSinceTheStart) {
   EXPECT_TRUE(std::isnan(MeasureRate(0, 10, 1000, 0).eta_seconds));
 }
 
+TEST(Progress, TheETAIsWhicheverBudgetEndsTheRunFirst) {
+  // 25 a second, 30 s of items left: a 3-minute budget does not bind, a 20-second one does.
+  const ProgressRate items = MeasureRate(0, 250, 1000, 10, 180);
+  EXPECT_DOUBLE_EQ(items.eta_seconds, 30);
+  EXPECT_FALSE(items.budget_binds);
+  const ProgressRate budget = MeasureRate(0, 250, 1000, 10, 20);
+  EXPECT_DOUBLE_EQ(budget.eta_seconds, 10);
+  EXPECT_TRUE(budget.budget_binds);
+  // Before any rate is known the budget still says when the run stops; past it, now.
+  EXPECT_DOUBLE_EQ(MeasureRate(0, 0, 1000, 5, 65).eta_seconds, 60);
+  EXPECT_DOUBLE_EQ(MeasureRate(0, 10, 1000, 70, 65).eta_seconds, 0);
+}
+
 TEST(Progress, DurationsReadAsHoursMinutesOrSeconds) {
   EXPECT_EQ(FormatDuration(12.4), "12s");
   EXPECT_EQ(FormatDuration(185), "3m05s");
