@@ -131,7 +131,7 @@ void AddRenderCommands(CLI::App& app) {
       uint64_t seed = 0;
       SyntheticFrameConfig cfg;
       bool no_deform = false, plain = false, no_instruments = false, no_depth = false,
-           raw_depth = false;
+           raw_depth = false, sequence = false;
     };
     auto a = std::make_shared<Args>();
     SyntheticFrameConfig& c = a->cfg;
@@ -141,6 +141,9 @@ void AddRenderCommands(CLI::App& app) {
     cmd->add_option("--count", a->count, "Frames")->capture_default_str();
     cmd->add_option("--seed", a->seed, "Seed (poses, deformations, styles)")->capture_default_str();
     cmd->add_option("--out", a->out, "Frame folder to write")->required();
+    cmd->add_flag("--sequence", a->sequence,
+                  "A video-like sequence: frames along a smooth camera path through nearby "
+                  "evaluation poses (one key pose per 25 frames), one deformed liver throughout");
     cmd->add_flag("--no-deform", a->no_deform, "The undeformed model");
     cmd->add_option("--deform-magnitude", c.deformation.magnitude,
                     "Largest displacement, share of the liver's largest side (drawn in [m/2, m])")
@@ -170,11 +173,22 @@ void AddRenderCommands(CLI::App& app) {
       const Patient patient = LoadPatient(a->patient);
       const PoseBank bank = ReadPoseBank(a->poses, patient);
       std::vector<int> pool = bank.Indices(Split::kEval);
-      if (int(pool.size()) < a->count)
-        FailInput(a->poses,
-                  "has " + std::to_string(pool.size()) + " evaluation poses, fewer than --count");
+      const int keys = std::max(2, a->count / 25 + 1);  // of a sequence
+      if (a->sequence && a->count < 2) FailInput("--count", "must be >= 2 with --sequence");
+      if (int(pool.size()) < (a->sequence ? keys : a->count))
+        FailInput(a->poses, "has " + std::to_string(pool.size()) +
+                                " evaluation poses, fewer than " +
+                                (a->sequence ? "the sequence's key poses" : "--count"));
       std::mt19937_64 draw(a->seed);
       std::shuffle(pool.begin(), pool.end(), draw);
+      std::vector<Mat4> poses;
+      if (a->sequence) {
+        std::vector<Mat4> candidates;
+        for (int k : pool) candidates.push_back(bank.poses[k]);
+        poses = CameraPath(ChainedKeys(candidates, keys, patient.liver_moments, a->seed), a->count);
+      } else {
+        for (int i = 0; i < a->count; ++i) poses.push_back(bank.poses[pool[i]]);
+      }
       const int H = patient.intrinsics.height, W = patient.intrinsics.width;
       const int digits = a->count > 100 ? int(std::to_string(a->count - 1).size()) : 2;
       StagedPath staged(a->out, StagedPath::Kind::kDirectory);
@@ -183,8 +197,9 @@ void AddRenderCommands(CLI::App& app) {
       for (int i = 0; i < a->count; ++i) {
         std::string name = std::to_string(i);
         name.insert(0, std::max(0, digits - int(name.size())), '0');
-        const Mat4& pose = bank.poses[pool[i]];
-        const uint64_t deform_seed = StreamSeed(a->seed, 2 * uint64_t(i));
+        const Mat4& pose = poses[i];
+        // A sequence shows one liver; separate frames each their own.
+        const uint64_t deform_seed = StreamSeed(a->seed, a->sequence ? 0 : 2 * uint64_t(i));
         const DeformedPatient deformed = cfg.deform
                                              ? DeformPatient(patient, cfg.deformation, deform_seed)
                                              : DeformedPatient{patient, 0};
@@ -192,7 +207,7 @@ void AddRenderCommands(CLI::App& app) {
         const SyntheticFrame f = SynthesiseFrame(deformed.patient, pose, H, W, cfg, rng);
         WriteSyntheticFrame(staged.path(), name, f, pose);
         frames.push_back({{"frame", name},
-                          {"bank_index", pool[i]},
+                          {"bank_index", a->sequence ? -1 : pool[i]},
                           {"cam_from_model", PoseToJson(pose)},
                           {"max_displacement_mm", deformed.max_displacement_mm},
                           {"ridges_merged", f.strokes.ridges_merged},
@@ -204,6 +219,7 @@ void AddRenderCommands(CLI::App& app) {
       const nlohmann::json config = {{"patient", a->patient},
                                      {"poses", a->poses},
                                      {"seed", a->seed},
+                                     {"sequence", a->sequence},
                                      {"deform", cfg.deform},
                                      {"deform_magnitude", cfg.deformation.magnitude},
                                      {"deform_bumps", cfg.deformation.bumps},

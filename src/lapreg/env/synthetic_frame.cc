@@ -1,6 +1,8 @@
 #include "lapreg/env/synthetic_frame.h"
 
+#include <algorithm>
 #include <opencv2/imgproc.hpp>
+#include <stdexcept>
 
 #include "lapreg/geometry/pose_io.h"
 #include "lapreg/optim/frame_search.h"
@@ -79,6 +81,53 @@ void WriteSyntheticFrame(const fs::path& dir, const std::string& name, const Syn
   }
   if (!f.depth.empty()) WriteNpy(p + "depth.npy", {f.height, f.width}, f.depth.ptr<float>());
   WritePoseFile(p + "pose.json", cam_from_model);
+}
+
+std::vector<Mat4> CameraPath(const std::vector<Mat4>& keys, int count) {
+  if (keys.size() < 2 || count < int(keys.size()))
+    throw std::invalid_argument("CameraPath: needs 2 keys and at least as many frames");
+  const size_t S = keys.size() - 1;
+  std::vector<Vec6> steps(S);
+  std::vector<double> length(S + 1, 0.0);  // cumulative, in twist norm (rad + mm/100)
+  for (size_t k = 0; k < S; ++k) {
+    steps[k] = Se3Log(keys[k + 1] * Se3Inverse(keys[k]));
+    Vec6 scaled = steps[k];
+    scaled.tail<3>() /= 100.0;  // 1 rad weighs as 100 mm
+    length[k + 1] = length[k] + scaled.norm() + 1e-12;
+  }
+  std::vector<Mat4> path;
+  for (int i = 0; i < count; ++i) {
+    const double at = length[S] * i / (count - 1);
+    size_t k = 0;
+    while (k + 1 < S && at > length[k + 1]) ++k;
+    const double t = std::clamp((at - length[k]) / (length[k + 1] - length[k]), 0.0, 1.0);
+    path.push_back(i == count - 1 ? keys[S] : Mat4(Se3Exp(t * steps[k]) * keys[k]));
+  }
+  return path;
+}
+
+std::vector<Mat4> ChainedKeys(const std::vector<Mat4>& candidates, int count,
+                              const PointMoments& moments, uint64_t seed) {
+  if (count < 2 || int(candidates.size()) < count)
+    throw std::invalid_argument("ChainedKeys: needs 2 keys and as many candidates");
+  std::mt19937_64 rng(seed);
+  std::vector<char> used(candidates.size(), 0);
+  size_t cur = std::uniform_int_distribution<size_t>(0, candidates.size() - 1)(rng);
+  std::vector<Mat4> keys = {candidates[cur]};
+  used[cur] = 1;
+  while (int(keys.size()) < count) {
+    size_t best = cur;
+    double best_m = INFINITY;
+    for (size_t j = 0; j < candidates.size(); ++j)
+      if (!used[j])
+        if (const double m = PoseError(RelativePose(candidates[cur], candidates[j]), moments);
+            m < best_m)
+          best_m = m, best = j;
+    used[best] = 1;
+    cur = best;
+    keys.push_back(candidates[cur]);
+  }
+  return keys;
 }
 
 std::optional<Mat4> FramePoseFile(const fs::path& dir, const std::string& name) {

@@ -9,6 +9,7 @@
 #include <filesystem>
 #include <random>
 #include <string>
+#include <vector>
 
 #include "lapreg/model/deformation.h"
 #include "lapreg/render/annotation_style.h"
@@ -49,6 +50,16 @@ SyntheticFrame SynthesiseFrame(const Patient& patient, const Mat4& cam_from_mode
 /// NN_ridge_right.png, NN_ridge_left.png, NN_silhouette.png), NN_depth.npy, NN_pose.json.
 void WriteSyntheticFrame(const std::filesystem::path& dir, const std::string& name,
                          const SyntheticFrame& frame, const Mat4& cam_from_model);
+
+/// A smooth camera path for synthetic sequences (video tracking): `count` poses, constant speed
+/// along the geodesic between each pair of consecutive `keys` (T(t) = exp(t log(T_b T_a^-1)) T_a),
+/// the keys themselves included, the segments given frames in proportion to their length.
+std::vector<Mat4> CameraPath(const std::vector<Mat4>& keys, int count);
+
+/// Key poses for CameraPath: `count` of `candidates` (at least 2), a random one first, then each
+/// time the nearest unused one (pose error m on `moments`), so that the path does not jump.
+std::vector<Mat4> ChainedKeys(const std::vector<Mat4>& candidates, int count,
+                              const PointMoments& moments, uint64_t seed);
 
 /// The truth of a frame, NN_pose.json beside its mask, when there is one.
 std::optional<Mat4> FramePoseFile(const std::filesystem::path& dir, const std::string& name);

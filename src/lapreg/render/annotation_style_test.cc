@@ -198,5 +198,40 @@ TEST(SyntheticFrame, InstrumentsHideEveryChannelAndTheFilesReadBackAsAFrame) {
   EXPECT_EQ(mask_differs, 0u);
 }
 
+// A sequence's camera path: through its keys, at constant speed along each segment, each step a
+// small fraction of the distance between keys.
+TEST(SyntheticFrame, CameraPathsRunThroughTheirKeysAtConstantSpeed) {
+  const PoseBank& bank = testing::SharedPhantom().bank;
+  const PointMoments& moments = testing::SharedPhantom().patient.liver_moments;
+  std::vector<Mat4> candidates;
+  for (int k : bank.Indices(Split::kEval)) candidates.push_back(bank.poses[k]);
+  const std::vector<Mat4> keys = ChainedKeys(candidates, 3, moments, 4);
+  ASSERT_EQ(keys.size(), 3u);
+  EXPECT_TRUE(keys == ChainedKeys(candidates, 3, moments, 4));
+  // Each next key is the nearest unused candidate.
+  for (const Mat4& c : candidates)
+    if (!c.isApprox(keys[0]) && !c.isApprox(keys[1]))
+      EXPECT_GE(PoseError(RelativePose(keys[0], c), moments),
+                PoseError(RelativePose(keys[0], keys[1]), moments) - 1e-9);
+  const std::vector<Mat4> path = CameraPath(keys, 61);
+  ASSERT_EQ(path.size(), 61u);
+  EXPECT_LT((path.front() - keys[0]).norm(), 1e-12);
+  EXPECT_LT((path.back() - keys[2]).norm(), 1e-12);
+  const double whole = std::max(PoseError(RelativePose(keys[0], keys[1]), moments),
+                                PoseError(RelativePose(keys[1], keys[2]), moments));
+  std::vector<double> step;
+  for (size_t i = 1; i < path.size(); ++i) {
+    step.push_back(PoseError(RelativePose(path[i - 1], path[i]), moments));
+    EXPECT_LT(step.back(), whole / 50) << "frame " << i;  // small steps: a video, not jumps
+    // Rigid poses throughout.
+    EXPECT_LT((path[i].topLeftCorner<3, 3>() * path[i].topLeftCorner<3, 3>().transpose() -
+               Mat3::Identity())
+                  .norm(),
+              1e-9);
+  }
+  // Constant speed within the first segment: its first steps are alike.
+  EXPECT_NEAR(step[1], step[2], 1e-6 * (1 + step[1]));
+}
+
 }  // namespace
 }  // namespace lapreg
