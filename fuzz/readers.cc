@@ -104,19 +104,6 @@ Bytes AsciiStl(const TriMesh& m) {
   }
   return s + "endsolid seed\n";
 }
-Bytes BinaryStl(const TriMesh& m) {
-  std::string s(80, ' ');
-  const uint32_t n = uint32_t(m.faces.size());
-  s.append(reinterpret_cast<const char*>(&n), 4);
-  for (const auto& f : m.faces) {
-    float rec[12] = {0, 0, 0};
-    for (int k = 0; k < 3; ++k)
-      for (int c = 0; c < 3; ++c) rec[3 + 3 * k + c] = m.vertices[f[k]][c];
-    s.append(reinterpret_cast<const char*>(rec), sizeof rec);
-    s.append(2, '\0');
-  }
-  return s;
-}
 Bytes XmlPiece(const TriMesh& m, bool unstructured) {
   std::string pts, conn, offs, types;
   for (const auto& v : m.vertices)
@@ -172,6 +159,20 @@ PatientSpec PartsSpec(const fs::path& parts_dir) {
 }
 
 }  // namespace
+
+std::string BinaryStl(const TriMesh& m) {
+  std::string s(80, ' ');
+  const uint32_t n = uint32_t(m.faces.size());
+  s.append(reinterpret_cast<const char*>(&n), 4);
+  for (const auto& f : m.faces) {
+    float rec[12] = {0, 0, 0};
+    for (int k = 0; k < 3; ++k)
+      for (int c = 0; c < 3; ++c) rec[3 + 3 * k + c] = m.vertices[f[k]][c];
+    s.append(reinterpret_cast<const char*>(rec), sizeof rec);
+    s.append(2, '\0');
+  }
+  return s;
+}
 
 Readers::Readers(fs::path work) : work_(std::move(work)), parts_(work_ / "parts") {
   for (const char* d : {"parts", "patient", "models", "frame"}) fs::create_directories(work_ / d);

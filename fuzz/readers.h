@@ -19,6 +19,9 @@
 
 namespace lapreg::fuzz {
 
+/// A binary STL file's bytes for `mesh` (zero normals), as seeds and the truncation tests use.
+std::string BinaryStl(const TriMesh& mesh);
+
 class Readers {
  public:
   /// Makes the fixtures in `work` (created; removed by the destructor).

@@ -180,7 +180,8 @@ if(LAPREG_BUILD_TESTS)
     util/npy_test.cc
     util/progress_test.cc
   )
-  target_link_libraries(lapreg_tests PRIVATE lapreg_cli GTest::gtest GTest::gtest_main)
+  target_link_libraries(lapreg_tests PRIVATE lapreg_cli lapreg_fuzz_readers GTest::gtest
+                                             GTest::gtest_main)
   # Tests find ../shared/data beside the checkout (or $LAPREG_DATA) and skip when it is absent.
   target_compile_definitions(lapreg_tests PRIVATE
     LAPREG_SOURCE_DIR="${PROJECT_SOURCE_DIR}" LAPREG_BINARY_DIR="${PROJECT_BINARY_DIR}")

@@ -75,9 +75,6 @@ TargetViews LoadTargetViews(const Patient& patient, const std::optional<Mat4>& t
 cv::Mat TargetBackground(const Patient& patient, const std::optional<Mat4>& target_pose,
                          const FrameChoice& frame);
 
-/// An image file as OpenCV reads it (any depth and channels); InputError naming it otherwise.
-cv::Mat ReadImage(const std::filesystem::path& path);
-
 /// The model's landmarks and silhouette at `cam_from_model`, rendered at full resolution and
 /// drawn over `frame` (the camera's size; InputError naming `what` otherwise).
 cv::Mat DrawModelOver(const Patient& patient, const Mat4& cam_from_model, const cv::Mat& frame,

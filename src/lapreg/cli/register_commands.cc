@@ -3,6 +3,7 @@
 #include <cstdio>
 #include <iostream>
 #include <nlohmann/json.hpp>
+#include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 #include <random>
 #include <sstream>
@@ -38,7 +39,7 @@ cv::Mat TargetBackground(const Patient& patient, const std::optional<Mat4>& targ
     renderer.Observe({*target_pose}, obs.data());
     mask = cv::Mat(s.raster.height, s.raster.width, CV_32F, obs.data() + kChMask * plane) > 0.5f;
   } else {
-    mask = ReadImage(FrameFiles::Find(frame.dir, frame.frame).liver_mask);
+    mask = ReadImageFile(FrameFiles::Find(frame.dir, frame.frame).liver_mask, cv::IMREAD_UNCHANGED);
     if (mask.channels() > 1) cv::cvtColor(mask, mask, cv::COLOR_BGR2GRAY);
     mask = mask > 0;
   }
@@ -317,8 +318,8 @@ void AddRegisterCommands(CLI::App& app) {
       summary += buf;
     }
     if (!a->overlay.empty()) {
-      const cv::Mat background =
-          a->image.empty() ? TargetBackground(patient, target_pose, a->frame) : ReadImage(a->image);
+      const cv::Mat background = a->image.empty() ? TargetBackground(patient, target_pose, a->frame)
+                                                  : ReadImageFile(a->image, cv::IMREAD_UNCHANGED);
       const std::string what = a->image.empty() ? a->overlay : a->image;
       // A real frame's overlay shows its annotation beside the model; a rendered target's, the
       // model over the target's liver.

@@ -21,8 +21,6 @@ namespace fs = std::filesystem;
 namespace lapreg::cli {
 namespace {}  // namespace
 
-cv::Mat ReadImage(const fs::path& path) { return ReadImageFile(path, cv::IMREAD_UNCHANGED); }
-
 cv::Mat DrawModelOver(const Patient& patient, const Mat4& cam_from_model, const cv::Mat& frame,
                       const std::string& what) {
   if (frame.cols != patient.intrinsics.width || frame.rows != patient.intrinsics.height)
@@ -116,7 +114,8 @@ void AddRenderCommands(CLI::App& app) {
     cmd->add_option("--out", a->out, "Output PNG")->required();
     cmd->callback([=] {
       const auto [patient, T] = LoadPatientAndPose(a->patient, a->at);
-      WritePng(a->out, DrawModelOver(patient, T, ReadImage(a->image), a->image));
+      WritePng(a->out,
+               DrawModelOver(patient, T, ReadImageFile(a->image, cv::IMREAD_UNCHANGED), a->image));
       std::cout << "wrote " << a->out << "\n";
     });
   }

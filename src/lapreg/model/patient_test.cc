@@ -8,6 +8,7 @@
 #include <opencv2/imgproc.hpp>
 #include <random>
 
+#include "fuzz/readers.h"
 #include "lapreg/geometry/pose_io.h"
 #include "lapreg/model/intrinsics_io.h"
 #include "lapreg/model/labelled.h"
@@ -178,16 +179,7 @@ TEST(MeshIo, TruncatedVtkAndStlFilesAreRefusedAsTruncated) {
     Write(tmp / "cut.vtk", vtk.substr(0, n));
     ExpectInputError([&] { ReadMesh(tmp / "cut.vtk"); }, "cut.vtk: truncated");
   }
-  std::string stl(80, ' ');
-  const uint32_t count = uint32_t(sphere.faces.size());
-  stl.append(reinterpret_cast<const char*>(&count), 4);
-  for (const auto& f : sphere.faces) {
-    float rec[12] = {};
-    for (int k = 0; k < 3; ++k)
-      for (int c = 0; c < 3; ++c) rec[3 + 3 * k + c] = sphere.vertices[f[k]][c];
-    stl.append(reinterpret_cast<const char*>(rec), sizeof rec);
-    stl.append(2, '\0');
-  }
+  const std::string stl = fuzz::BinaryStl(sphere);
   Write(tmp / "s.stl", stl);
   EXPECT_EQ(ReadMesh(tmp / "s.stl").faces.size(), sphere.faces.size());
   for (size_t n : {size_t(50), size_t(84), size_t(100), stl.size() - 1}) {
