@@ -314,12 +314,7 @@ void AddEvalCommands(CLI::App& app) {
             "mm² |\n|---|---|---|---|---|\n";
         nlohmann::json summary = nlohmann::json::object();
         for (const auto& [method, ms] : truth_m) {
-          const double below50 =
-              std::count_if(ms.begin(), ms.end(), [](double m) { return m < 50; }) /
-              double(ms.size());
-          const double below10 =
-              std::count_if(ms.begin(), ms.end(), [](double m) { return m < 10; }) /
-              double(ms.size());
+          const double below50 = ShareBelow(ms, 50), below10 = ShareBelow(ms, 10);
           summary[method] = {{"frames", ms.size()},
                              {"m_median", Median(ms)},
                              {"below_50", below50},

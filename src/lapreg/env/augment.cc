@@ -5,6 +5,7 @@
 #include <opencv2/imgproc.hpp>
 
 #include "lapreg/env/real_target.h"
+#include "lapreg/render/alignment.h"
 #include "lapreg/util/errors.h"
 #include "lapreg/util/seeding.h"
 
@@ -43,20 +44,21 @@ void AugmentConfig::ReadSimToReal(const nlohmann::json& j) {
 TargetModels::TargetModels(const Patient& patient, const ObservationSettings& settings,
                            const AugmentConfig& config, uint64_t seed) {
   config.Validate();
-  renderers_.emplace_back(patient, settings);
   for (int k = 0; config.enabled && k < config.deformed_models; ++k)
-    renderers_.emplace_back(DeformPatient(patient, config.deformation, StreamSeed(seed, k)).patient,
-                            settings);
+    copies_.emplace_back(DeformPatient(patient, config.deformation, StreamSeed(seed, k)).patient,
+                         settings);
 }
 
-void TargetModels::Observe(const std::vector<Mat4>& targets,
+void TargetModels::Observe(const Renderer& original, const std::vector<Mat4>& targets,
                            const std::vector<std::mt19937_64*>& rngs, float* out,
                            const uint8_t* visibility) const {
-  if (renderers_.size() == 1) return renderers_[0].Observe(targets, out, visibility);
-  const size_t plane = size_t(kNumChannels) * renderers_[0].height() * renderers_[0].width();
-  std::uniform_int_distribution<size_t> pick(0, renderers_.size() - 1);
-  for (size_t i = 0; i < targets.size(); ++i)
-    renderers_[pick(*rngs[i])].Observe({targets[i]}, out + i * plane, visibility);
+  if (copies_.empty()) return original.Observe(targets, out, visibility);
+  const size_t plane = size_t(kNumChannels) * original.height() * original.width();
+  std::uniform_int_distribution<size_t> pick(0, copies_.size());  // 0: the original
+  for (size_t i = 0; i < targets.size(); ++i) {
+    const size_t k = pick(*rngs[i]);
+    (k == 0 ? original : copies_[k - 1]).Observe({targets[i]}, out + i * plane, visibility);
+  }
 }
 
 namespace {
@@ -76,7 +78,7 @@ void SimToReal(at::Tensor t, const AugmentConfig& cfg, std::mt19937_64& rng) {
   const int H = int(t.size(1)), W = int(t.size(2));
   float* base = t.data_ptr<float>();
   auto plane = [&](int c) { return cv::Mat(H, W, CV_32F, base + size_t(c) * H * W); };
-  auto bytes = [&](int c) { return cv::Mat((plane(c) > 0.5f) / 255); };
+  auto bytes = [&](int c) { return cv::Mat(StructureMask(base, c, false, H, W) / 255); };
   auto put = [&](int c, const cv::Mat& on) { on.convertTo(plane(c), CV_32F); };
   const cv::Mat liver = bytes(kChMask);
   if (cfg.p_annotation > 0 && u(rng) < cfg.p_annotation) {

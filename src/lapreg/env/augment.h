@@ -45,20 +45,23 @@ struct AugmentConfig {
   void ReadSimToReal(const nlohmann::json& j);
 };
 
-/// The models that targets are rendered from: the patient and, with `deformed_models` (when
-/// `enabled`), its deformed copies (seeds StreamSeed(seed, k)); each target draws one uniformly.
+/// The models that targets are rendered from: the patient (its caller's renderer) and, with
+/// `deformed_models` (when `enabled`), its deformed copies (seeds StreamSeed(seed, k)); each
+/// target draws one of them uniformly.
 class TargetModels {
  public:
   TargetModels(const Patient& patient, const ObservationSettings& settings,
                const AugmentConfig& config, uint64_t seed);
-  /// Renders targets[i] ([B, 6, H, W] into `out`); with deformed copies, from the model that
-  /// *rngs[i] draws (no draw without them, so that runs without copies keep their streams).
-  void Observe(const std::vector<Mat4>& targets, const std::vector<std::mt19937_64*>& rngs,
-               float* out, const uint8_t* visibility) const;
-  size_t size() const { return renderers_.size(); }
+  /// Renders targets[i] ([B, 6, H, W] into `out`) by `original` (the patient's, at the copies'
+  /// settings) or, with deformed copies, by the model that *rngs[i] draws (no draw without them,
+  /// so that runs without copies keep their streams).
+  void Observe(const Renderer& original, const std::vector<Mat4>& targets,
+               const std::vector<std::mt19937_64*>& rngs, float* out,
+               const uint8_t* visibility) const;
+  size_t copies() const { return copies_.size(); }
 
  private:
-  std::vector<Renderer> renderers_;  // [0] is the patient's
+  std::vector<Renderer> copies_;
 };
 
 /// Augments `targets` ([B, 6, H, W] float32, CPU) in place; row b draws from *rngs[b].

@@ -116,7 +116,7 @@ void BatchEnv::RenderEpisodeStarts(const std::vector<int>& envs) {
   torch::Tensor o = torch::empty({K, kNumChannels, H, H});
   std::vector<std::mt19937_64*> rngs;
   for (int i : envs) rngs.push_back(&rngs_[i]);
-  target_models_.Observe(targets, rngs, t.data_ptr<float>(), Visibility());
+  target_models_.Observe(renderer_, targets, rngs, t.data_ptr<float>(), Visibility());
   renderer_.Observe(starts, o.data_ptr<float>(), Visibility());
   AugmentTargets(t, config_.augment, rngs);
   const torch::Tensor idx = torch::tensor(std::vector<int64_t>(envs.begin(), envs.end()));

@@ -119,7 +119,7 @@ class BatchEnv {
 
   EnvConfig config_;
   Renderer renderer_;
-  TargetModels target_models_;  // targets: the patient or its deformed copies (augment.h)
+  TargetModels target_models_;  // targets: renderer_ or its deformed copies (augment.h)
   PointMoments moments_;
   std::vector<Mat4> bank_poses_;  // of the split
   std::vector<std::mt19937_64> rngs_;

@@ -6,6 +6,7 @@
 
 #include "lapreg/geometry/pose_io.h"
 #include "lapreg/optim/frame_search.h"
+#include "lapreg/render/alignment.h"
 #include "lapreg/render/picture.h"
 #include "lapreg/util/npy.h"
 
@@ -20,28 +21,20 @@ void SyntheticFrameConfig::Validate() const {
   depth_style.Validate("--depth-*");
 }
 
-namespace {
-cv::Mat Plane(const std::vector<float>& obs, int channel, int H, int W) {
-  const cv::Mat f(H, W, CV_32F, const_cast<float*>(obs.data()) + size_t(channel) * H * W);
-  return (f > 0.5f) / 255;
-}
-}  // namespace
-
 SyntheticFrame SynthesiseFrame(const Patient& patient, const Mat4& cam_from_model, int H, int W,
                                const SyntheticFrameConfig& config, std::mt19937_64& rng) {
   config.Validate();
   // The search's renders (one-pixel outline band, landmark exclusion of the agent's) at this size.
-  ObservationSettings s = SearchRenderer(patient, W).settings();
-  s.raster.height = H;
-  const Renderer renderer(patient, s);
+  const Renderer renderer(patient, SearchSettings(H, W));
   std::vector<float> obs(size_t(kNumChannels) * H * W);
   renderer.Observe({cam_from_model}, obs.data());
+  auto plane = [&](int c) { return cv::Mat(StructureMask(obs.data(), c, false, H, W) / 255); };
 
   SyntheticFrame f;
   f.height = H, f.width = W;
-  f.liver = Plane(obs, kChMask, H, W);
-  const Strokes rendered{Plane(obs, kChLigament, H, W), Plane(obs, kChRidgeRight, H, W),
-                         Plane(obs, kChRidgeLeft, H, W), Plane(obs, kChSilhouette, H, W), false};
+  f.liver = plane(kChMask);
+  const Strokes rendered{plane(kChLigament), plane(kChRidgeRight), plane(kChRidgeLeft),
+                         plane(kChSilhouette), false};
   f.strokes = config.annotate ? DrawStrokes(rendered, config.annotation, rng) : rendered;
   f.tools = config.instruments ? DrawInstruments(H, W, config.instrument, rng)
                                : cv::Mat(cv::Mat::zeros(H, W, CV_8U));

@@ -437,11 +437,6 @@ std::optional<int> BudgetToReach(const MethodResults& cmaes, double median_m) {
 }
 
 nlohmann::json SummariseMethod(const MethodResults& r) {
-  auto share_below = [&](double x) {
-    int k = 0;
-    for (double m : r.m) k += m < x;
-    return r.m.empty() ? NAN : double(k) / r.m.size();
-  };
   nlohmann::json j = {{"method", r.method},
                       {"threshold", NumberOrNull(r.threshold)},
                       {"count", r.m.size()},
@@ -449,8 +444,8 @@ nlohmann::json SummariseMethod(const MethodResults& r) {
                       {"m_median", NumberOrNull(Median(r.m))},
                       {"m_q25", NumberOrNull(Quantile(r.m, 0.25))},
                       {"m_q75", NumberOrNull(Quantile(r.m, 0.75))},
-                      {"below_50", NumberOrNull(share_below(50))},
-                      {"below_10", NumberOrNull(share_below(10))},
+                      {"below_50", NumberOrNull(ShareBelow(r.m, 50))},
+                      {"below_10", NumberOrNull(ShareBelow(r.m, 10))},
                       {"steps_median", NumberOrNull(Median(r.steps))},
                       {"seconds_median", NumberOrNull(Median(r.seconds))},
                       {"seconds_mean", NumberOrNull(Mean(r.seconds))},

@@ -58,9 +58,8 @@ DeformedPatient DeformPatient(const Patient& patient, const DeformationConfig& c
   DeformedPatient out{patient, 0};
   if (config.magnitude == 0) return out;
 
-  Eigen::Vector3f lo = liver[0], hi = liver[0];
-  for (const auto& v : liver) lo = lo.cwiseMin(v), hi = hi.cwiseMax(v);
-  const double side = double((hi - lo).maxCoeff());
+  const Component& liver_part = patient.components[kLiver];
+  const double side = double((liver_part.bounds_max - liver_part.bounds_min).maxCoeff());
   std::mt19937_64 rng(seed);
   std::uniform_int_distribution<size_t> pick(0, liver.size() - 1);
   std::normal_distribution<double> normal(0.0, 1.0);

@@ -68,7 +68,7 @@ Batch MakeBatch(const Renderer& renderer, const PointMoments& liver, const std::
   }
   renderer.Observe(b.cur, b.current.data_ptr<float>());
   if (models && augment)
-    models->Observe(b.tgt, ptrs, b.target.data_ptr<float>(), nullptr);
+    models->Observe(renderer, b.tgt, ptrs, b.target.data_ptr<float>(), nullptr);
   else
     renderer.Observe(b.tgt, b.target.data_ptr<float>());
   if (augment) AugmentTargets(b.target, *augment, ptrs);

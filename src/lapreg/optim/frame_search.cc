@@ -42,12 +42,16 @@ bool Apart(const Mat4& a, const std::vector<Candidate>& kept, const Patient& pat
 
 }  // namespace
 
-Renderer SearchRenderer(const Patient& patient, int width) {
+ObservationSettings SearchSettings(int height, int width) {
   ObservationSettings s;
   s.raster.width = width;
-  s.raster.height = AspectHeight(patient.intrinsics, width);
+  s.raster.height = height;
   s.band_radius = 1;
-  return Renderer(patient, s);
+  return s;
+}
+
+Renderer SearchRenderer(const Patient& patient, int width) {
+  return Renderer(patient, SearchSettings(AspectHeight(patient.intrinsics, width), width));
 }
 
 TargetAtWidth RenderedTarget(const Patient& patient, const Mat4& cam_from_model) {

@@ -66,6 +66,8 @@ struct FrameSearchResult {
 /// real target's), the landmark exclusion scaled from 128 px as the agent's (annotators draw no
 /// silhouette along a ridge or the ligament).
 Renderer SearchRenderer(const Patient& patient, int width);
+/// Their settings at `height` x `width` px.
+ObservationSettings SearchSettings(int height, int width);
 
 /// Searches from `starts` and `bank` (either may be empty, not both) for the pose whose render
 /// best matches the target. Deterministic for a seed.

@@ -142,13 +142,8 @@ Strokes DrawStrokes(const Strokes& rendered, const AnnotationStyle& s, std::mt19
   Strokes out;
   out.ridges_merged = merge;
   out.ligament = draw(ligament);
-  if (merge) {
-    out.ridge_right = draw(ridges[0]);
-    out.ridge_left = cv::Mat::zeros(H, W, CV_8U);
-  } else {
-    out.ridge_right = draw(ridges[0]);
-    out.ridge_left = draw(ridges[1]);
-  }
+  out.ridge_right = draw(ridges[0]);
+  out.ridge_left = merge ? cv::Mat(cv::Mat::zeros(H, W, CV_8U)) : draw(ridges[1]);
   out.silhouette = draw(silhouette);
   return out;
 }

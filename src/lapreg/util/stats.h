@@ -29,4 +29,10 @@ inline double Quantile(std::vector<double> v, double q) {
 /// The median (the mean of the two middle values for an even count); NaN when empty.
 inline double Median(std::vector<double> v) { return Quantile(std::move(v), 0.5); }
 
+/// The share of values below `x`; NaN when empty.
+inline double ShareBelow(const std::vector<double>& v, double x) {
+  if (v.empty()) return NAN;
+  return double(std::count_if(v.begin(), v.end(), [x](double y) { return y < x; })) / v.size();
+}
+
 }  // namespace lapreg
