@@ -23,7 +23,7 @@ option(LAPREG_DEVICE_KIT "Build only the rasteriser and the networks, with their
 
 find_package(Eigen3 3.3 REQUIRED NO_MODULE)
 if(NOT LAPREG_DEVICE_KIT)
-  find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs ximgproc)
+  find_package(OpenCV REQUIRED COMPONENTS core imgproc imgcodecs ximgproc videoio)
   find_package(VTK REQUIRED COMPONENTS CommonCore CommonDataModel FiltersCore FiltersGeneral
                FiltersGeometry IOLegacy IOXML IOPLY IOGeometry)
   find_package(CLI11 QUIET CONFIG)

@@ -139,13 +139,15 @@ add_library(lapreg_torch STATIC
   net/pretrain.cc
   render/observation_torch.cc
   eval/evaluation.cc
+  eval/tracking.cc
   rl/agent.cc
   rl/train.cc
 )
 target_link_libraries(lapreg_torch PUBLIC lapreg_core lapreg_nets)
 
 add_library(lapreg_cli STATIC cli/commands.cc cli/demo_command.cc cli/env_commands.cc cli/eval_commands.cc cli/net_commands.cc
-            cli/patient_commands.cc cli/register_commands.cc cli/render_commands.cc)
+            cli/patient_commands.cc cli/register_commands.cc cli/render_commands.cc
+            cli/track_command.cc)
 target_link_libraries(lapreg_cli PUBLIC lapreg_core lapreg_torch)
 if(TARGET CLI11::CLI11)
   target_link_libraries(lapreg_cli PUBLIC CLI11::CLI11)
@@ -162,6 +164,7 @@ if(LAPREG_BUILD_TESTS)
     cli/cli_test.cc
     env/env_test.cc
     eval/eval_test.cc
+    eval/tracking_test.cc
     geometry/se3_test.cc
     model/deformation_test.cc
     model/patient_test.cc

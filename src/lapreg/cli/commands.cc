@@ -76,6 +76,7 @@ int RunCli(int argc, const char* const* argv) {
   cli::AddNetCommands(app);
   cli::AddRegisterCommands(app);
   cli::AddEvalCommands(app);
+  cli::AddTrackCommand(app);
   cli::AddDemoCommand(app);
   try {
     if (argc > 1 && argv[1][0] != '-') {

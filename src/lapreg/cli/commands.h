@@ -29,6 +29,7 @@ void AddEnvCommands(CLI::App& app);       // poses, rollout, target
 void AddNetCommands(CLI::App& app);       // pretrain, train
 void AddRegisterCommands(CLI::App& app);  // register
 void AddEvalCommands(CLI::App& app);      // eval, eval-frames
+void AddTrackCommand(CLI::App& app);      // track
 void AddDemoCommand(CLI::App& app);       // demo
 
 /// PREFIX.png (six labelled panels) and PREFIX.npy (float32 [6, H, W]), both or neither.
@@ -86,6 +87,35 @@ cv::Mat DrawComparison(const Patient& patient, const Mat4& cam_from_model,
                        const cv::Mat& background, const RealTarget& annotation,
                        const std::string& title, const std::string& what);
 
+/// Options eval, eval-frames and track share: the agent and how the methods run.
+struct MethodArgs {
+  std::string patient, agent, poses, out, methods = "rl", device = "auto", fallback = "confidence";
+  int threads = 0;
+  bool no_step_mode = false, bf16 = false;
+  EvalConfig cfg;
+  std::string weights = AlignWeightsText(FrameSearchConfig{}.alignment);
+};
+/// --patient, --agent, --poses, --methods (--method for `one_method`), --threshold, --max-steps,
+/// --no-step-mode, --fallback, --seed, --device, --bf16, --threads, --out.
+void AddMethodOptions(CLI::App* cmd, MethodArgs& args, bool one_method = false);
+/// What the shared options name, validated and loaded; fills args.cfg.methods.
+struct LoadedMethods {
+  Patient patient;
+  PoseBank bank;
+  std::optional<Policy> policy;
+};
+LoadedMethods LoadMethods(MethodArgs& args);
+/// The frames of `frame.dir`: `list` ("02,03") or every NN with an NN_liver_mask.png, in name
+/// order; InputError naming --frame-dir or --frames where one is missing.
+std::vector<std::string> FrameList(const FrameChoice& frame, const std::string& list);
+/// A report's cell: one decimal, "–" for NaN.
+std::string Px(double x);
+/// The definitions of the real-frame measures (eval/evaluation.h's FrameAlignment and the pose
+/// error against a true pose), as Markdown bullets for the reports that show them.
+std::string FrameMeasuresLegend();
+/// A FrameAlignment as the report tables' cells: Dice | ligament | ridge | silhouette px | RPE |
+/// P / S of ligament, ridge, silhouette | (each cell followed by " | ").
+std::string FrameAlignmentCells(const FrameAlignment& alignment);
 /// LibTorch's CPU threads: `threads`, or all cores for 0 (LibTorch's own default can be a single
 /// thread when it shares OpenMP with the renderer).
 void SetTorchThreads(int threads);

@@ -24,23 +24,16 @@
 namespace fs = std::filesystem;
 
 namespace lapreg::cli {
-namespace {
 
-// Options both commands take: the agent and how the methods run.
-struct MethodArgs {
-  std::string patient, agent, poses, out, methods = "rl", device = "auto", fallback = "confidence";
-  int threads = 0;
-  bool no_step_mode = false, bf16 = false;
-  EvalConfig cfg;
-  std::string weights = AlignWeightsText(FrameSearchConfig{}.alignment);
-};
-
-void AddMethodOptions(CLI::App* cmd, MethodArgs& a) {
+void AddMethodOptions(CLI::App* cmd, MethodArgs& a, bool one_method) {
   cmd->add_option("--patient", a.patient, "Patient folder")->required();
   cmd->add_option("--agent", a.agent, "RUN_DIR of lapreg train (or its agent.pt)");
   cmd->add_option("--poses", a.poses, "Pose bank (pairs, random initialisations)")->required();
-  cmd->add_option("--methods", a.methods, "Comma list of rl, cmaes, rl+cmaes")
-      ->capture_default_str();
+  if (one_method)
+    cmd->add_option("--method", a.methods, "rl, cmaes or rl+cmaes (default: rl with --agent)");
+  else
+    cmd->add_option("--methods", a.methods, "Comma list of rl, cmaes, rl+cmaes")
+        ->capture_default_str();
   cmd->add_option("--threshold", a.cfg.threshold, "Terminate threshold of rl and rl+cmaes")
       ->capture_default_str();
   cmd->add_option("--max-steps", a.cfg.max_steps, "Step limit of the agent")->capture_default_str();
@@ -52,13 +45,7 @@ void AddMethodOptions(CLI::App* cmd, MethodArgs& a) {
   cmd->add_option("--out", a.out, "Report folder")->required();
 }
 
-// Validates the shared options, loads what they name, and fills cfg.methods.
-struct Loaded {
-  Patient patient;
-  PoseBank bank;
-  std::optional<Policy> policy;
-};
-Loaded LoadMethods(MethodArgs& a) {
+LoadedMethods LoadMethods(MethodArgs& a) {
   SetTorchThreads(a.threads);
   a.cfg.methods = ParseMethods(a.methods, "--methods");
   a.cfg.step_mode = !a.no_step_mode;
@@ -69,7 +56,7 @@ Loaded LoadMethods(MethodArgs& a) {
   if (!(a.cfg.refine_scale > 0)) FailInput("--refine-scale", "must be > 0");
   if (NeedsAgent(a.cfg.methods) && a.agent.empty())
     FailInput("--agent", "--methods " + a.methods + " needs a trained agent");
-  Loaded l;
+  LoadedMethods l;
   l.patient = LoadPatientWithReference(a.patient);
   l.bank = ReadPoseBank(a.poses, l.patient);
   if (NeedsAgent(a.cfg.methods)) l.policy = LoadAgent(a.agent, a.device, a.bf16);
@@ -78,6 +65,8 @@ Loaded LoadMethods(MethodArgs& a) {
   a.cfg.search.Validate();
   return l;
 }
+
+namespace {
 
 // The frames of a folder: every NN with an NN_liver_mask.png, in name order.
 std::vector<std::string> FramesIn(const fs::path& dir) {
@@ -93,6 +82,22 @@ std::vector<std::string> FramesIn(const fs::path& dir) {
   return {names.begin(), names.end()};
 }
 
+}  // namespace
+
+std::vector<std::string> FrameList(const FrameChoice& frame, const std::string& list) {
+  if (frame.dir.empty()) FailInput("--frame-dir", "is required");
+  if (!frame.frame.empty()) FailInput("--frame", "use --frames for a list of frames");
+  std::vector<std::string> frames;
+  if (list.empty()) {
+    frames = FramesIn(frame.dir);
+  } else {
+    std::stringstream ss(list);
+    for (std::string f; std::getline(ss, f, ',');) frames.push_back(f);
+  }
+  for (const std::string& f : frames) FrameFiles::Find(frame.dir, f);  // fail early
+  return frames;
+}
+
 std::string Px(double x) {
   if (!std::isfinite(x)) return "–";
   char buf[32];
@@ -100,7 +105,30 @@ std::string Px(double x) {
   return buf;
 }
 
-}  // namespace
+std::string FrameMeasuresLegend() {
+  return "- **Dice**: of the annotated and the rendered liver masks.\n"
+         "- **mean px**: mean distance from the annotated pixels of a structure (ligament, ridge: "
+         "both ridges together, silhouette) to the nearest rendered pixel of it.\n"
+         "- **RPE px**: P2ILF's reprojection error: the symmetric Hausdorff distance between the "
+         "annotated and the rendered curve (each thinned to its centre line), averaged over the "
+         "ligament and the ridge; per structure in report.json (`hausdorff_px`).\n"
+         "- **P / S**: precision and sensitivity of contours 12 px wide (P2ILF's width: each "
+         "centre line widened to the pixels within 6 px of it), overlap over the rendered and "
+         "over the annotated band; L ligament, R ridge, S silhouette. (The organisers thin the "
+         "prediction before counting, which caps sensitivity near 1/12; here both bands stay 12 "
+         "px wide.)\n\n"
+         "- **m mm²**: where the frame has its true pose (NN_pose.json, as `lapreg synth-frames` "
+         "writes), the pose error of the paper's Eq. 2 against it; \"the truth\" rows measure "
+         "the true pose itself against the (deformed, annotated) frame.\n\n"
+         "A structure that the render lacks counts W + H px and P = S = 0.\n\n";
+}
+
+std::string FrameAlignmentCells(const FrameAlignment& al) {
+  auto ps = [&](int k) { return Px(100 * al.precision[k]) + " / " + Px(100 * al.sensitivity[k]); };
+  return Px(100 * al.dice) + " % | " + Px(al.mean_px[0]) + " | " + Px(al.mean_px[1]) + " | " +
+         Px(al.mean_px[2]) + " | " + Px(al.reprojection_px) + " | " + ps(0) + " | " + ps(1) +
+         " | " + ps(2) + " | ";
+}
 
 void AddEvalCommands(CLI::App& app) {
   {
@@ -134,7 +162,7 @@ void AddEvalCommands(CLI::App& app) {
       if (a->cfg.batch < 1) FailInput("--batch", "must be >= 1");
       if (!(a->cfg.mask_noise >= 0 && a->cfg.mask_noise <= 1))
         FailInput("--mask-noise", "must lie in [0, 1]");
-      Loaded l = LoadMethods(*a);
+      LoadedMethods l = LoadMethods(*a);
       EvalReport report = Evaluate(l.policy ? &*l.policy : nullptr, l.patient, l.bank, a->cfg);
       report.config["patient"] = a->patient;
       report.config["agent"] = a->agent;
@@ -178,18 +206,9 @@ void AddEvalCommands(CLI::App& app) {
     cmd->add_option("--frames", a->frames, "Comma list of frames (default: all in --frame-dir)");
     cmd->add_option("--inits", a->inits, "Random initialisations per frame")->capture_default_str();
     cmd->callback([=] {
-      if (a->frame.dir.empty()) FailInput("--frame-dir", "is required");
-      if (!a->frame.frame.empty()) FailInput("--frame", "use --frames for eval-frames");
+      const std::vector<std::string> frames = FrameList(a->frame, a->frames);
       if (a->inits < 1) FailInput("--inits", "must be >= 1");
-      std::vector<std::string> frames;
-      if (a->frames.empty()) {
-        frames = FramesIn(a->frame.dir);
-      } else {
-        std::stringstream ss(a->frames);
-        for (std::string f; std::getline(ss, f, ',');) frames.push_back(f);
-      }
-      for (const std::string& f : frames) FrameFiles::Find(a->frame.dir, f);  // fail early
-      Loaded l = LoadMethods(*a);
+      LoadedMethods l = LoadMethods(*a);
       const EvalConfig& cfg = a->cfg;
       RegisterConfig rc;
       rc.threshold = cfg.threshold;
@@ -209,34 +228,12 @@ void AddEvalCommands(CLI::App& app) {
           " random initialisations each (seed " + std::to_string(cfg.seed) +
           "); cmaes and rl+cmaes are the frame search "
           "(optim/frame_search.h), which adds the pose bank's best-matching poses to the starts. "
-          "Measured at the camera's full resolution, instrument pixels left out of both images:\n\n"
-          "- **Dice**: of the annotated and the rendered liver masks.\n"
-          "- **mean px**: mean distance from the annotated pixels of a structure (ligament, ridge: "
-          "both ridges together, silhouette) to the nearest rendered pixel of it.\n"
-          "- **RPE px**: P2ILF's reprojection error: the symmetric Hausdorff distance between the "
-          "annotated and the rendered curve (each thinned to its centre line), averaged over the "
-          "ligament and the ridge; per structure in report.json (`hausdorff_px`).\n"
-          "- **P / S**: precision and sensitivity of contours 12 px wide (P2ILF's width: each "
-          "centre line widened to the pixels within 6 px of it), overlap over the rendered and "
-          "over the annotated band; L ligament, R ridge, S silhouette. (The organisers thin the "
-          "prediction before counting, which caps sensitivity near 1/12; here both bands stay 12 "
-          "px wide.)\n\n"
-          "- **m mm²**: where the frame has its true pose (NN_pose.json, as `lapreg synth-frames` "
-          "writes), the pose error of the paper's Eq. 2 against it; \"the truth\" rows measure "
-          "the true pose itself against the (deformed, annotated) frame.\n\n"
-          "A structure that the render lacks counts W + H px and P = S = 0.\n\n"
+          "Measured at the camera's full resolution, instrument pixels left out of both "
+          "images:\n\n" +
+          FrameMeasuresLegend() +
           "| frame | method | Dice | ligament px | ridge px | silhouette px | RPE px | "
           "P / S L | P / S R | P / S S | m mm² | seconds | renders |\n"
           "|---|---|---|---|---|---|---|---|---|---|---|---|---|\n";
-      // The rows' alignment columns, shared by the methods and the truth.
-      auto alignment_cells = [](const FrameAlignment& al) {
-        auto ps = [&](int k) {
-          return Px(100 * al.precision[k]) + " / " + Px(100 * al.sensitivity[k]);
-        };
-        return Px(100 * al.dice) + " % | " + Px(al.mean_px[0]) + " | " + Px(al.mean_px[1]) + " | " +
-               Px(al.mean_px[2]) + " | " + Px(al.reprojection_px) + " | " + ps(0) + " | " + ps(1) +
-               " | " + ps(2) + " | ";
-      };
       std::map<std::string, std::vector<double>> truth_m;  // per method, frames with a truth
       Progress progress("eval-frames", int64_t(frames.size() * cfg.methods.size()),
                         "registrations");
@@ -262,7 +259,7 @@ void AddEvalCommands(CLI::App& app) {
           const FrameAlignment al = MeasureFrameAlignment(l.patient, *truth, full_target);
           fj["truth"] = FrameAlignmentJson(al);
           fj["truth"]["cam_from_model"] = PoseToJson(*truth);
-          md += "| " + fc.frame + " | the truth | " + alignment_cells(al) + "0 | | |\n";
+          md += "| " + fc.frame + " | the truth | " + FrameAlignmentCells(al) + "0 | | |\n";
         }
         const cv::Mat background = TargetBackground(l.patient, std::nullopt, fc);
         for (Method method : cfg.methods) {
@@ -295,8 +292,8 @@ void AddEvalCommands(CLI::App& app) {
             truth_m[MethodName(method)].push_back(m);
           }
           fj["methods"].push_back(mj);
-          md += "| " + fc.frame + " | " + MethodName(method) + " | " + alignment_cells(al) + Px(m) +
-                " | " + Px(r.seconds) + " | " + std::to_string(r.renders) + " |\n";
+          md += "| " + fc.frame + " | " + MethodName(method) + " | " + FrameAlignmentCells(al) +
+                Px(m) + " | " + Px(r.seconds) + " | " + std::to_string(r.renders) + " |\n";
           std::printf(
               "frame %s %-9s Dice %5.1f %%  ligament %s px  ridge %s px  silhouette %s px  "
               "RPE %s px%s  %.1f s\n",

@@ -2,6 +2,7 @@
 #include <chrono>
 #include <cstdio>
 #include <iostream>
+#include <map>
 #include <nlohmann/json.hpp>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
@@ -149,7 +150,14 @@ TargetViews LoadTargetViews(const Patient& patient, const std::optional<Mat4>& t
     v.agent_visibility = std::move(t.visibility);
   }
   v.alignment.merge_ridges = read->ridges_merged();
-  v.search = [read, frame](int width) { return LoadFrameTargetAtWidth(*read, frame, width); };
+  // Built once per width: a search and a tracker ask for the same sizes again.
+  auto built = std::make_shared<std::map<int, RealTarget>>();
+  v.search = [read, frame, built](int width) {
+    auto it = built->find(width);
+    if (it == built->end())
+      it = built->emplace(width, LoadFrameTargetAtWidth(*read, frame, width)).first;
+    return it->second;
+  };
   return v;
 }
 

@@ -46,4 +46,18 @@ Mat4 ApplyMove(const Mat4& cam_from_model, int move, StepMode mode, const StepSi
   return Orthonormalize(Mat4(Se3Exp(MoveTwist(move, mode, steps, pivot_cam)) * cam_from_model));
 }
 
+Mat4 NearPose(const Mat4& cam_from_model, const Vec3& centroid_model, double deg, double mm,
+              std::mt19937_64& rng) {
+  std::normal_distribution<double> n01;
+  std::uniform_real_distribution<double> u01;
+  auto direction = [&] {
+    Vec3 d(n01(rng), n01(rng), n01(rng));
+    return d.norm() > 1e-12 ? Vec3(d.normalized()) : Vec3::UnitX();
+  };
+  Vec6 xi;
+  xi.tail<3>() = direction() * (u01(rng) * deg * M_PI / 180.0);
+  xi.head<3>() = direction() * (u01(rng) * mm);
+  return MoveAboutPivot(cam_from_model, xi, centroid_model);
+}
+
 }  // namespace lapreg

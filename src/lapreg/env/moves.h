@@ -11,6 +11,7 @@
 #pragma once
 
 #include <cstdint>
+#include <random>
 
 #include "lapreg/geometry/se3.h"
 
@@ -42,6 +43,12 @@ Vec6 TwistAboutPivot(const Vec6& xi_pivot, const Vec3& pivot_cam);
 /// from `cam_from_model`: the continuous form of the liver-pivot moves (pre-training's near
 /// pairs, the CMA-ES baseline's search space).
 Mat4 MoveAboutPivot(const Mat4& cam_from_model, const Vec6& xi_pivot, const Vec3& pivot_model);
+
+/// `cam_from_model` moved by a random rotation about `centroid_model` of up to `deg` and a random
+/// translation of up to `mm`, both of uniform size in a uniform direction (pre-training's near
+/// pairs, a tracker's perturbed starts).
+Mat4 NearPose(const Mat4& cam_from_model, const Vec3& centroid_model, double deg, double mm,
+              std::mt19937_64& rng);
 
 /// Exp(MoveTwist(...)) * cam_from_model, with the pivot at `pivot_model` (the liver's centroid,
 /// model frame) seen from the current pose, or at the camera centre.

@@ -592,7 +592,8 @@ void WriteEvalReport(const EvalReport& report, const std::filesystem::path& dir)
 TargetRegistration RegisterTarget(Method method, Policy* policy, const Patient& patient,
                                   const PoseBank& bank, const std::vector<Mat4>& starts,
                                   const TargetViews& target, const RegisterConfig& rl_config,
-                                  const FrameSearchConfig& search_config) {
+                                  const FrameSearchConfig& search_config,
+                                  const SearchRenderers* renderers) {
   if (starts.empty()) throw std::invalid_argument("RegisterTarget: no start");
   if (method != Method::kCmaes && !policy) FailInput("--agent", "this method needs an agent");
   TargetRegistration out;
@@ -635,7 +636,7 @@ TargetRegistration RegisterTarget(Method method, Policy* policy, const Patient& 
     }
     FrameSearchConfig sc = search_config;
     sc.alignment = target.alignment;
-    out.search = SearchFrame(patient, from, bank.poses, target.search, sc);
+    out.search = SearchFrame(patient, from, bank.poses, target.search, sc, renderers);
     out.renders += out.search->renders;
     out.cam_from_model = out.search->cam_from_model;
   }

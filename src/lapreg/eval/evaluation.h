@@ -148,10 +148,12 @@ struct TargetRegistration {
   size_t rl_best = 0;                       // the most confident of them
   std::optional<FrameSearchResult> search;  // cmaes and rl+cmaes
 };
+/// `renderers`: the search's, of search_config's sizes, or null for its own.
 TargetRegistration RegisterTarget(Method method, Policy* policy, const Patient& patient,
                                   const PoseBank& bank, const std::vector<Mat4>& starts,
                                   const TargetViews& target, const RegisterConfig& rl_config,
-                                  const FrameSearchConfig& search_config);
+                                  const FrameSearchConfig& search_config,
+                                  const SearchRenderers* renderers = nullptr);
 
 /// Image-space agreement of a registered pose with a real frame's annotation, at the camera's
 /// full resolution; instrument pixels are left out of both images. Per structure (ligament,

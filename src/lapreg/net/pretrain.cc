@@ -24,22 +24,6 @@ struct Batch {
   std::vector<Mat4> cur, tgt;
 };
 
-// `cam_from_model` moved by a random rotation about the liver's centroid of up to `deg` and a
-// random translation of up to `mm`, both of uniform size in a uniform direction.
-Mat4 NearPose(const Mat4& cam_from_model, const Vec3& centroid_model, double deg, double mm,
-              std::mt19937_64& rng) {
-  std::normal_distribution<double> n01;
-  std::uniform_real_distribution<double> u01;
-  auto direction = [&] {
-    Vec3 d(n01(rng), n01(rng), n01(rng));
-    return d.norm() > 1e-12 ? Vec3(d.normalized()) : Vec3::UnitX();
-  };
-  Vec6 xi;
-  xi.tail<3>() = direction() * (u01(rng) * deg * M_PI / 180.0);
-  xi.head<3>() = direction() * (u01(rng) * mm);
-  return MoveAboutPivot(cam_from_model, xi, centroid_model);
-}
-
 // `models` renders the targets when given (deformed copies, augment.h), else `renderer` does.
 Batch MakeBatch(const Renderer& renderer, const PointMoments& liver, const std::vector<Mat4>& poses,
                 const std::vector<int>& split, int B, std::mt19937_64& rng,

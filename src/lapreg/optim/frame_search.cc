@@ -86,17 +86,37 @@ void FrameSearchConfig::Validate() const {
   alignment.Validate();
 }
 
+Alignment AlignPose(const Renderer& renderer, const Mat4& cam_from_model, const RealTarget& target,
+                    const AlignmentSettings& settings) {
+  if (target.height != renderer.height() || target.width != renderer.width())
+    throw std::invalid_argument("AlignPose: the target's size is not the renderer's");
+  std::vector<float> obs(size_t(kNumChannels) * renderer.height() * renderer.width());
+  renderer.Observe({cam_from_model}, obs.data(),
+                   target.visibility.empty() ? nullptr : target.visibility.data());
+  return AlignmentTarget(target.obs.data(), renderer.height(), renderer.width(), settings)
+      .Compare(obs.data());
+}
+
+SearchRenderers::SearchRenderers(const Patient& patient, const FrameSearchConfig& config)
+    : coarse(SearchRenderer(patient, config.coarse_width)),
+      fine(SearchRenderer(patient, config.fine_width)) {}
+
 FrameSearchResult SearchFrame(const Patient& patient, const std::vector<Mat4>& starts,
                               const std::vector<Mat4>& bank, const TargetAtWidth& target_at,
-                              const FrameSearchConfig& config) {
+                              const FrameSearchConfig& config, const SearchRenderers* renderers) {
   config.Validate();
+  std::optional<SearchRenderers> own;
+  if (!renderers) renderers = &own.emplace(patient, config);
+  if (renderers->coarse.width() != config.coarse_width ||
+      renderers->fine.width() != config.fine_width)
+    throw std::invalid_argument("SearchFrame: the renderers are not of the config's sizes");
   if (starts.empty() && (bank.empty() || config.screen == 0 || config.keep == 0))
     throw std::invalid_argument("SearchFrame: no start and no pose-bank pose to screen");
   const Vec3& pivot = patient.liver_moments.mean;
   FrameSearchResult out;
 
   // 1. Screening, at the coarse size.
-  const Renderer coarse = SearchRenderer(patient, config.coarse_width);
+  const Renderer& coarse = renderers->coarse;
   const RealTarget coarse_target = target_at(config.coarse_width);
   if (coarse_target.height != coarse.height() || coarse_target.width != coarse.width())
     throw std::invalid_argument("SearchFrame: the target's size is not the coarse renders'");
@@ -155,7 +175,7 @@ FrameSearchResult SearchFrame(const Patient& patient, const std::vector<Mat4>& s
   for (const Candidate& c : coarse_results)
     if (int(chosen.size()) < config.fine_starts && Apart(c.pose, chosen, patient, config.apart_m))
       chosen.push_back(c);
-  const Renderer fine = SearchRenderer(patient, config.fine_width);
+  const Renderer& fine = renderers->fine;
   const RealTarget fine_target = target_at(config.fine_width);
   if (fine_target.height != fine.height() || fine_target.width != fine.width())
     throw std::invalid_argument("SearchFrame: the target's size is not the fine renders'");
@@ -172,10 +192,7 @@ FrameSearchResult SearchFrame(const Patient& patient, const std::vector<Mat4>& s
   }
   out.cam_from_model = winner->pose;
   out.origin = winner->origin;
-  std::vector<float> obs(size_t(kNumChannels) * fine.height() * fine.width());
-  fine.Observe({winner->pose}, obs.data(), fine_target.visibility.data());
-  out.alignment = AlignmentTarget(fine_target.obs.data(), fine.height(), fine.width(), fc.alignment)
-                      .Compare(obs.data());
+  out.alignment = AlignPose(fine, winner->pose, fine_target, fc.alignment);
   ++out.renders;
   return out;
 }

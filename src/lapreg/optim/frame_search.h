@@ -69,10 +69,24 @@ Renderer SearchRenderer(const Patient& patient, int width);
 /// Their settings at `height` x `width` px.
 ObservationSettings SearchSettings(int height, int width);
 
+/// The alignment of `cam_from_model`'s render by `renderer` with `target` (at the renderer's size;
+/// its visibility hides the same pixels of the render).
+Alignment AlignPose(const Renderer& renderer, const Mat4& cam_from_model, const RealTarget& target,
+                    const AlignmentSettings& settings);
+
+/// The search's renderers at its coarse and fine sizes, built once for many searches of one
+/// config (a tracker's frames: building one costs more than a local search's renders).
+struct SearchRenderers {
+  SearchRenderers(const Patient& patient, const FrameSearchConfig& config);
+  Renderer coarse, fine;
+};
+
 /// Searches from `starts` and `bank` (either may be empty, not both) for the pose whose render
-/// best matches the target. Deterministic for a seed.
+/// best matches the target, with `renderers` (of config's sizes) or its own. Deterministic for a
+/// seed.
 FrameSearchResult SearchFrame(const Patient& patient, const std::vector<Mat4>& starts,
                               const std::vector<Mat4>& bank, const TargetAtWidth& target,
-                              const FrameSearchConfig& config);
+                              const FrameSearchConfig& config,
+                              const SearchRenderers* renderers = nullptr);
 
 }  // namespace lapreg

@@ -105,8 +105,16 @@ void DepthStyle::Validate(const char* flag) const {
 
 cv::Mat CentreLine(const cv::Mat& on) {
   const cv::Mat binary = on > 0;
-  cv::Mat line;
-  cv::ximgproc::thinning(binary, line);
+  const cv::Rect box = cv::boundingRect(binary);
+  if (box.empty()) return binary;
+  // Thinning decides each pixel from its 3 x 3 neighbourhood and only ever clears pixels: the
+  // set pixels' bounding box with a margin of 2 px thins as the whole image does, at a fraction
+  // of its cost at full resolution.
+  const cv::Rect roi = cv::Rect(box.x - 2, box.y - 2, box.width + 4, box.height + 4) &
+                       cv::Rect(0, 0, binary.cols, binary.rows);
+  cv::Mat line = cv::Mat::zeros(binary.size(), CV_8U), thinned;
+  cv::ximgproc::thinning(binary(roi), thinned);
+  thinned.copyTo(line(roi));
   return cv::countNonZero(line) ? line : binary;
 }
 

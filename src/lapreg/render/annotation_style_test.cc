@@ -3,6 +3,8 @@
 #include <gtest/gtest.h>
 
 #include <opencv2/imgproc.hpp>
+#include <opencv2/ximgproc.hpp>
+#include <random>
 
 #include "lapreg/env/real_target.h"
 #include "lapreg/env/synthetic_frame.h"
@@ -33,6 +35,24 @@ AnnotationStyle Clean() {  // strokes only: no gaps, truncation, drops
   s.p_gaps = s.p_truncate = s.p_drop = 0;
   s.stroke_jitter = 0;
   return s;
+}
+
+TEST(AnnotationStyle, CentreLineIsTheWholeImagesThinning) {
+  // CentreLine thins only the box around the set pixels; its definition is the thinning of the
+  // whole image. Random thick scribbles, some touching the border, and an empty image.
+  std::mt19937_64 rng(11);
+  std::uniform_int_distribution<int> x(-20, 339), y(-20, 219), w(1, 15);
+  for (int k = 0; k < 20; ++k) {
+    cv::Mat on = cv::Mat::zeros(200, 320, CV_8U);
+    for (int s = 0; s < 1 + k % 4; ++s)
+      cv::line(on, cv::Point(x(rng), y(rng)), cv::Point(x(rng), y(rng)), 255, w(rng));
+    cv::Mat whole;
+    cv::ximgproc::thinning(on > 0, whole);
+    if (cv::countNonZero(whole) == 0) whole = on > 0;
+    EXPECT_TRUE(Same(CentreLine(on), whole)) << "scribble " << k;
+  }
+  const cv::Mat none = cv::Mat::zeros(50, 60, CV_8U);
+  EXPECT_EQ(cv::countNonZero(CentreLine(none)), 0);
 }
 
 TEST(AnnotationStyle, StrokesAreAnAnnotatorsWidthAtAnyResolution) {
