@@ -7,7 +7,7 @@
 //   config.json    hyper-parameters, network, patient and inputs (written at start)
 //   agent.pt       the policy, Adam's state and the environments' state (checkpoint.h), written
 //                  atomically after every `checkpoint_every` updates and on exit, Ctrl-C included
-//   metrics.jsonl  one JSON object per update; the metrics are documented in DEVELOPERS.md
+//   metrics.jsonl  one JSON object per update; the metrics are documented in docs/training.md
 //   eval.json      the held-out evaluation at the end of training
 // --resume continues from agent.pt exactly as the uninterrupted run would have gone on (same
 // seeds, same episodes), given the same thread count.
