@@ -251,10 +251,15 @@ PretrainResult Pretrain(const Patient& patient, const PoseBank& bank, const Pret
       val_after = e.MedianAfter();
     }
     if (step % cfg.checkpoint_every == 0) save(step);
-    char note[200];
+    // Before the first held-out evaluation there is no RMSE to show: say when it comes.
+    char val[64], note[256];
+    if (std::isnan(val_after))
+      std::snprintf(val, sizeof val, "val RMSE at step %lld",
+                    static_cast<long long>(std::min<int64_t>(cfg.val_every, cfg.steps)));
+    else
+      std::snprintf(val, sizeof val, "val RMSE %.2f -> %.2f mm", val_before, val_after);
     std::snprintf(
-        note, sizeof note, "loss %.2f mm  val RMSE %.2f -> %.2f mm  %.1f samples/s%s", loss_avg,
-        val_before, val_after,
+        note, sizeof note, "loss %.2f mm  %s  %.1f samples/s%s", loss_avg, val,
         double(step - first_step) * cfg.batch / std::max(1e-9, elapsed_min() * 60),
         cfg.minutes > 0
             ? ("  time left " + FormatDuration(60 * (cfg.minutes - elapsed_min()))).c_str()
