@@ -63,6 +63,8 @@ void AddTrackCommand(CLI::App& app) {
     if (a->methods.empty()) a->methods = a->agent.empty() ? "cmaes" : "rl";
     if (a->track_renders < 2) FailInput("--track-renders", "must be >= 2");
     if (!(a->fps > 0)) FailInput("--fps", "must be > 0");
+    if (!(a->sigma_mm > 0)) FailInput("--track-sigma-mm", "must be > 0");
+    if (!(a->sigma_deg > 0)) FailInput("--track-sigma-deg", "must be > 0");
     LoadedMethods l = LoadMethods(*a);
     if (a->cfg.methods.size() != 1) FailInput("--method", "give one method");
     TrackConfig tc;
@@ -149,14 +151,14 @@ void AddTrackCommand(CLI::App& app) {
         fj["confident"] = best.confident;
         fj["p_terminate"] = best.p_terminate[best.chosen];
       }
-      PoseChange change{NAN, NAN}, true_change{NAN, NAN};
+      PoseChange change{NAN, NAN};
       if (previous) {
         change = ChangeBetween(*previous, t.cam_from_model, centroid);
         change_deg.push_back(change.deg), change_mm.push_back(change.mm);
         fj["change"] = {{"deg", change.deg}, {"mm", change.mm}};
       }
       if (truth && previous_truth) {
-        true_change = ChangeBetween(*previous_truth, *truth, centroid);
+        const PoseChange true_change = ChangeBetween(*previous_truth, *truth, centroid);
         true_deg.push_back(true_change.deg), true_mm.push_back(true_change.mm);
         fj["true_change"] = {{"deg", true_change.deg}, {"mm", true_change.mm}};
       }

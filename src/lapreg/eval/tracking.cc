@@ -36,8 +36,8 @@ void TrackConfig::Validate() const {
   if (full_starts < 1) FailInput("--inits", "must be >= 1");
   if (local_steps < 1) FailInput("--track-steps", "must be >= 1");
   if (perturbed_starts < 0) FailInput("--track-starts", "must be >= 0");
-  if (!(perturb_mm >= 0) || !(perturb_deg >= 0))
-    FailInput("--track-perturb", "must be >= 0 mm and degrees");
+  if (!(perturb_mm >= 0) || !(perturb_deg >= 0))  // no flag: the library's own settings
+    throw std::invalid_argument("TrackConfig: perturb_mm and perturb_deg must be >= 0");
   if (!(lost_ratio > 1)) FailInput("--lost-ratio", "must be > 1");
   if (!(lost_floor >= 0)) throw std::invalid_argument("TrackConfig: lost_floor must be >= 0");
 }

@@ -141,8 +141,8 @@ TEST(Tracking, TrackCommandFollowsASyntheticSequence) {
   const std::string patient = f.patient.dir.string(), bank = (f.tmp / "bank").string();
   const std::string frames = (tmp / "seq").string(), out = (tmp / "track").string();
   // 20 frames on the path, of which the first six are tracked: about a millimetre apart.
-  ASSERT_EQ(RunCli({"lapreg", "synth-frames", "--patient", patient, "--poses", bank, "--count", "20",
-                    "--sequence", "--seed", "2", "--no-deform", "--plain", "--no-instruments",
+  ASSERT_EQ(RunCli({"lapreg", "synth-frames", "--patient", patient, "--poses", bank, "--count",
+                    "20", "--sequence", "--seed", "2", "--no-deform", "--plain", "--no-instruments",
                     "--out", frames}),
             0);
   const std::vector<std::string> common = {"lapreg",
@@ -171,6 +171,7 @@ TEST(Tracking, TrackCommandFollowsASyntheticSequence) {
     return RunCli(args);
   };
   EXPECT_EQ(run({"--lost-ratio", "1", "--out", out}), 2);
+  EXPECT_EQ(run({"--track-sigma-mm", "0", "--out", out}), 2);
   EXPECT_EQ(run({"--method", "rl", "--out", out}), 2);  // no agent
   EXPECT_EQ(run({"--frame", "00", "--out", out}), 2);
   EXPECT_FALSE(std::filesystem::exists(out));
