@@ -3,9 +3,9 @@
 #include <cstring>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
-#include <opencv2/ximgproc.hpp>
 
 #include "lapreg/render/alignment.h"
+#include "lapreg/render/annotation_style.h"
 #include "lapreg/render/observation.h"
 #include "lapreg/util/atomic_output.h"
 #include "lapreg/util/errors.h"
@@ -104,7 +104,7 @@ cv::Mat ComparisonPicture(const cv::Mat& background, const float* annotation, co
   for (const auto& [c, colour] : model) {
     cv::Mat on = StructureMask(render, c, false, H, W);
     // Landmarks render as bands as wide as their tubes; their centre lines read better.
-    if (c != kChSilhouette) cv::ximgproc::thinning(on, on);
+    if (c != kChSilhouette) on = CentreLine(on);
     out.setTo(colour, Thick(on, line));
   }
   // Legend.
