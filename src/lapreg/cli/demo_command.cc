@@ -136,13 +136,19 @@ void AddDemoCommand(CLI::App& app) {
     std::vector<Registration> agent_regs;
     double agent_seconds = 0;
     for (Controller c : {Controller::kAgent, Controller::kOracle, Controller::kRandom}) {
-      const auto t = std::chrono::steady_clock::now();
-      const auto regs = Register(c, &policy, patient, poses, env, tasks, rc);
-      const double s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t).count();
-      const RegistrationSummary sum = Summarise(regs, kTerminateBelowM);
       const char* name = c == Controller::kAgent    ? "agent"
                          : c == Controller::kOracle ? "greedy oracle (sees the true pose)"
                                                     : "random moves";
+      const auto t = std::chrono::steady_clock::now();
+      Progress progress(c == Controller::kAgent    ? "eval agent"
+                        : c == Controller::kOracle ? "eval oracle"
+                                                   : "eval random",
+                        int64_t(tasks.size()), "registrations");
+      rc.on_finished = [&](int64_t finished) { progress.Update(finished); };
+      const auto regs = Register(c, &policy, patient, poses, env, tasks, rc);
+      progress.Finish();
+      const double s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t).count();
+      const RegistrationSummary sum = Summarise(regs, kTerminateBelowM);
       rows.push_back(Row(name, sum, s));
       std::cout << rows.back() << "\n";
       if (c == Controller::kAgent) agent = sum, agent_regs = regs, agent_seconds = s;

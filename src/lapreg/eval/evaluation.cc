@@ -281,11 +281,11 @@ EvalReport Evaluate(Policy* policy, const Patient& patient, const PoseBank& bank
     for (int first = 0; first < n; first += c.batch) {
       const std::vector<RegistrationTask> chunk(agent_tasks.begin() + first,
                                                 agent_tasks.begin() + std::min(n, first + c.batch));
+      rc.on_finished = [&](int64_t finished) { progress.Update(first + finished); };
       for (Registration& r : Register(Controller::kAgent, policy, patient, bank, env, chunk, rc)) {
         states += int64_t(r.p_terminate.size());
         runs.push_back(std::move(r));
       }
-      progress.Update(int64_t(runs.size()));
     }
     seconds_per_state = SecondsSince(t0) / double(std::max<int64_t>(1, states));
     progress.Finish();

@@ -128,6 +128,7 @@ std::vector<Registration> Register(Controller controller, Policy* policy, const 
   std::mt19937_64 rng(StreamSeed(config.seed, 0x7a2dull));
   std::uniform_int_distribution<int> random_move(0, kNumMoves - 1), random_mode(0, 1);
   std::vector<Action> actions(N);
+  int64_t done = 0;
   while (true) {
     torch::Tensor p_term, move, fine;
     if (controller == Controller::kAgent) {
@@ -192,6 +193,8 @@ std::vector<Registration> Register(Controller controller, Policy* policy, const 
     if (int(finished.size()) <
         std::count_if(slot_pair.begin(), slot_pair.end(), [](int p) { return p >= 0; }))
       e.Step(actions);
+    done += int64_t(finished.size());
+    if (config.on_finished && !finished.empty()) config.on_finished(done);
     start(finished);
   }
   return out;

@@ -9,7 +9,9 @@
 // when no move improves m; random moves run to the step limit and keep the last state.
 #pragma once
 
+#include <cstdint>
 #include <filesystem>
+#include <functional>
 #include <optional>
 #include <string>
 #include <utility>
@@ -47,6 +49,9 @@ struct RegisterConfig {
   // state; true (beyond the paper) the visited state, of any start, whose render best aligns
   // with the target (render/alignment.h). Applied by RegisterTarget, where the K starts meet.
   bool align_fallback = false;
+  // Called with the number of registrations finished so far, each time some finish: the
+  // caller's progress meter (util/progress.h). Empty: none.
+  std::function<void(int64_t finished)> on_finished;
 };
 
 /// One registration: a start pose and a target, given by its pose (rendered, so m is known) or

@@ -1,5 +1,6 @@
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <fstream>
 #include <nlohmann/json.hpp>
 #include <opencv2/imgcodecs.hpp>
@@ -34,7 +35,15 @@ TEST(Register, TheOracleBringsMBelowTenIn95PercentOf200PhantomPairs) {
   RegisterConfig rc;
   rc.batch = 16;
   const auto pairs = HeldOutPairs(d.bank, 200, 7);
+  std::vector<int64_t> finished;  // what a progress meter would be told
+  rc.on_finished = [&](int64_t n) { finished.push_back(n); };
   const auto oracle = Register(Controller::kOracle, nullptr, d.patient, d.bank, {}, pairs, rc);
+  ASSERT_GE(finished.size(), 2u);
+  EXPECT_GT(finished.front(), 0);
+  EXPECT_TRUE(std::is_sorted(finished.begin(), finished.end()) &&
+              std::adjacent_find(finished.begin(), finished.end()) == finished.end());
+  EXPECT_EQ(finished.back(), 200);
+  rc.on_finished = nullptr;
   const RegistrationSummary s = Summarise(oracle, 10.0);
   EXPECT_EQ(s.count, 200);
   EXPECT_GE(s.success_rate, 0.95);
