@@ -241,6 +241,18 @@ void CheckStl(const fs::path& path) {
                         std::to_string(data.size()));
 }
 
+// A VTK XML file (.vtp, .vtu) ends with its root's closing tag, after any appended binary data:
+// a file cut anywhere lacks it. VTK's reader names only the XML parser's complaint at a byte
+// index, so truncation is named here.
+void CheckVtkXml(const fs::path& path) {
+  const std::string data = ReadFileOrFail(path);
+  const size_t last = data.find_last_not_of(" \t\r\n");
+  const std::string tag = "</VTKFile>";
+  if (last == std::string::npos || last + 1 < tag.size() ||
+      data.compare(last + 1 - tag.size(), tag.size(), tag) != 0)
+    FailInput(path, "truncated: the VTK XML file does not end with " + tag);
+}
+
 // A legacy VTK file's geometry is checked to be all there before VTK reads it: its reader stops
 // silently where a file ends, leaving declared points unset (garbage, NaN) or cells missing. The
 // walk follows the sections that hold the geometry (POINTS; CELLS, POLYGONS, TRIANGLE_STRIPS,
@@ -535,6 +547,7 @@ TriMesh ReadMesh(const fs::path& path) {
   if (ext == ".ply") CheckPly(path);
   if (ext == ".stl") CheckStl(path);
   if (ext == ".vtk") CheckLegacyVtk(path);
+  if (ext == ".vtp" || ext == ".vtu") CheckVtkXml(path);
   // VTK's readers trust the file (scripts/fuzz crashed every one of them): in a child process.
   TriMesh mesh = UnpackMesh(RunIsolated(path, [&] { return PackMesh(ReadWithVtk(path)); }), path);
   CheckAndClean(mesh, path);

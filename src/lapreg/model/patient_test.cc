@@ -84,6 +84,14 @@ TEST(MeshIo, ReadsLegacyVtk4AndXmlPolyData) {
   const TriMesh xml = ReadMesh(tmp / "t.vtp");
   ASSERT_EQ(xml.faces.size(), 1u);
   EXPECT_FLOAT_EQ(xml.vertices[1].x(), 2.0f);
+  // Cut anywhere, before or inside the closing tag: named as truncation, as .vtu would be.
+  const std::string vtp = ReadFileOrFail(tmp / "t.vtp");
+  for (size_t n : {size_t(30), vtp.find("<Polys>"), vtp.find("</PolyData>"), vtp.size() - 3}) {
+    Write(tmp / "cut.vtp", vtp.substr(0, n));
+    ExpectInputError([&] { ReadMesh(tmp / "cut.vtp"); }, "cut.vtp: truncated");
+  }
+  Write(tmp / "cut.vtu", vtp.substr(0, vtp.find("</Piece>")));
+  ExpectInputError([&] { ReadMesh(tmp / "cut.vtu"); }, "cut.vtu: truncated");
 }
 
 TEST(MeshIo, DropsAndCountsDegenerateFaces) {
