@@ -16,6 +16,7 @@
 
 #include "lapreg/cli/commands.h"
 #include "lapreg/geometry/pose_io.h"
+#include "lapreg/rl/agent.h"
 #include "lapreg/util/npy.h"
 #include "lapreg/util/testing.h"
 
@@ -406,6 +407,147 @@ TEST(CrashSafety, AKilledPretrainingResumesToTheUninterruptedWeights) {
   CheckpointReader(out, "").Load(*y, nullptr);
   EXPECT_TRUE(testing::SameParameters(*x, *y));
   EXPECT_TRUE(NothingBesides(tmp.path(), {"net.json", "a.pt", "b.pt", "err"}));
+}
+
+std::vector<nlohmann::json> JsonLines(const fs::path& path) {
+  std::vector<nlohmann::json> lines;
+  std::ifstream in(path);
+  for (std::string line; std::getline(in, line);) lines.push_back(nlohmann::json::parse(line));
+  return lines;
+}
+
+TEST(CrashSafety, AKilledTrainingResumesToTheUninterruptedAgent) {
+  const testing::PhantomWithBank& d = testing::SharedPhantom();
+  TempDir tmp;
+  const fs::path encoder = testing::UntrainedEncoder(tmp);
+  // Three updates of a tiny run, a checkpoint after each.
+  auto args = [&](const fs::path& out) {
+    return std::vector<std::string>{"train",
+                                    "--patient",
+                                    (d.tmp / "phantom").string(),
+                                    "--poses",
+                                    (d.tmp / "bank").string(),
+                                    "--encoder",
+                                    encoder.string(),
+                                    "--envs",
+                                    "8",
+                                    "--rollout",
+                                    "32",
+                                    "--minibatch",
+                                    "16",
+                                    "--epochs",
+                                    "2",
+                                    "--imitation-epochs",
+                                    "1",
+                                    "--max-steps",
+                                    "16",
+                                    "--steps",
+                                    "96",
+                                    "--imitation-steps",
+                                    "32",
+                                    "--advance-window",
+                                    "4",
+                                    "--eval-pairs",
+                                    "0",
+                                    "--checkpoint-every",
+                                    "1",
+                                    "--seed",
+                                    "11",
+                                    "--threads",
+                                    "1",
+                                    "--out",
+                                    out.string()};
+  };
+  Process full;
+  const double seconds =
+      Seconds([&] { full = RunLapregProcess(args(tmp / "a"), -1, 0, tmp / "err"); });
+  ASSERT_EQ(full.code, 0) << full.err;
+  // Killed at a random point after its first checkpoint, before its end, then resumed.
+  std::mt19937 rng(3);
+  const fs::path out = tmp / "b";
+  const int ms = int(std::uniform_real_distribution<double>(0, 0.3)(rng) * seconds * 1000);
+  EXPECT_EQ(RunLapregProcess(args(out), ms, 0, tmp / "err", out / "agent.pt").code, -1)
+      << "finished within " << ms << " ms of its first checkpoint";
+  ASSERT_TRUE(fs::exists(out / "agent.pt")) << "no checkpoint before the kill at " << ms << " ms";
+  std::vector<std::string> a = args(out);
+  a.push_back("--resume");
+  const Process resumed = RunLapregProcess(a, -1, 0, tmp / "err");
+  ASSERT_EQ(resumed.code, 0) << resumed.err;
+  Policy x = LoadPolicy(tmp / "a" / "agent.pt", torch::kCPU);
+  Policy y = LoadPolicy(out / "agent.pt", torch::kCPU);
+  EXPECT_TRUE(testing::SameParameters(*x, *y)) << "killed at " << ms << " ms";
+  const auto la = JsonLines(tmp / "a" / "metrics.jsonl"), lb = JsonLines(out / "metrics.jsonl");
+  ASSERT_EQ(la.size(), 3u);
+  ASSERT_EQ(la.size(), lb.size());
+  for (size_t k = 0; k < la.size(); ++k)
+    for (const char* key : {"losses/value", "losses/policy", "charts/episodic_return"})
+      EXPECT_EQ(la[k][key], lb[k][key]) << k << " " << key;
+  std::set<std::string> names_a, names_b;
+  for (const auto& e : fs::directory_iterator(tmp / "a")) names_a.insert(e.path().filename());
+  for (const auto& e : fs::directory_iterator(out)) names_b.insert(e.path().filename());
+  EXPECT_EQ(names_a, names_b);  // no temporaries left by the killed run
+}
+
+// An evaluation writes its report whole or not at all: killed anywhere, no report; the rerun
+// clears the killed runs' temporaries and its figures are the uninterrupted run's.
+TEST(CrashSafety, AKilledEvaluationLeavesNoReport) {
+  const testing::PhantomWithBank& d = testing::SharedPhantom();
+  TempDir tmp;
+  const fs::path encoder = testing::UntrainedEncoder(tmp);
+  const fs::path out = tmp / "report";
+  const std::vector<std::string> args = {"eval",
+                                         "--patient",
+                                         (d.tmp / "phantom").string(),
+                                         "--poses",
+                                         (d.tmp / "bank").string(),
+                                         "--agent",
+                                         encoder.string(),
+                                         "--methods",
+                                         "rl,cmaes",
+                                         "--pairs",
+                                         "6",
+                                         "--max-steps",
+                                         "8",
+                                         "--cmaes-size",
+                                         "64",
+                                         "--cmaes-renders",
+                                         "200",
+                                         "--seed",
+                                         "4",
+                                         "--out",
+                                         out.string()};
+  Process full;
+  const double seconds = Seconds([&] { full = RunLapregProcess(args, -1, 0, tmp / "err"); });
+  ASSERT_EQ(full.code, 0) << full.err;
+  auto medians = [&] {
+    std::vector<double> m;
+    const nlohmann::json report = nlohmann::json::parse(Bytes(out / "report.json"));
+    for (const auto& r : report["methods"]) m.push_back(r["m_median"].get<double>());
+    return m;
+  };
+  const std::vector<double> reference = medians();
+  ASSERT_EQ(reference.size(), 2u);
+  std::set<std::string> files;
+  for (const auto& e : fs::directory_iterator(out)) files.insert(e.path().filename());
+  fs::remove_all(out);
+  std::mt19937 rng(4);
+  int killed = 0;
+  for (int k = 0; k < 3; ++k) {
+    const int ms = int(std::uniform_real_distribution<double>(0.05, 0.9)(rng) * seconds * 1000);
+    const Process p = RunLapregProcess(args, ms, 0, tmp / "err");
+    killed += p.code == -1;
+    EXPECT_TRUE(p.code == -1 || p.code == 0) << p.err;
+    if (p.code == -1) EXPECT_FALSE(fs::exists(out)) << "a report after a kill at " << ms << " ms";
+    fs::remove_all(out);
+  }
+  EXPECT_GE(killed, 1) << "every run finished before its kill";
+  ASSERT_EQ(RunLapregProcess(args, -1, 0, tmp / "err").code, 0);
+  EXPECT_EQ(medians(), reference);
+  std::set<std::string> again;
+  for (const auto& e : fs::directory_iterator(out)) again.insert(e.path().filename());
+  EXPECT_EQ(again, files);
+  // The rerun cleared the killed runs' temporaries.
+  EXPECT_TRUE(NothingBesides(tmp.path(), {"report", "err", encoder.filename().string()}));
 }
 
 }  // namespace

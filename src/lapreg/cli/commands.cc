@@ -62,6 +62,9 @@ bool cli::AlignFallback(const std::string& value) {
 }
 
 Policy cli::LoadAgent(const std::string& agent, const std::string& device, bool bf16) {
+  // An encoder given as --agent gets new heads (LoadPolicy): drawn from one fixed seed, so that
+  // every run of a command registers alike with it.
+  torch::manual_seed(0);
   Policy policy = LoadPolicy(AgentCheckpoint(agent), ResolveDevice(device, "--device"));
   return bf16 ? Bf16InferencePolicy(policy) : policy;
 }
