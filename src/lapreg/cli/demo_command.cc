@@ -143,8 +143,8 @@ void AddDemoCommand(CLI::App& app) {
       Progress progress(c == Controller::kAgent    ? "eval agent"
                         : c == Controller::kOracle ? "eval oracle"
                                                    : "eval random",
-                        int64_t(tasks.size()), "registrations");
-      rc.on_finished = [&](int64_t finished) { progress.Update(finished); };
+                        int64_t(tasks.size()) * (rc.max_steps + 1), "steps");
+      rc.on_progress = [&](int64_t done, int64_t) { progress.Update(done); };
       const auto regs = Register(c, &policy, patient, poses, env, tasks, rc);
       progress.Finish();
       const double s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t).count();

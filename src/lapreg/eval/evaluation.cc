@@ -275,13 +275,15 @@ EvalReport Evaluate(Policy* policy, const Patient& patient, const PoseBank& bank
     rc.threshold = 1.0;  // never exceeded: the run goes on, StopAtThreshold cuts it
     rc.step_head = c.step_mode;
     rc.batch = c.batch;
-    Progress progress("eval rl", n, "registrations");
+    Progress progress("eval rl", int64_t(n) * (c.max_steps + 1), "steps");
     const auto t0 = std::chrono::steady_clock::now();
     int64_t states = 0;
     for (int first = 0; first < n; first += c.batch) {
       const std::vector<RegistrationTask> chunk(agent_tasks.begin() + first,
                                                 agent_tasks.begin() + std::min(n, first + c.batch));
-      rc.on_finished = [&](int64_t finished) { progress.Update(first + finished); };
+      rc.on_progress = [&](int64_t done, int64_t) {
+        progress.Update(int64_t(first) * (c.max_steps + 1) + done);
+      };
       for (Registration& r : Register(Controller::kAgent, policy, patient, bank, env, chunk, rc)) {
         states += int64_t(r.p_terminate.size());
         runs.push_back(std::move(r));

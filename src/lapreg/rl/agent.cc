@@ -128,7 +128,7 @@ std::vector<Registration> Register(Controller controller, Policy* policy, const 
   std::mt19937_64 rng(StreamSeed(config.seed, 0x7a2dull));
   std::uniform_int_distribution<int> random_move(0, kNumMoves - 1), random_mode(0, 1);
   std::vector<Action> actions(N);
-  int64_t done = 0;
+  int64_t finished_steps = 0;  // for on_progress
   while (true) {
     torch::Tensor p_term, move, fine;
     if (controller == Controller::kAgent) {
@@ -193,9 +193,15 @@ std::vector<Registration> Register(Controller controller, Policy* policy, const 
     if (int(finished.size()) <
         std::count_if(slot_pair.begin(), slot_pair.end(), [](int p) { return p >= 0; }))
       e.Step(actions);
-    done += int64_t(finished.size());
-    if (config.on_finished && !finished.empty()) config.on_finished(done);
+    finished_steps += int64_t(finished.size()) * (int64_t(config.max_steps) + 1);
     start(finished);
+    if (config.on_progress) {
+      int64_t active_steps = 0;  // states visited by the registrations still running
+      for (int i = 0; i < N; ++i)
+        if (slot_pair[i] >= 0) active_steps += int64_t(out[slot_pair[i]].m.size());
+      config.on_progress(finished_steps + active_steps,
+                         int64_t(pairs.size()) * (int64_t(config.max_steps) + 1));
+    }
   }
   return out;
 }

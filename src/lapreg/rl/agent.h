@@ -49,9 +49,11 @@ struct RegisterConfig {
   // state; true (beyond the paper) the visited state, of any start, whose render best aligns
   // with the target (render/alignment.h). Applied by RegisterTarget, where the K starts meet.
   bool align_fallback = false;
-  // Called with the number of registrations finished so far, each time some finish: the
-  // caller's progress meter (util/progress.h). Empty: none.
-  std::function<void(int64_t finished)> on_finished;
+  // The caller's progress meter (util/progress.h), called after every batched step with the
+  // registration steps done of the most there can be, pairs x (max_steps + 1): a finished
+  // registration counts all its max_steps + 1, so the count ends at the total and its ETA is an
+  // upper bound. Empty: none.
+  std::function<void(int64_t done, int64_t total)> on_progress;
 };
 
 /// One registration: a start pose and a target, given by its pose (rendered, so m is known) or

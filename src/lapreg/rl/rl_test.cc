@@ -35,15 +35,21 @@ TEST(Register, TheOracleBringsMBelowTenIn95PercentOf200PhantomPairs) {
   RegisterConfig rc;
   rc.batch = 16;
   const auto pairs = HeldOutPairs(d.bank, 200, 7);
-  std::vector<int64_t> finished;  // what a progress meter would be told
-  rc.on_finished = [&](int64_t n) { finished.push_back(n); };
+  std::vector<int64_t> done;  // what a progress meter would be told
+  rc.on_progress = [&](int64_t d, int64_t total) {
+    EXPECT_EQ(total, 200 * (rc.max_steps + 1));
+    done.push_back(d);
+  };
   const auto oracle = Register(Controller::kOracle, nullptr, d.patient, d.bank, {}, pairs, rc);
-  ASSERT_GE(finished.size(), 2u);
-  EXPECT_GT(finished.front(), 0);
-  EXPECT_TRUE(std::is_sorted(finished.begin(), finished.end()) &&
-              std::adjacent_find(finished.begin(), finished.end()) == finished.end());
-  EXPECT_EQ(finished.back(), 200);
-  rc.on_finished = nullptr;
+  // Once a batched step, rising strictly to the total.
+  int64_t longest = 0;
+  for (const Registration& r : oracle) longest = std::max<int64_t>(longest, r.steps);
+  EXPECT_GE(int64_t(done.size()), longest);
+  EXPECT_GT(done.front(), 0);
+  EXPECT_TRUE(std::is_sorted(done.begin(), done.end()) &&
+              std::adjacent_find(done.begin(), done.end()) == done.end());
+  EXPECT_EQ(done.back(), 200 * (rc.max_steps + 1));
+  rc.on_progress = nullptr;
   const RegistrationSummary s = Summarise(oracle, 10.0);
   EXPECT_EQ(s.count, 200);
   EXPECT_GE(s.success_rate, 0.95);
