@@ -360,6 +360,26 @@ TEST(CrashSafety, KilledPosesLeaveNothingAndTheRerunWritesTheSameBank) {
   EXPECT_TRUE(NothingBesides(tmp.path(), {"err"}));
 }
 
+// A run of `args(whole)` to its end; then `args(killed)` killed by SIGKILL at a seeded random
+// point within `share` of the whole run's time after `checkpoint` first appears, and resumed
+// (--resume) to its end, for the caller to compare `killed` with `whole`.
+void RunKilledAndResumed(const std::function<std::vector<std::string>(const fs::path&)>& args,
+                         const fs::path& whole, const fs::path& killed, const fs::path& checkpoint,
+                         double share, uint32_t seed, const fs::path& err) {
+  Process full;
+  const double seconds = Seconds([&] { full = RunLapregProcess(args(whole), -1, 0, err); });
+  ASSERT_EQ(full.code, 0) << full.err;
+  std::mt19937 rng(seed);
+  const int ms = int(std::uniform_real_distribution<double>(0, share)(rng) * seconds * 1000);
+  EXPECT_EQ(RunLapregProcess(args(killed), ms, 0, err, checkpoint).code, -1)
+      << "finished within " << ms << " ms of its first checkpoint";
+  ASSERT_TRUE(fs::exists(checkpoint)) << "no checkpoint before the kill at " << ms << " ms";
+  std::vector<std::string> a = args(killed);
+  a.push_back("--resume");
+  const Process resumed = RunLapregProcess(a, -1, 0, err);
+  ASSERT_EQ(resumed.code, 0) << resumed.err;
+}
+
 TEST(CrashSafety, AKilledPretrainingResumesToTheUninterruptedWeights) {
   const testing::PhantomWithBank& d = testing::SharedPhantom();
   TempDir tmp;
@@ -384,22 +404,11 @@ TEST(CrashSafety, AKilledPretrainingResumesToTheUninterruptedWeights) {
                                     "--out",
                                     out.string()};
   };
-  Process full;
-  const double seconds =
-      Seconds([&] { full = RunLapregProcess(args(tmp / "a.pt"), -1, 0, tmp / "err"); });
-  ASSERT_EQ(full.code, 0) << full.err;
-  // Killed at a random point after its first checkpoint (step 100 of 300), well before its end
-  // (a fifth of its whole time at most, of the two thirds left), then resumed.
-  std::mt19937 rng(2);
+  // Killed after its first checkpoint (step 100 of 300), well before its end (a fifth of its
+  // whole time at most, of the two thirds left).
   const fs::path out = tmp / "b.pt";
-  const int ms = int(std::uniform_real_distribution<double>(0, 0.2)(rng) * seconds * 1000);
-  EXPECT_EQ(RunLapregProcess(args(out), ms, 0, tmp / "err", out).code, -1)
-      << "finished within " << ms << " ms of its first checkpoint";
-  ASSERT_TRUE(fs::exists(out)) << "no checkpoint before the kill at " << ms << " ms";
-  std::vector<std::string> a = args(out);
-  a.push_back("--resume");
-  const Process resumed = RunLapregProcess(a, -1, 0, tmp / "err");
-  ASSERT_EQ(resumed.code, 0) << resumed.err;
+  RunKilledAndResumed(args, tmp / "a.pt", out, out, 0.2, 2, tmp / "err");
+  if (HasFatalFailure()) return;
   const CheckpointMeta meta = ReadCheckpointMeta(out, "pose_regressor");
   EXPECT_EQ(meta.step, 300);
   PoseRegressor x(meta.config), y(meta.config);
@@ -407,6 +416,12 @@ TEST(CrashSafety, AKilledPretrainingResumesToTheUninterruptedWeights) {
   CheckpointReader(out, "").Load(*y, nullptr);
   EXPECT_TRUE(testing::SameParameters(*x, *y));
   EXPECT_TRUE(NothingBesides(tmp.path(), {"net.json", "a.pt", "b.pt", "err"}));
+}
+
+std::set<std::string> FileNames(const fs::path& dir) {
+  std::set<std::string> names;
+  for (const auto& e : fs::directory_iterator(dir)) names.insert(e.path().filename());
+  return names;
 }
 
 std::vector<nlohmann::json> JsonLines(const fs::path& path) {
@@ -458,34 +473,20 @@ TEST(CrashSafety, AKilledTrainingResumesToTheUninterruptedAgent) {
                                     "--out",
                                     out.string()};
   };
-  Process full;
-  const double seconds =
-      Seconds([&] { full = RunLapregProcess(args(tmp / "a"), -1, 0, tmp / "err"); });
-  ASSERT_EQ(full.code, 0) << full.err;
-  // Killed at a random point after its first checkpoint, before its end, then resumed.
-  std::mt19937 rng(3);
+  // Killed after its first checkpoint (update 1 of 3), before its end.
   const fs::path out = tmp / "b";
-  const int ms = int(std::uniform_real_distribution<double>(0, 0.3)(rng) * seconds * 1000);
-  EXPECT_EQ(RunLapregProcess(args(out), ms, 0, tmp / "err", out / "agent.pt").code, -1)
-      << "finished within " << ms << " ms of its first checkpoint";
-  ASSERT_TRUE(fs::exists(out / "agent.pt")) << "no checkpoint before the kill at " << ms << " ms";
-  std::vector<std::string> a = args(out);
-  a.push_back("--resume");
-  const Process resumed = RunLapregProcess(a, -1, 0, tmp / "err");
-  ASSERT_EQ(resumed.code, 0) << resumed.err;
+  RunKilledAndResumed(args, tmp / "a", out, out / "agent.pt", 0.3, 3, tmp / "err");
+  if (HasFatalFailure()) return;
   Policy x = LoadPolicy(tmp / "a" / "agent.pt", torch::kCPU);
   Policy y = LoadPolicy(out / "agent.pt", torch::kCPU);
-  EXPECT_TRUE(testing::SameParameters(*x, *y)) << "killed at " << ms << " ms";
+  EXPECT_TRUE(testing::SameParameters(*x, *y));
   const auto la = JsonLines(tmp / "a" / "metrics.jsonl"), lb = JsonLines(out / "metrics.jsonl");
   ASSERT_EQ(la.size(), 3u);
   ASSERT_EQ(la.size(), lb.size());
   for (size_t k = 0; k < la.size(); ++k)
     for (const char* key : {"losses/value", "losses/policy", "charts/episodic_return"})
       EXPECT_EQ(la[k][key], lb[k][key]) << k << " " << key;
-  std::set<std::string> names_a, names_b;
-  for (const auto& e : fs::directory_iterator(tmp / "a")) names_a.insert(e.path().filename());
-  for (const auto& e : fs::directory_iterator(out)) names_b.insert(e.path().filename());
-  EXPECT_EQ(names_a, names_b);  // no temporaries left by the killed run
+  EXPECT_EQ(FileNames(tmp / "a"), FileNames(out));  // no temporaries left by the killed run
 }
 
 // An evaluation writes its report whole or not at all: killed anywhere, no report; the rerun
@@ -527,8 +528,7 @@ TEST(CrashSafety, AKilledEvaluationLeavesNoReport) {
   };
   const std::vector<double> reference = medians();
   ASSERT_EQ(reference.size(), 2u);
-  std::set<std::string> files;
-  for (const auto& e : fs::directory_iterator(out)) files.insert(e.path().filename());
+  const std::set<std::string> files = FileNames(out);
   fs::remove_all(out);
   std::mt19937 rng(4);
   int killed = 0;
@@ -543,9 +543,7 @@ TEST(CrashSafety, AKilledEvaluationLeavesNoReport) {
   EXPECT_GE(killed, 1) << "every run finished before its kill";
   ASSERT_EQ(RunLapregProcess(args, -1, 0, tmp / "err").code, 0);
   EXPECT_EQ(medians(), reference);
-  std::set<std::string> again;
-  for (const auto& e : fs::directory_iterator(out)) again.insert(e.path().filename());
-  EXPECT_EQ(again, files);
+  EXPECT_EQ(FileNames(out), files);
   // The rerun cleared the killed runs' temporaries.
   EXPECT_TRUE(NothingBesides(tmp.path(), {"report", "err", encoder.filename().string()}));
 }
