@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdlib>
+#include <mutex>
 #include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
 
@@ -67,14 +68,19 @@ cv::Mat ReadImage(const fs::path& path, int flags, const Intrinsics& camera) {
   return m;
 }
 
-// Full-resolution 0/1 byte mask -> `size`, set where at least `fraction` is covered (any
-// coverage for fraction 0).
-cv::Mat Shrink(const cv::Mat& mask01, cv::Size size, double fraction) {
-  cv::Mat f, small;
-  mask01.convertTo(f, CV_32F);
-  cv::resize(f, small, size, 0, 0, cv::INTER_AREA);
+// A full-resolution 0/1 mask as float (FloatMask) -> `size`, set where at least `fraction` is
+// covered (any coverage for fraction 0).
+cv::Mat Shrink(const cv::Mat& mask01_float, cv::Size size, double fraction) {
+  cv::Mat small;
+  cv::resize(mask01_float, small, size, 0, 0, cv::INTER_AREA);
   cv::Mat out = fraction > 0 ? (small >= fraction) : (small > 1e-6);
   return out / 255;
+}
+
+cv::Mat FloatMask(const cv::Mat& mask01) {
+  cv::Mat f;
+  mask01.convertTo(f, CV_32F);
+  return f;
 }
 
 cv::Mat BinaryFile(const fs::path& path, const Intrinsics& camera) {
@@ -111,6 +117,33 @@ struct FrameImages::Data {
   bool single_ridge = false;        // both ridges in kChRidgeRight, to be split
   cv::Mat depth;                    // float, larger = nearer; empty without a depth file
   cv::Mat tool;                     // 0/1 bytes: liver pixels under instruments; or empty
+
+  // What BuildRealTarget shrinks, at full resolution, made on its first call: a search and a
+  // tracker build one frame at three or four sizes, and converting the images is half the work.
+  struct Sources {
+    cv::Mat liver, tool;              // 0/1 as float
+    std::vector<cv::Mat> structures;  // [kNumChannels]: 0/1 as float for the landmarks, silhouette
+    cv::Mat depth_sum, depth_count;   // the depth on valid liver pixels, 0 elsewhere; those as 1
+  };
+  const Sources& sources() const {
+    std::call_once(sources_made_, [this] {
+      sources_.liver = FloatMask(liver);
+      if (!tool.empty()) sources_.tool = FloatMask(tool);
+      sources_.structures.resize(kNumChannels);
+      for (int c : {kChLigament, kChRidgeRight, kChRidgeLeft, kChSilhouette})
+        sources_.structures[c] = FloatMask(structures[c]);
+      if (!depth.empty()) {
+        const cv::Mat valid = (depth > 0) & (liver * 255);
+        depth.copyTo(sources_.depth_sum, valid);
+        valid.convertTo(sources_.depth_count, CV_32F, 1.0 / 255);
+      }
+    });
+    return sources_;
+  }
+
+ private:
+  mutable std::once_flag sources_made_;
+  mutable Sources sources_;
 };
 
 FrameImages FrameImages::Read(const FrameFiles& files, const Intrinsics& camera,
@@ -242,14 +275,13 @@ RealTarget BuildRealTarget(const FrameImages& frame, const TargetOptions& opt) {
     H = AspectHeight(fd.height, fd.width, W);
   }
   const cv::Size size(W, H);
-  const cv::Mat& liver_full = fd.liver;
-  const cv::Mat liver = Shrink(liver_full, size, 0.5);
-  const std::vector<cv::Mat>& full = fd.structures;
+  const FrameImages::Data::Sources& full = fd.sources();
+  const cv::Mat liver = Shrink(full.liver, size, 0.5);
   const bool single_ridge = fd.single_ridge;
 
   std::vector<cv::Mat> small(kNumChannels);
   for (int c : {kChLigament, kChRidgeRight, kChRidgeLeft, kChSilhouette})
-    small[c] = Shrink(full[c], size, 0.0);
+    small[c] = Shrink(full.structures[c], size, 0.0);
   // The silhouette as the renderer draws it: outside the liver mask, next to the line.
   cv::dilate(small[kChSilhouette], small[kChSilhouette], cv::Mat::ones(3, 3, CV_8U));
   small[kChSilhouette] &= (liver == 0) / 255;
@@ -264,7 +296,7 @@ RealTarget BuildRealTarget(const FrameImages& frame, const TargetOptions& opt) {
   const size_t npix = size_t(H) * W;
   t.visibility.assign(npix, 1);
   if (!fd.tool.empty()) {
-    const cv::Mat tool = Shrink(fd.tool, size, 0.5);
+    const cv::Mat tool = Shrink(full.tool, size, 0.5);
     for (size_t i = 0; i < npix; ++i) t.visibility[i] = tool.data[i] ? 0 : 1;
   }
   t.obs.assign(kNumChannels * npix, 0.0f);
@@ -273,14 +305,9 @@ RealTarget BuildRealTarget(const FrameImages& frame, const TargetOptions& opt) {
   for (size_t i = 0; i < npix; ++i) t.obs[kChMask * npix + i] = liver.data[i] ? 1.0f : 0.0f;
 
   if (!fd.depth.empty()) {
-    const cv::Mat& d = fd.depth;
-    cv::Mat valid = (d > 0) & (liver_full * 255);
-    cv::Mat dm;
-    d.copyTo(dm, valid);
     cv::Mat sum, count;
-    cv::resize(dm, sum, size, 0, 0, cv::INTER_AREA);
-    valid.convertTo(count, CV_32F, 1.0 / 255);
-    cv::resize(count, count, size, 0, 0, cv::INTER_AREA);
+    cv::resize(full.depth_sum, sum, size, 0, 0, cv::INTER_AREA);
+    cv::resize(full.depth_count, count, size, 0, 0, cv::INTER_AREA);
     for (size_t i = 0; i < npix; ++i) {
       const float c = count.at<float>(int(i));
       const float v = c > 1e-6f ? sum.at<float>(int(i)) / c : 0.0f;  // mean over valid pixels
