@@ -147,6 +147,7 @@ void AddDemoCommand(CLI::App& app) {
       rc.on_progress = [&](int64_t done, int64_t) { progress.Update(done); };
       const auto regs = Register(c, &policy, patient, poses, env, tasks, rc);
       progress.Finish();
+      rc.on_progress = nullptr;  // the meter ends with this controller
       const double s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t).count();
       const RegistrationSummary sum = Summarise(regs, kTerminateBelowM);
       rows.push_back(Row(name, sum, s));

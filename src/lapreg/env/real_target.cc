@@ -119,7 +119,8 @@ struct FrameImages::Data {
   cv::Mat tool;                     // 0/1 bytes: liver pixels under instruments; or empty
 
   // What BuildRealTarget shrinks, at full resolution, made on its first call: a search and a
-  // tracker build one frame at three or four sizes, and converting the images is half the work.
+  // tracker build one frame at three or four sizes, which converted the images each time. About
+  // 70 MB a 1080p frame.
   struct Sources {
     cv::Mat liver, tool;              // 0/1 as float
     std::vector<cv::Mat> structures;  // [kNumChannels]: 0/1 as float for the landmarks, silhouette

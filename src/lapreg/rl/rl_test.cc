@@ -36,9 +36,9 @@ TEST(Register, TheOracleBringsMBelowTenIn95PercentOf200PhantomPairs) {
   rc.batch = 16;
   const auto pairs = HeldOutPairs(d.bank, 200, 7);
   std::vector<int64_t> done;  // what a progress meter would be told
-  rc.on_progress = [&](int64_t d, int64_t total) {
+  rc.on_progress = [&](int64_t steps, int64_t total) {
     EXPECT_EQ(total, 200 * (rc.max_steps + 1));
-    done.push_back(d);
+    done.push_back(steps);
   };
   const auto oracle = Register(Controller::kOracle, nullptr, d.patient, d.bank, {}, pairs, rc);
   // Once a batched step, rising strictly to the total.
