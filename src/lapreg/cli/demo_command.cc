@@ -135,20 +135,21 @@ void AddDemoCommand(CLI::App& app) {
     RegistrationSummary agent;
     std::vector<Registration> agent_regs;
     double agent_seconds = 0;
-    for (Controller c : {Controller::kAgent, Controller::kOracle, Controller::kRandom}) {
-      const char* name = c == Controller::kAgent    ? "agent"
-                         : c == Controller::kOracle ? "greedy oracle (sees the true pose)"
-                                                    : "random moves";
-      const auto t = std::chrono::steady_clock::now();
-      Progress progress(c == Controller::kAgent    ? "eval agent"
-                        : c == Controller::kOracle ? "eval oracle"
-                                                   : "eval random",
-                        int64_t(tasks.size()) * (rc.max_steps + 1), "steps");
+    struct Controlled {
+      Controller controller;
+      const char* name;   // the report's row
+      const char* meter;  // the progress line's label
+    };
+    for (const auto& [c, name, meter] :
+         {Controlled{Controller::kAgent, "agent", "eval agent"},
+          Controlled{Controller::kOracle, "greedy oracle (sees the true pose)", "eval oracle"},
+          Controlled{Controller::kRandom, "random moves", "eval random"}}) {
+      Progress progress(meter, int64_t(tasks.size()) * (rc.max_steps + 1), "steps");
       rc.on_progress = [&](int64_t done, int64_t) { progress.Update(done); };
       const auto regs = Register(c, &policy, patient, poses, env, tasks, rc);
       progress.Finish();
       rc.on_progress = nullptr;  // the meter ends with this controller
-      const double s = std::chrono::duration<double>(std::chrono::steady_clock::now() - t).count();
+      const double s = progress.Seconds();
       const RegistrationSummary sum = Summarise(regs, kTerminateBelowM);
       rows.push_back(Row(name, sum, s));
       std::cout << rows.back() << "\n";
