@@ -145,7 +145,8 @@ add_library(lapreg_torch STATIC
 )
 target_link_libraries(lapreg_torch PUBLIC lapreg_core lapreg_nets)
 
-add_library(lapreg_cli STATIC cli/commands.cc cli/demo_command.cc cli/env_commands.cc cli/eval_commands.cc cli/net_commands.cc
+add_library(lapreg_cli STATIC cli/commands.cc cli/demo_command.cc cli/env_commands.cc
+            cli/eval_commands.cc cli/frame_validation.cc cli/net_commands.cc
             cli/patient_commands.cc cli/register_commands.cc cli/render_commands.cc
             cli/track_command.cc)
 target_link_libraries(lapreg_cli PUBLIC lapreg_core lapreg_torch)

@@ -5,6 +5,7 @@
 #include <iostream>
 
 #include "lapreg/cli/commands.h"
+#include "lapreg/cli/frame_validation.h"
 #include "lapreg/net/checkpoint.h"
 #include "lapreg/net/pretrain.h"
 #include "lapreg/rl/train.h"
@@ -75,6 +76,13 @@ void AddTrainCommand(CLI::App& app) {
   AddSimToRealOptions(cmd, c.augment);
   cmd->add_option("--eval-pairs", c.eval_pairs, "Held-out pairs evaluated at the end")
       ->capture_default_str();
+  cmd->add_option("--val-frames", c.val_frames,
+                  "Folder of annotated frames (eval-frames' layout) to score the agent on; the "
+                  "best-scoring agent is kept as RUN_DIR/best.pt");
+  cmd->add_option("--val-every", c.val_every, "Updates between validations on --val-frames")
+      ->capture_default_str();
+  cmd->add_option("--val-inits", c.val_inits, "Random starts per frame of --val-frames")
+      ->capture_default_str();
   AddComputeOptions(cmd, &c.device, &c.bf16);
   cmd->add_option("--threads", a->threads, "CPU threads (0 = all)")->capture_default_str();
   cmd->callback([=] {
@@ -93,7 +101,8 @@ void AddTrainCommand(CLI::App& app) {
     const Patient patient = LoadPatientWithReference(a->patient);
     const PoseBank bank = ReadPoseBank(a->poses, patient);
     const TrainResult r = WithStopOnInterrupt([&](const std::atomic<bool>* stop) {
-      return Train(patient, bank, a->encoder, a->cfg, a->out, a->resume, stop);
+      return Train(patient, bank, a->encoder, a->cfg, a->out, a->resume, stop,
+                   FrameValidator(patient, bank));
     });
     std::printf("%s at %lld environment steps (%lld updates, curriculum stage %d) in %s. ",
                 r.interrupted ? "interrupted" : "trained", (long long)r.steps, (long long)r.updates,
@@ -103,6 +112,9 @@ void AddTrainCommand(CLI::App& app) {
           "Held-out: %d pairs, success (m < 50 mm^2) %.1f%%, final m median %.1f mm^2, "
           "median steps %.0f. ",
           r.eval.count, 100 * r.eval.success_rate, r.eval.median_final_m, r.eval.median_steps);
+    if (r.best_val_update >= 0)
+      std::printf("Best on the validation frames: update %lld (cost %.3f), in best.pt. ",
+                  (long long)r.best_val_update, r.best_val_cost);
     std::printf("Run in %s%s\n", a->out.c_str(), r.interrupted ? " (continue with --resume)" : "");
   });
 }

@@ -7,6 +7,7 @@
 #include <thread>
 
 #include "lapreg/cli/commands.h"
+#include "lapreg/cli/frame_validation.h"
 #include "lapreg/geometry/pose_io.h"
 #include "lapreg/net/checkpoint.h"
 #include "lapreg/render/alignment.h"
@@ -266,6 +267,140 @@ TEST(Train, AnInterruptedRunResumesExactly) {
       EXPECT_EQ(la[k][key], lb[k][key]) << k << " " << key;
 }
 
+// Validation: every val_every updates and after the last, its metrics in that update's line,
+// best.pt the policy of the lowest cost (not the last one's here), kept across a resume.
+TEST(Train, ValidationKeepsTheBestScoringPolicy) {
+  const auto& d = Data();
+  testing::TempDir tmp;
+  const auto encoder = UntrainedEncoder(tmp);
+  TrainConfig cfg = TinyTraining();
+  cfg.eval_pairs = 0;
+  cfg.val_frames = "frames";  // named for the record; the validator below scores
+  cfg.val_every = 2;          // updates 2 and 3 (the last)
+  std::vector<std::vector<torch::Tensor>> scored;  // the weights each validation saw
+  const std::vector<double> costs = {0.5, 0.7, 0.9};
+  const MakeValidator make = [&](const TrainConfig& c, int input_size) -> Validator {
+    EXPECT_EQ(c.val_frames, "frames");
+    EXPECT_EQ(input_size, 64);
+    return [&](Policy& p) {
+      std::vector<torch::Tensor> w;
+      for (const auto& t : p->parameters()) w.push_back(t.detach().clone());
+      Validation v;
+      v.cost = costs.at(scored.size());
+      v.metrics = {{"val/dice", 0.1 * double(scored.size())}};
+      scored.push_back(w);
+      return v;
+    };
+  };
+  testing::ExpectInputError(
+      [&] { Train(d.patient, d.bank, encoder, cfg, tmp / "none", false, nullptr); },
+      "--val-frames");
+  const TrainResult r = Train(d.patient, d.bank, encoder, cfg, tmp / "run", false, nullptr, make);
+  ASSERT_EQ(scored.size(), 2u);
+  EXPECT_EQ(r.best_val_update, 2);
+  EXPECT_EQ(r.best_val_cost, 0.5);
+  const auto lines = ReadJsonLines(tmp / "run" / "metrics.jsonl");
+  ASSERT_EQ(lines.size(), 3u);
+  EXPECT_FALSE(lines[0].contains("val/cost"));
+  EXPECT_EQ(lines[1]["val/cost"], 0.5);
+  EXPECT_EQ(lines[1]["val/dice"], 0.0);
+  EXPECT_EQ(lines[2]["val/cost"], 0.7);
+  EXPECT_EQ(lines[2]["val/best_update"], 2);
+  Policy best = LoadPolicy(tmp / "run" / "best.pt", torch::kCPU);
+  const auto params = best->parameters();
+  ASSERT_EQ(params.size(), scored[0].size());
+  for (size_t k = 0; k < params.size(); ++k) EXPECT_TRUE(torch::equal(params[k], scored[0][k]));
+  Policy last = LoadPolicy(tmp / "run" / "agent.pt", torch::kCPU);
+  EXPECT_FALSE(testing::SameParameters(*best, *last));
+  EXPECT_EQ(ReadCheckpointMeta(tmp / "run" / "best.pt", "policy").extra["update"], 2);
+  const auto config = nlohmann::json::parse(ReadFileOrFail(tmp / "run" / "config.json"));
+  EXPECT_EQ(config["hyper_parameters"]["validation"]["every"], 2);
+  // A resumed run with more steps knows its best: a worse cost leaves best.pt alone.
+  cfg.steps = 256;
+  const TrainResult more = Train(d.patient, d.bank, encoder, cfg, tmp / "run", true, nullptr, make);
+  EXPECT_EQ(more.updates, 4);
+  EXPECT_EQ(scored.size(), 3u);  // update 4: on schedule and the last
+  EXPECT_EQ(more.best_val_update, 2);
+  Policy still = LoadPolicy(tmp / "run" / "best.pt", torch::kCPU);
+  EXPECT_TRUE(testing::SameParameters(*best, *still));
+}
+
+// On annotated frames the validation is eval-frames' rl on the same starts: best.pt registered
+// by `eval-frames --methods rl` gives the figures logged for its update.
+TEST(Train, ValidationOnFramesIsWhatEvalFramesMeasures) {
+  const auto& d = Data();
+  testing::TempDir tmp;
+  const auto encoder = UntrainedEncoder(tmp);
+  const std::string patient = (d.tmp / "phantom").string(), poses = (d.tmp / "bank").string();
+  const std::string frames = (tmp / "frames").string(), run = (tmp / "run").string();
+  ASSERT_EQ(RunCli({"lapreg", "synth-frames", "--patient", patient, "--poses", poses, "--count",
+                    "2", "--seed", "4", "--out", frames}),
+            0);
+  ASSERT_EQ(RunCli({"lapreg",
+                    "train",
+                    "--patient",
+                    patient,
+                    "--poses",
+                    poses,
+                    "--encoder",
+                    encoder.string(),
+                    "--envs",
+                    "8",
+                    "--rollout",
+                    "32",
+                    "--minibatch",
+                    "16",
+                    "--epochs",
+                    "1",
+                    "--max-steps",
+                    "8",
+                    "--steps",
+                    "64",
+                    "--imitation-steps",
+                    "32",
+                    "--eval-pairs",
+                    "0",
+                    "--val-frames",
+                    frames,
+                    "--val-every",
+                    "1",
+                    "--val-inits",
+                    "2",
+                    "--seed",
+                    "6",
+                    "--out",
+                    run}),
+            0);
+  const auto lines = ReadJsonLines(tmp / "run" / "metrics.jsonl");
+  ASSERT_EQ(lines.size(), 2u);
+  const int best = lines[1]["val/best_update"];
+  const nlohmann::json& logged = lines[best - 1];
+  for (const auto& line : lines) {
+    EXPECT_EQ(line["val/frames"], 2);
+    EXPECT_GE(line["val/cost"].get<double>(), logged["val/cost"].get<double>());
+  }
+  ASSERT_EQ(RunCli({"lapreg",      "eval-frames", "--patient",   patient,
+                    "--poses",     poses,         "--agent",     (tmp / "run" / "best.pt").string(),
+                    "--frame-dir", frames,        "--methods",   "rl",
+                    "--inits",     "2",           "--max-steps", "8",
+                    "--seed",      "6",           "--out",       (tmp / "eval").string()}),
+            0);
+  const auto report = nlohmann::json::parse(ReadFileOrFail(tmp / "eval" / "report.json"));
+  double dice = 0, silhouette = 0;
+  for (const auto& f : report["frames"]) {
+    dice += f["methods"][0]["dice"].get<double>() / 2;
+    silhouette += f["methods"][0]["silhouette_px"].get<double>() / 2;
+  }
+  EXPECT_NEAR(dice, logged["val/dice"].get<double>(), 1e-12);
+  EXPECT_NEAR(silhouette, logged["val/silhouette_px"].get<double>(), 1e-9);
+  // A folder without frames fails before any training.
+  EXPECT_EQ(RunCli({"lapreg", "train", "--patient", patient, "--poses", poses, "--encoder",
+                    encoder.string(), "--val-frames", (tmp / "nothing").string(), "--out",
+                    (tmp / "run2").string()}),
+            2);
+  EXPECT_FALSE(std::filesystem::exists(tmp / "run2" / "agent.pt"));
+}
+
 TEST(Train, TheCommandRefusesBadInputWithExitCodeTwo) {
   const auto& d = Data();
   testing::TempDir tmp;
@@ -282,6 +417,7 @@ TEST(Train, TheCommandRefusesBadInputWithExitCodeTwo) {
   EXPECT_EQ(run({"--encoder", encoder.string(), "--preset", "paper"}), 2);  // other preset
   EXPECT_EQ(run({"--encoder", encoder.string(), "--rollout", "100", "--envs", "64"}), 2);
   EXPECT_EQ(run({"--resume"}), 2);  // nothing to resume
+  EXPECT_EQ(run({"--encoder", encoder.string(), "--val-frames", out, "--val-every", "0"}), 2);
   EXPECT_FALSE(std::filesystem::exists(tmp / "run" / "agent.pt"));
 }
 

@@ -48,6 +48,8 @@ void TrainConfig::Validate() const {
   if (imitation_steps < 0) FailInput("--imitation-steps", "must be >= 0");
   if (checkpoint_every < 1) FailInput("--checkpoint-every", "must be >= 1");
   if (eval_pairs < 0) FailInput("--eval-pairs", "must be >= 0");
+  if (val_every < 1) FailInput("--val-every", "must be >= 1");
+  if (val_inits < 1) FailInput("--val-inits", "must be >= 1");
 }
 
 // clang-format off
@@ -66,6 +68,7 @@ nlohmann::json TrainConfig::ToJson() const {
 #undef X
   j["bf16"] = bf16;  // not read back: a run-time choice, as the device is
   j["sim_to_real"] = augment.SimToRealJson();
+  j["validation"] = {{"frames", val_frames}, {"every", val_every}, {"inits", val_inits}};
   return j;
 }
 
@@ -77,6 +80,12 @@ TrainConfig TrainConfig::FromJson(const nlohmann::json& j, const std::string& wh
 #undef X
     // Runs from before the sim-to-real augmentations have none.
     if (j.contains("sim_to_real")) c.augment.ReadSimToReal(j.at("sim_to_real"));
+    if (j.contains("validation")) {  // nor validation
+      const nlohmann::json& v = j.at("validation");
+      v.at("frames").get_to(c.val_frames);
+      v.at("every").get_to(c.val_every);
+      v.at("inits").get_to(c.val_inits);
+    }
   } catch (const nlohmann::json::exception& e) {
     FailInput(what, std::string("bad training config: ") + e.what());
   }
@@ -115,18 +124,21 @@ std::vector<Mat4> TensorToPoses(const torch::Tensor& t) {
 struct RunState {
   int64_t step = 0, update = 0, imitation_updates = 0;
   int stage = 0;
-  double seconds = 0;           // wall-clock of earlier sessions
-  std::deque<int> window;       // successes of the current stage's latest episodes
-  std::vector<double> returns;  // running return of each environment's episode
+  double seconds = 0;            // wall-clock of earlier sessions
+  std::deque<int> window;        // successes of the current stage's latest episodes
+  std::vector<double> returns;   // running return of each environment's episode
+  int64_t best_val_update = -1;  // the update of best.pt; -1 before any validation
+  double best_val_cost = NAN;
 };
 
 }  // namespace
 
 TrainResult Train(const Patient& patient, const PoseBank& bank, const fs::path& encoder,
                   const TrainConfig& config_in, const fs::path& run_dir, bool resume,
-                  const std::atomic<bool>* stop) {
+                  const std::atomic<bool>* stop, const MakeValidator& make_validator) {
   // ---- Setup: hyper-parameters, network, optimiser, environments -----------------------------
-  const fs::path ckpt = run_dir / "agent.pt", metrics_path = run_dir / "metrics.jsonl";
+  const fs::path ckpt = run_dir / "agent.pt", metrics_path = run_dir / "metrics.jsonl",
+                 best_path = run_dir / "best.pt";
   TrainConfig cfg = config_in;
   CheckpointMeta meta;
   TensorMap saved;  // the resumed run's environment state and target encodings
@@ -148,6 +160,11 @@ TrainResult Train(const Patient& patient, const PoseBank& bank, const fs::path& 
   }
   cfg.Validate();
   const NetConfig net = meta.config;
+  Validator validate;
+  if (!cfg.val_frames.empty()) {
+    if (!make_validator) FailInput("--val-frames", "this caller of Train validates on no frames");
+    validate = make_validator(cfg, net.input_size);  // reads the frames: bad ones fail here
+  }
   const torch::Device device = ResolveDevice(cfg.device, "--device");
   torch::manual_seed(cfg.seed);  // the heads' initialisation
   Policy policy = resume ? Policy(net) : LoadPolicy(encoder, torch::kCPU);
@@ -186,6 +203,10 @@ TrainResult Train(const Patient& patient, const PoseBank& bank, const fs::path& 
     run.seconds = x.at("seconds");
     for (int s : x.at("window")) run.window.push_back(s);
     run.returns = x.at("returns").get<std::vector<double>>();
+    if (x.contains("best_val_update")) {
+      run.best_val_update = x.at("best_val_update");
+      run.best_val_cost = x.at("best_val_cost");
+    }
     saved = resumed->Tensors();
     resumed.reset();  // its archive holds the whole file
     const TensorMap& t = saved;
@@ -254,6 +275,10 @@ TrainResult Train(const Patient& patient, const PoseBank& bank, const fs::path& 
     meta.extra["seconds"] = seconds();
     meta.extra["window"] = std::vector<int>(run.window.begin(), run.window.end());
     meta.extra["returns"] = run.returns;
+    if (run.best_val_update >= 0) {
+      meta.extra["best_val_update"] = run.best_val_update;
+      meta.extra["best_val_cost"] = run.best_val_cost;
+    }
     meta.extra["env_rngs"] = s.rngs;
     std::vector<int32_t> sc(s.step_count.begin(), s.step_count.end());
     const TensorMap tensors = {{"env/cur", PosesToTensor(s.cur)},
@@ -519,7 +544,7 @@ TrainResult Train(const Patient& patient, const PoseBank& bank, const fs::path& 
     const double var_ret = b_ret.var().item<double>();
     const double explained =
         var_ret > 0 ? 1 - (b_ret - b_value).var().item<double>() / var_ret : NAN;
-    const nlohmann::json metrics = {
+    nlohmann::json metrics = {
         {"update", run.update},
         {"charts/global_step", run.step},
         {"charts/seconds", seconds()},
@@ -547,6 +572,36 @@ TrainResult Train(const Patient& patient, const PoseBank& bank, const fs::path& 
         {"losses/approx_kl", NumberOrNull(Mean(kls))},
         {"losses/clipfrac", NumberOrNull(Mean(clipfracs))},
         {"losses/explained_variance", NumberOrNull(explained)}};
+
+    // ---- Validation on annotated frames: every val_every updates and after the last ----
+    std::string val_note;
+    if (validate && (run.update % cfg.val_every == 0 || run.step >= cfg.steps)) {
+      policy->eval();
+      Policy scored = cfg.bf16 ? Bf16InferencePolicy(policy) : policy;  // as `eval-frames --bf16`
+      const Validation v = validate(scored);
+      policy->train();
+      for (const auto& [name, x] : v.metrics) metrics[name] = NumberOrNull(x);
+      metrics["val/cost"] = NumberOrNull(v.cost);
+      if (std::isfinite(v.cost) && (run.best_val_update < 0 || v.cost < run.best_val_cost)) {
+        run.best_val_update = run.update;
+        run.best_val_cost = v.cost;
+        CheckpointMeta best = meta;  // the weights alone: what --agent needs
+        best.kind = "policy";
+        best.step = run.step;
+        best.extra = {{"config", cfg.ToJson()},
+                      {"update", run.update},
+                      {"global_step", run.step},
+                      {"metrics", metrics}};
+        MoveTraining(*policy, optimizer, torch::kCPU);
+        SaveCheckpoint(best_path, best, *policy, nullptr);
+        MoveTraining(*policy, optimizer, device);
+      }
+      metrics["val/best_update"] = run.best_val_update;
+      char buf[128];
+      std::snprintf(buf, sizeof buf, " | val cost %.3f (best %.3f at update %lld)", v.cost,
+                    run.best_val_cost, (long long)run.best_val_update);
+      val_note = buf;
+    }
     {
       std::ofstream log(metrics_path, std::ios::app);
       log << metrics.dump() << "\n";
@@ -560,7 +615,7 @@ TrainResult Train(const Patient& patient, const PoseBank& bank, const fs::path& 
                   imitation ? "imitation" : "ppo", cfg.curriculum[run.stage], Mean(ep_returns),
                   100 * Mean(ep_success), ep_final_m.empty() ? NAN : Median(ep_final_m),
                   100.0 * agree / B, Mean(l_v), Mean(l_ent));
-    progress.Update(run.step, note);
+    progress.Update(run.step, note + val_note);
   }
   save();
   progress.Finish("");
@@ -568,6 +623,8 @@ TrainResult Train(const Patient& patient, const PoseBank& bank, const fs::path& 
   result.updates = run.update;
   result.seconds = seconds();
   result.stage = run.stage;
+  result.best_val_update = run.best_val_update;
+  result.best_val_cost = run.best_val_cost;
 
   // ---- Held-out evaluation: the paper's inference on pairs never trained on ----
   if (!result.interrupted && cfg.eval_pairs > 0) {

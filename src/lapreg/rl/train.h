@@ -9,12 +9,17 @@
 //                  atomically after every `checkpoint_every` updates and on exit, Ctrl-C included
 //   metrics.jsonl  one JSON object per update; the metrics are documented in docs/training.md
 //   eval.json      the held-out evaluation at the end of training
+//   best.pt        with --val-frames: the policy (weights only) of the update whose validation on
+//                  the annotated frames scored best so far (MakeValidator below)
 // --resume continues from agent.pt exactly as the uninterrupted run would have gone on (same
 // seeds, same episodes), given the same thread count.
 #pragma once
 
 #include <atomic>
+#include <cmath>
 #include <filesystem>
+#include <functional>
+#include <map>
 #include <nlohmann/json_fwd.hpp>
 #include <string>
 #include <vector>
@@ -63,6 +68,12 @@ struct TrainConfig {
   // Operation
   int checkpoint_every = 1;  // updates between checkpoints written to disk
   int eval_pairs = 200;      // held-out pose pairs evaluated at the end (0 = none)
+  // Validation on annotated frames (sim-to-real): with a folder, every `val_every` updates and
+  // after the last one, the policy registers each frame from `val_inits` random starts (the
+  // validator of Train's caller); best.pt keeps the best-scoring policy.
+  std::string val_frames;  // folder of annotated frames (eval-frames' layout); empty = none
+  int val_every = 10;      // updates between validations
+  int val_inits = 4;       // random starts per frame
   // Targets' augmentation (env/augment.h): the paper's, always on; the sim-to-real ones as set
   AugmentConfig augment = [] {
     AugmentConfig a;
@@ -76,20 +87,35 @@ struct TrainConfig {
   static TrainConfig FromJson(const nlohmann::json& j, const std::string& what);
 };
 
+/// A policy's score on held-out annotated frames: `cost` (lower is better) picks best.pt, and
+/// `metrics` ("val/..." names) join that update's line of metrics.jsonl.
+struct Validation {
+  double cost = NAN;
+  std::map<std::string, double> metrics;
+};
+using Validator = std::function<Validation(Policy& policy)>;
+/// The validator of a run with `config.val_frames`, for a policy of `input_size` px renders:
+/// made once the run's configuration is known (a resumed run keeps its own folder).
+using MakeValidator = std::function<Validator(const TrainConfig& config, int input_size)>;
+
 struct TrainResult {
   int64_t steps = 0;    // environment steps done
   int64_t updates = 0;  // imitation and PPO updates done
   double seconds = 0;   // wall-clock over all sessions
   bool interrupted = false;
-  int stage = 0;             // curriculum stage reached
-  RegistrationSummary eval;  // held-out evaluation (when run)
+  int stage = 0;                 // curriculum stage reached
+  RegistrationSummary eval;      // held-out evaluation (when run)
+  int64_t best_val_update = -1;  // the update best.pt holds (-1: no validation)
+  double best_val_cost = NAN;
 };
 
 /// Trains into `run_dir` (created), from the pre-training checkpoint `encoder`, or resumes the
 /// run there. Stops at `config.steps`, at `config.minutes`, or when `*stop` becomes true,
-/// checkpointing first. Prints its progress to stderr.
+/// checkpointing first. Prints its progress to stderr. A run with `val_frames` needs
+/// `make_validator` (InputError naming --val-frames otherwise).
 TrainResult Train(const Patient& patient, const PoseBank& bank,
                   const std::filesystem::path& encoder, const TrainConfig& config,
-                  const std::filesystem::path& run_dir, bool resume, const std::atomic<bool>* stop);
+                  const std::filesystem::path& run_dir, bool resume, const std::atomic<bool>* stop,
+                  const MakeValidator& make_validator = {});
 
 }  // namespace lapreg
