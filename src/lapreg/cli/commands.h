@@ -108,6 +108,16 @@ LoadedMethods LoadMethods(MethodArgs& args);
 /// The frames of `frame.dir`: `list` ("02,03") or every NN with an NN_liver_mask.png, in name
 /// order; InputError naming --frame-dir or --frames where one is missing.
 std::vector<std::string> FrameList(const FrameChoice& frame, const std::string& list);
+/// Frame `frame.frame` of `frame.dir`, read once for its registration and its measures.
+struct FrameTargets {
+  TargetViews views;          // LoadTargetViews at `agent_size`, the search's cost of `weights`
+  RealTarget full;            // at the camera's full resolution (MeasureFrameAlignment)
+  std::optional<Mat4> truth;  // its NN_pose.json, where it has one (synth-frames)
+};
+FrameTargets LoadFrameTargets(const Patient& patient, const FrameChoice& frame, int agent_size,
+                              const AlignmentSettings& weights);
+/// The random starts of the `index`-th frame of a folder (eval-frames' and train --val-frames').
+std::vector<Mat4> FrameStarts(const PoseBank& bank, int inits, uint64_t seed, size_t index);
 /// A report's cell: one decimal, "–" for NaN.
 std::string Px(double x);
 /// The definitions of the real-frame measures (eval/evaluation.h's FrameAlignment and the pose

@@ -98,6 +98,20 @@ std::vector<std::string> FrameList(const FrameChoice& frame, const std::string& 
   return frames;
 }
 
+FrameTargets LoadFrameTargets(const Patient& patient, const FrameChoice& frame, int agent_size,
+                              const AlignmentSettings& weights) {
+  const FrameImages images = ReadFrame(patient, frame);
+  FrameTargets t;
+  t.views = LoadTargetViews(patient, std::nullopt, frame, agent_size, weights, &images);
+  t.full = LoadFrameTarget(images, frame, 0);
+  t.truth = FramePoseFile(frame.dir, frame.frame);
+  return t;
+}
+
+std::vector<Mat4> FrameStarts(const PoseBank& bank, int inits, uint64_t seed, size_t index) {
+  return RandomStarts(bank, inits, StreamSeed(seed, index));
+}
+
 std::string Px(double x) {
   if (!std::isfinite(x)) return "–";
   char buf[32];
@@ -241,11 +255,10 @@ void AddEvalCommands(CLI::App& app) {
       for (size_t fi = 0; fi < frames.size(); ++fi) {
         FrameChoice fc = a->frame;
         fc.frame = frames[fi];
-        const FrameImages images = ReadFrame(l.patient, fc);
-        const TargetViews views =
-            LoadTargetViews(l.patient, std::nullopt, fc, S, cfg.search.alignment, &images);
-        const RealTarget full_target = LoadFrameTarget(images, fc, 0);
-        const std::vector<Mat4> starts = RandomStarts(l.bank, a->inits, StreamSeed(cfg.seed, fi));
+        const FrameTargets ft = LoadFrameTargets(l.patient, fc, S, cfg.search.alignment);
+        const TargetViews& views = ft.views;
+        const RealTarget& full_target = ft.full;
+        const std::vector<Mat4> starts = FrameStarts(l.bank, a->inits, cfg.seed, fi);
         // The starts themselves, as a reference row.
         std::vector<double> start_dice;
         for (const Mat4& s : starts) start_dice.push_back(FrameDice(l.patient, s, full_target));
@@ -254,7 +267,7 @@ void AddEvalCommands(CLI::App& app) {
                              {"methods", nlohmann::json::array()}};
         md += "| " + fc.frame + " | the starts (median) | " + Px(100 * Median(start_dice)) +
               " % | | | | | | | | | | |\n";
-        const std::optional<Mat4> truth = FramePoseFile(fc.dir, fc.frame);
+        const std::optional<Mat4>& truth = ft.truth;
         if (truth) {
           const FrameAlignment al = MeasureFrameAlignment(l.patient, *truth, full_target);
           fj["truth"] = FrameAlignmentJson(al);

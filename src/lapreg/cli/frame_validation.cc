@@ -2,13 +2,11 @@
 
 #include <chrono>
 
-#include "lapreg/util/seeding.h"
 #include "lapreg/util/stats.h"
 
 namespace lapreg::cli {
 
 struct FrameValidation::Frame {
-  std::string name;
   TargetViews views;
   RealTarget full, fine;  // at the camera's resolution (measures) and the search's fine width
   AlignmentSettings fine_settings;
@@ -24,15 +22,14 @@ FrameValidation::FrameValidation(const Patient& patient, const PoseBank& bank,
   for (size_t fi = 0; fi < names.size(); ++fi) {
     FrameChoice fc = frames;
     fc.frame = names[fi];
-    const FrameImages images = ReadFrame(patient, fc);
+    FrameTargets t = LoadFrameTargets(patient, fc, agent_size, search.alignment);
     Frame f;
-    f.name = names[fi];
-    f.views = LoadTargetViews(patient, std::nullopt, fc, agent_size, search.alignment, &images);
-    f.full = LoadFrameTarget(images, fc, 0);
+    f.views = std::move(t.views);
+    f.full = std::move(t.full);
     f.fine = f.views.search(search.fine_width);
     f.fine_settings = f.views.alignment;
     f.fine_settings.truncation = search.fine_truncation;
-    f.starts = RandomStarts(bank, inits, StreamSeed(seed, fi));  // as eval-frames draws them
+    f.starts = FrameStarts(bank, inits, seed, fi);
     frames_.push_back(std::move(f));
   }
 }

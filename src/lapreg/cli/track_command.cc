@@ -122,15 +122,12 @@ void AddTrackCommand(CLI::App& app) {
     for (size_t i = 0; i < frames.size(); ++i) {
       FrameChoice fc = a->frame;
       fc.frame = frames[i];
-      const FrameImages images = ReadFrame(l.patient, fc);
-      const TargetViews views =
-          LoadTargetViews(l.patient, std::nullopt, fc, S, tc.full.alignment, &images);
-      const TrackedFrame t = tracker.Next(views);
+      const FrameTargets ft = LoadFrameTargets(l.patient, fc, S, tc.full.alignment);
+      const TrackedFrame t = tracker.Next(ft.views);  // the tracker's clock: this call alone
 
-      // Measures, after the clock: full resolution, as eval-frames.
-      const RealTarget full_target = LoadFrameTarget(images, fc, 0);
-      const FrameAlignment al = MeasureFrameAlignment(l.patient, t.cam_from_model, full_target);
-      const std::optional<Mat4> truth = FramePoseFile(fc.dir, fc.frame);
+      // Measures: full resolution, as eval-frames.
+      const FrameAlignment al = MeasureFrameAlignment(l.patient, t.cam_from_model, ft.full);
+      const std::optional<Mat4>& truth = ft.truth;
       const double m =
           truth ? PoseError(RelativePose(*truth, t.cam_from_model), l.patient.liver_moments) : NAN;
       nlohmann::json fj = {{"frame", fc.frame},
@@ -177,7 +174,7 @@ void AddTrackCommand(CLI::App& app) {
       const std::string png = fc.frame + ".png";
       const cv::Mat picture =
           DrawComparison(l.patient, t.cam_from_model, TargetBackground(l.patient, std::nullopt, fc),
-                         full_target, fc.frame + ", track " + method, png);
+                         ft.full, fc.frame + ", track " + method, png);
       WritePng(staged.path() / png, picture);
       if (video.isOpened()) video.write(picture);
       fj["overlay"] = png;
