@@ -1,13 +1,17 @@
-// Subcommand demo: the whole method on one patient (the built-in phantom by default) in one
-// command: pose bank, pre-training, PPO, evaluation against the oracle and random moves, a
+// Subcommand demo: first patient 4's real frames registered by the frame search (where
+// ../shared/data is), then the whole method on one patient (the built-in phantom by default) in
+// one command: pose bank, pre-training, PPO, evaluation against the oracle and random moves, a
 // report with overlays. Each stage runs the subcommand a user would run, so the demo is also the
 // worked example of the workflow; a stage whose output exists is reused.
 #include <chrono>
 #include <cstdio>
+#include <cstdlib>
 #include <iostream>
 #include <nlohmann/json.hpp>
+#include <optional>
 
 #include "lapreg/cli/commands.h"
+#include "lapreg/cli/patient4.h"
 #include "lapreg/geometry/pose_io.h"
 #include "lapreg/net/pretrain.h"
 #include "lapreg/rl/agent.h"
@@ -43,13 +47,81 @@ std::string Row(const std::string& name, const RegistrationSummary& s, double se
   return buf;
 }
 
+// The data folder: --data, else $LAPREG_DATA, else ../shared/data (scripts/demo runs in the
+// checkout, beside which it lies).
+fs::path DataFolder(const std::string& flag) {
+  if (!flag.empty()) return flag;
+  if (const char* env = std::getenv("LAPREG_DATA")) return env;
+  return fs::path("..") / "shared" / "data";
+}
+
+// What the real-frame stage measured, for the report and the last line.
+struct FrameRows {
+  std::string md, summary;
+};
+
+// Patient 4's annotated frames registered by the frame search (eval-frames --methods cmaes),
+// into dir/patient4 (the patient), dir/p4.bank and dir/frames (report and overlays); nullopt
+// when the data folder lacks them.
+std::optional<FrameRows> RegisterPatient4Frames(const fs::path& data, const fs::path& dir,
+                                                const std::string& seed) {
+  const fs::path frames = Patient4Frames(data);
+  if (!fs::is_directory(frames)) {
+    std::cout << "no " << frames.string()
+              << ": the real-frame stage is skipped (give --data DIR, the folder of patient4/)\n";
+    return std::nullopt;
+  }
+  const fs::path patient = dir / "patient4", bank = dir / "p4.bank", out = dir / "frames";
+  if (fs::exists(patient / "patient.json"))
+    std::cout << "reusing " << patient.string() << "\n";
+  else
+    Run(InitPatient4Args(data, patient));
+  if (fs::exists(bank))
+    std::cout << "reusing " << bank.string() << "\n";
+  else  // the search screens 1,000 of them
+    Run({"lapreg", "poses", "--patient", patient.string(), "--count", "20000", "--seed", seed,
+         "--out", bank.string()});
+  if (fs::exists(out / "report.json"))
+    std::cout << "reusing " << out.string() << "\n";
+  else
+    Run({"lapreg", "eval-frames", "--patient", patient.string(), "--poses", bank.string(),
+         "--frame-dir", frames.string(), "--methods", "cmaes", "--inits", "10", "--seed", seed,
+         "--out", out.string()});
+  const auto report = nlohmann::json::parse(ReadFileOrFail(out / "report.json"));
+  FrameRows rows;
+  rows.md =
+      "## Patient 4's real frames, registered by the frame search (no agent)\n\n"
+      "`lapreg eval-frames --methods cmaes --inits 10` on `" +
+      frames.string() +
+      "` (full report: [frames/report.md](frames/report.md)). Mean distance from the annotated "
+      "to the rendered pixels at 1920×1080:\n\n"
+      "| frame | Dice | ligament px | ridge px | silhouette px | seconds |\n"
+      "|---|---|---|---|---|---|\n";
+  std::string overlays;
+  for (const auto& f : report["frames"]) {
+    const auto& m = f["methods"][0];
+    auto px = [&](const char* k) { return m[k].is_number() ? Px(m[k].get<double>()) : "–"; };
+    const std::string frame = f["frame"];
+    rows.md += "| " + frame + " | " + Px(100 * m["dice"].get<double>()) + " % | " +
+               px("ligament_px") + " | " + px("ridge_px") + " | " + px("silhouette_px") + " | " +
+               Px(m["seconds"].get<double>()) + " |\n";
+    overlays += "![frame " + frame + "](frames/" + m["overlay"].get<std::string>() + ")\n";
+    rows.summary += (rows.summary.empty() ? "" : ", ") + frame + " Dice " +
+                    Px(100 * m["dice"].get<double>()) + " %, ligament " + px("ligament_px") +
+                    " px, ridge " + px("ridge_px") + " px";
+  }
+  rows.md += "\n" + overlays + "\n";
+  return rows;
+}
+
 }  // namespace
 
 void AddDemoCommand(CLI::App& app) {
   auto* cmd = app.add_subcommand(
       "demo", "The whole pipeline on the built-in phantom (or --patient): train, register, report");
   struct Args {
-    std::string patient, out = "out/demo";
+    std::string patient, out = "out/demo", data;
+    bool no_frames = false;
     double minutes = 10;
     int pairs = 100;
     uint64_t seed = 1;
@@ -61,6 +133,9 @@ void AddDemoCommand(CLI::App& app) {
       ->capture_default_str();
   cmd->add_option("--pairs", a->pairs, "Held-out pose pairs to evaluate")->capture_default_str();
   cmd->add_option("--seed", a->seed, "Seed of every stage")->capture_default_str();
+  cmd->add_option("--data", a->data,
+                  "Folder holding patient4/ (default: $LAPREG_DATA, else ../shared/data)");
+  cmd->add_flag("--no-frames", a->no_frames, "Skip the stage of patient 4's real frames");
   cmd->callback([=] {
     if (!(a->minutes > 0)) FailInput("--minutes", "must be > 0");
     if (a->pairs < 1) FailInput("--pairs", "must be >= 1");
@@ -69,9 +144,15 @@ void AddDemoCommand(CLI::App& app) {
     const fs::path dir(a->out);
     fs::create_directories(dir);
     const std::string seed = std::to_string(a->seed);
-    const int n = 6;
+    const int n = 7;
+    Stage(1, n, "patient 4's real frames: the frame search (no agent), overlays");
+    std::optional<FrameRows> frames;
+    if (a->no_frames)
+      std::cout << "skipped (--no-frames)\n";
+    else
+      frames = RegisterPatient4Frames(DataFolder(a->data), dir, seed);
     std::string patient_dir = a->patient;
-    Stage(1, n, "patient");
+    Stage(2, n, "patient");
     if (patient_dir.empty()) {
       patient_dir = (dir / "phantom").string();
       if (fs::exists(dir / "phantom" / "patient.json"))
@@ -80,7 +161,7 @@ void AddDemoCommand(CLI::App& app) {
         Run({"lapreg", "phantom", "--out", patient_dir});
     }
     const std::string bank = (dir / "poses.bank").string();
-    Stage(2, n, "pose bank (views around the reference pose showing the landmarks)");
+    Stage(3, n, "pose bank (views around the reference pose showing the landmarks)");
     if (fs::exists(bank))
       std::cout << "reusing " << bank << "\n";
     else
@@ -88,7 +169,7 @@ void AddDemoCommand(CLI::App& app) {
            bank});
     const std::string encoder = (dir / "encoder.pt").string();
     const std::string pre_minutes = Minutes(0.3 * a->minutes);
-    Stage(3, n,
+    Stage(4, n,
           "warm start: pose-regression pre-training of the encoder (" + pre_minutes + " min)");
     if (fs::exists(encoder))
       std::cout << "reusing " << encoder << "\n";
@@ -97,7 +178,7 @@ void AddDemoCommand(CLI::App& app) {
            "--minutes", pre_minutes, "--steps", "1000000", "--seed", seed, "--out", encoder});
     const std::string run = (dir / "agent").string();
     const std::string rl_minutes = Minutes(0.7 * a->minutes);
-    Stage(4, n, "agent: imitation of the greedy oracle, then PPO (" + rl_minutes + " min)");
+    Stage(5, n, "agent: imitation of the greedy oracle, then PPO (" + rl_minutes + " min)");
     if (fs::exists(dir / "agent" / "agent.pt"))
       std::cout << "reusing " << run << "\n";
     else
@@ -123,7 +204,7 @@ void AddDemoCommand(CLI::App& app) {
            "--seed",
            seed});
 
-    Stage(5, n, "evaluation on " + std::to_string(a->pairs) + " held-out pose pairs");
+    Stage(6, n, "evaluation on " + std::to_string(a->pairs) + " held-out pose pairs");
     const Patient patient = LoadPatientWithReference(patient_dir);
     const PoseBank poses = ReadPoseBank(bank, patient);
     Policy policy = LoadAgent(run, "auto", false);
@@ -156,8 +237,10 @@ void AddDemoCommand(CLI::App& app) {
       if (c == Controller::kAgent) agent = sum, agent_regs = regs, agent_seconds = s;
     }
 
-    Stage(6, n, "report with overlays");
-    std::string md = "# lapreg demo\n\nPatient `" + patient_dir + "`, " + std::to_string(a->pairs) +
+    Stage(7, n, "report with overlays");
+    std::string md = "# lapreg demo\n\n" + (frames ? frames->md : "") +
+                     "## The agent, trained here\n\nPatient `" + patient_dir + "`, " +
+                     std::to_string(a->pairs) +
                      " held-out pose pairs, success = final m < 50 mm² (m: mean squared "
                      "distance of the liver's points, paper Eq. 2).\n\n| controller | success | "
                      "median final m (mm²) | median steps | s per registration (batched) |\n"
@@ -189,6 +272,9 @@ void AddDemoCommand(CLI::App& app) {
         "mm²), median final m %.1f mm², %.3f s per registration. Report: %s\n",
         FormatDuration(secs).c_str(), 100 * agent.success_rate, a->pairs, agent.median_final_m,
         agent_seconds / a->pairs, (dir / "report.md").c_str());
+    if (frames)
+      std::printf("Patient 4's real frames by the frame search: %s (overlays in %s).\n",
+                  frames->summary.c_str(), (dir / "frames").c_str());
     if (!converged)
       std::printf(
           "Training did not converge (success below %.0f %%): train longer with "

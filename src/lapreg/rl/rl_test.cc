@@ -495,12 +495,29 @@ namespace lapreg {
 namespace {
 
 // The newcomer's command, on a budget of seconds: every stage runs and the report is written.
+// With ../shared/data, the demo first registers patient 4's real frames by the frame search,
+// landmarks included; without it, it says so and goes on.
 TEST(Demo, RunsEveryStageAndWritesItsReport) {
   testing::TempDir tmp;
+  const std::optional<std::filesystem::path> data = testing::SharedData();
   ASSERT_EQ(RunCli({"lapreg", "demo", "--out", (tmp / "demo").string(), "--minutes", "0.05",
-                    "--pairs", "2"}),
+                    "--pairs", "2", "--data", data ? data->string() : (tmp / "none").string()}),
             0);
   const std::string report = ReadFileOrFail(tmp / "demo" / "report.md");
+  EXPECT_EQ(report.find("## Patient 4's real frames") != std::string::npos, data.has_value());
+  if (data) {
+    const auto frames = nlohmann::json::parse(ReadFileOrFail(tmp / "demo/frames/report.json"));
+    ASSERT_EQ(frames["frames"].size(), 2u);
+    for (const auto& f : frames["frames"]) {
+      const auto& m = f["methods"][0];
+      EXPECT_GT(m["dice"].get<double>(), 0.7) << f["frame"];
+      // The landmarks land near the annotation (the agent alone misses them by 100-400 px).
+      EXPECT_LT(m["ligament_px"].get<double>(), 60) << f["frame"];
+      EXPECT_LT(m["ridge_px"].get<double>(), 60) << f["frame"];
+      EXPECT_TRUE(std::filesystem::exists(tmp / "demo/frames" /
+                                          f["methods"][0]["overlay"].get<std::string>()));
+    }
+  }
   for (const char* row : {"| agent |", "| greedy oracle", "| random moves |"})
     EXPECT_NE(report.find(row), std::string::npos) << row;
   EXPECT_TRUE(std::filesystem::exists(tmp / "demo" / "overlay_1.png"));

@@ -18,6 +18,7 @@
 #include <string>
 
 #include "lapreg/cli/commands.h"
+#include "lapreg/cli/patient4.h"
 #include "lapreg/env/pose_bank.h"
 #include "lapreg/net/checkpoint.h"
 #include "lapreg/net/networks.h"
@@ -117,13 +118,7 @@ inline std::filesystem::path UntrainedEncoder(const TempDir& tmp) {
 
 /// Patient 4 of ../shared/data (`data`) as `lapreg init-patient` makes it, at `out`.
 inline void InitPatient4(const std::filesystem::path& data, const std::filesystem::path& out) {
-  const std::filesystem::path P = data / "patient4";
-  if (RunCli({"lapreg", "init-patient", "--liver", (P / "model/liver.ply").string(), "--ligament",
-              (P / "model/ligament.vtk").string(), "--ridge-right",
-              (P / "model/right_ridge.vtk").string(), "--ridge-left",
-              (P / "model/left_ridge.vtk").string(), "--intrinsics",
-              (P / "intrinsics.txt").string(), "--image-size", "1920x1080", "--out",
-              out.string()}) != 0)
+  if (RunCli(cli::InitPatient4Args(data, out)) != 0)
     throw std::runtime_error("could not make patient 4's folder");
 }
 
