@@ -8,6 +8,7 @@
 #include "lapreg/eval/plots.h"
 #include "lapreg/geometry/pose_io.h"
 #include "lapreg/render/alignment.h"
+#include "lapreg/render/annotation_style.h"
 #include "lapreg/util/atomic_output.h"
 #include "lapreg/util/errors.h"
 #include "lapreg/util/testing.h"
@@ -190,6 +191,80 @@ TEST(Eval, FrameAlignmentIsPerfectAtTheTruePoseAndWorseAway) {
   const nlohmann::json j = FrameAlignmentJson(moved);
   EXPECT_EQ(j["ridge_px"].get<double>(), moved.mean_px[1]);
   EXPECT_EQ(j["p2ilf"]["silhouette"]["sensitivity"].get<double>(), moved.sensitivity[2]);
+}
+
+// MeasureFrameAlignment's definition over the whole image (it works in each structure's
+// bounding box), for the test below.
+FrameAlignment WholeImageAlignment(const Patient& patient, const Mat4& pose, const RealTarget& t) {
+  const int H = t.height, W = t.width;
+  const size_t plane = size_t(H) * W;
+  std::vector<float> obs(kNumChannels * plane);
+  Renderer(patient, FullResolutionSettings(H, W)).Observe({pose}, obs.data(), t.visibility.data());
+  auto max_over = [](const cv::Mat& on, const cv::Mat& dist) {
+    double m = 0;
+    for (size_t i = 0; i < on.total(); ++i)
+      if (on.data[i]) m = std::max(m, double(dist.ptr<float>()[i]));
+    return m;
+  };
+  FrameAlignment a;
+  a.dice = MaskDice(obs.data() + kChMask * plane, t.obs.data() + kChMask * plane, plane);
+  double sum = 0;
+  int count = 0;
+  for (int k = 0; k < 3; ++k) {
+    const int c = kFrameStructures[k];
+    const cv::Mat annotated = StructureMask(t.obs.data(), c, true, H, W);
+    if (cv::countNonZero(annotated) == 0) continue;
+    const cv::Mat rendered = StructureMask(obs.data(), c, true, H, W);
+    if (cv::countNonZero(rendered) == 0) {
+      a.mean_px[k] = a.hausdorff_px[k] = H + W;
+      a.precision[k] = a.sensitivity[k] = 0;
+    } else {
+      a.mean_px[k] = MeanOverMask(annotated, DistanceToMask(rendered));
+      const cv::Mat al = CentreLine(annotated), rl = CentreLine(rendered);
+      const cv::Mat to_al = DistanceToMask(al), to_rl = DistanceToMask(rl);
+      a.hausdorff_px[k] = std::max(max_over(al, to_rl), max_over(rl, to_al));
+      const cv::Mat ab = to_al <= kContourHalfWidth, rb = to_rl <= kContourHalfWidth;
+      const double overlap = cv::countNonZero(ab & rb);
+      a.precision[k] = overlap / cv::countNonZero(rb);
+      a.sensitivity[k] = overlap / cv::countNonZero(ab);
+    }
+    if (c != kChSilhouette) sum += a.hausdorff_px[k], ++count;
+  }
+  if (count) a.reprojection_px = sum / count;
+  return a;
+}
+
+// Measured within the structures' bounding boxes, the measures are the whole image's, exactly:
+// near the truth and far from it, an instrument hiding part of the frame.
+TEST(Eval, FrameAlignmentIsItsWholeImageDefinition) {
+  const auto& d = Data();
+  const Intrinsics& k = d.patient.intrinsics;
+  const Mat4 truth = *d.patient.reference_pose;
+  RealTarget t;
+  t.height = k.height;
+  t.width = k.width;
+  t.obs.resize(size_t(kNumChannels) * k.height * k.width);
+  t.visibility.assign(size_t(k.height) * k.width, 1);
+  for (int y = 0; y < 200; ++y)  // an instrument
+    for (int x = 900; x < 1000; ++x) t.visibility[size_t(y + 400) * k.width + x] = 0;
+  Renderer(d.patient, FullResolutionSettings(k.height, k.width))
+      .Observe({truth}, t.obs.data(), t.visibility.data());
+  for (const double mm : {3.0, 25.0, 90.0}) {
+    Vec6 xi;
+    xi << mm, -0.4 * mm, 0.2 * mm, 0.002 * mm, 0, -0.003 * mm;
+    const Mat4 pose = MoveAboutPivot(truth, xi, d.patient.liver_moments.mean);
+    const FrameAlignment a = MeasureFrameAlignment(d.patient, pose, t);
+    const FrameAlignment b = WholeImageAlignment(d.patient, pose, t);
+    EXPECT_EQ(a.dice, b.dice) << mm;
+    EXPECT_EQ(a.reprojection_px, b.reprojection_px) << mm;
+    for (int s = 0; s < 3; ++s) {
+      EXPECT_EQ(a.mean_px[s], b.mean_px[s]) << mm << " " << s;
+      EXPECT_EQ(a.hausdorff_px[s], b.hausdorff_px[s]) << mm << " " << s;
+      EXPECT_EQ(a.precision[s], b.precision[s]) << mm << " " << s;
+      EXPECT_EQ(a.sensitivity[s], b.sensitivity[s]) << mm << " " << s;
+      EXPECT_GT(a.mean_px[s], 0) << mm << " " << s;
+    }
+  }
 }
 
 TEST(Eval, PlotsHaveAColumnOrRowPerGroupAndMarkMeanAndMedian) {

@@ -650,8 +650,12 @@ namespace {
 
 double MaxOver(const cv::Mat& on, const cv::Mat& dist) {
   double m = 0;
-  for (size_t i = 0; i < on.total(); ++i)
-    if (on.data[i]) m = std::max(m, double(dist.ptr<float>()[i]));
+  for (int y = 0; y < on.rows; ++y) {
+    const uint8_t* o = on.ptr<uint8_t>(y);
+    const float* d = dist.ptr<float>(y);
+    for (int x = 0; x < on.cols; ++x)
+      if (o[x]) m = std::max(m, double(d[x]));
+  }
   return m;
 }
 
@@ -686,13 +690,23 @@ FrameAlignment MeasureFrameAlignment(const Patient& patient, const Mat4& cam_fro
   int reprojection_count = 0;
   for (int k = 0; k < 3; ++k) {
     const int c = kFrameStructures[k];
-    const cv::Mat annotated = StructureMask(tgt, c, true, H, W);
-    if (cv::countNonZero(annotated) == 0) continue;  // NaN: the frame lacks it
-    const cv::Mat rendered = StructureMask(obs.data(), c, true, H, W);
-    if (cv::countNonZero(rendered) == 0) {
+    const cv::Mat annotated_full = StructureMask(tgt, c, true, H, W);
+    if (cv::countNonZero(annotated_full) == 0) continue;  // NaN: the frame lacks it
+    const cv::Mat rendered_full = StructureMask(obs.data(), c, true, H, W);
+    if (cv::countNonZero(rendered_full) == 0) {
       a.mean_px[k] = a.hausdorff_px[k] = H + W;
       a.precision[k] = a.sensitivity[k] = 0;
     } else {
+      // Each measure looks no farther than the two structures' bounding box grown by a band's
+      // half width (and CentreLine's margin): the nearest pixel of one to a pixel of the other
+      // lies in it, and so does every band pixel. There the exact distance transforms give the
+      // full image's values, at a fraction of its cost (a ligament covers a few % of a frame).
+      const int margin = int(std::ceil(kContourHalfWidth)) + 2;
+      const cv::Rect box = cv::boundingRect(annotated_full) | cv::boundingRect(rendered_full);
+      const cv::Rect roi = cv::Rect(box.x - margin, box.y - margin, box.width + 2 * margin,
+                                    box.height + 2 * margin) &
+                           cv::Rect(0, 0, W, H);
+      const cv::Mat annotated = annotated_full(roi), rendered = rendered_full(roi);
       a.mean_px[k] = MeanOverMask(annotated, DistanceToMask(rendered));
       // The P2ILF measures, on the curves' centre lines.
       const cv::Mat annotated_line = CentreLine(annotated), rendered_line = CentreLine(rendered);
