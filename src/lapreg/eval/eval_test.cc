@@ -136,16 +136,28 @@ TEST(Eval, CmaesCutAtABudgetKeepsItsBestPoseByThen) {
   EXPECT_THROW(CutAtBudget(rl, 10), std::invalid_argument);
 }
 
-TEST(Eval, FrameAlignmentIsPerfectAtTheTruePoseAndWorseAway) {
-  const auto& d = Data();
-  const Intrinsics& k = d.patient.intrinsics;
-  const Mat4 truth = *d.patient.reference_pose;
+// The patient rendered at `pose` as a full-resolution target, `hidden` (x, y, w, h) under an
+// instrument.
+RealTarget RenderedFullTarget(const Patient& patient, const Mat4& pose, cv::Rect hidden = {}) {
+  const Intrinsics& k = patient.intrinsics;
   RealTarget t;
   t.height = k.height;
   t.width = k.width;
   t.obs.resize(size_t(kNumChannels) * k.height * k.width);
-  Renderer(d.patient, FullResolutionSettings(k.height, k.width)).Observe({truth}, t.obs.data());
   t.visibility.assign(size_t(k.height) * k.width, 1);
+  for (int y = hidden.y; y < hidden.y + hidden.height; ++y)
+    for (int x = hidden.x; x < hidden.x + hidden.width; ++x)
+      t.visibility[size_t(y) * k.width + x] = 0;
+  Renderer(patient, FullResolutionSettings(k.height, k.width))
+      .Observe({pose}, t.obs.data(), t.visibility.data());
+  return t;
+}
+
+TEST(Eval, FrameAlignmentIsPerfectAtTheTruePoseAndWorseAway) {
+  const auto& d = Data();
+  const Intrinsics& k = d.patient.intrinsics;
+  const Mat4 truth = *d.patient.reference_pose;
+  const RealTarget t = RenderedFullTarget(d.patient, truth);
   const FrameAlignment same = MeasureFrameAlignment(d.patient, truth, t);
   EXPECT_DOUBLE_EQ(same.dice, 1.0);
   for (int k = 0; k < 3; ++k) {
@@ -238,17 +250,8 @@ FrameAlignment WholeImageAlignment(const Patient& patient, const Mat4& pose, con
 // near the truth and far from it, an instrument hiding part of the frame.
 TEST(Eval, FrameAlignmentIsItsWholeImageDefinition) {
   const auto& d = Data();
-  const Intrinsics& k = d.patient.intrinsics;
   const Mat4 truth = *d.patient.reference_pose;
-  RealTarget t;
-  t.height = k.height;
-  t.width = k.width;
-  t.obs.resize(size_t(kNumChannels) * k.height * k.width);
-  t.visibility.assign(size_t(k.height) * k.width, 1);
-  for (int y = 0; y < 200; ++y)  // an instrument
-    for (int x = 900; x < 1000; ++x) t.visibility[size_t(y + 400) * k.width + x] = 0;
-  Renderer(d.patient, FullResolutionSettings(k.height, k.width))
-      .Observe({truth}, t.obs.data(), t.visibility.data());
+  const RealTarget t = RenderedFullTarget(d.patient, truth, cv::Rect(900, 400, 100, 200));
   for (const double mm : {3.0, 25.0, 90.0}) {
     Vec6 xi;
     xi << mm, -0.4 * mm, 0.2 * mm, 0.002 * mm, 0, -0.003 * mm;
