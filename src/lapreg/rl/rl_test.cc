@@ -267,7 +267,7 @@ TEST(Train, AnInterruptedRunResumesExactly) {
       EXPECT_EQ(la[k][key], lb[k][key]) << k << " " << key;
 }
 
-// Validation: every val_every updates and after the last, its metrics in that update's line,
+// Validation: every val_every updates and at the step budget, its metrics in that update's line,
 // best.pt the policy of the lowest cost (not the last one's here), kept across a resume.
 TEST(Train, ValidationKeepsTheBestScoringPolicy) {
   const auto& d = Data();

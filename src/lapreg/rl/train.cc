@@ -573,7 +573,7 @@ TrainResult Train(const Patient& patient, const PoseBank& bank, const fs::path& 
         {"losses/clipfrac", NumberOrNull(Mean(clipfracs))},
         {"losses/explained_variance", NumberOrNull(explained)}};
 
-    // ---- Validation on annotated frames: every val_every updates and after the last ----
+    // ---- Validation on annotated frames: every val_every updates and at the step budget ----
     std::string val_note;
     if (validate && (run.update % cfg.val_every == 0 || run.step >= cfg.steps)) {
       policy->eval();

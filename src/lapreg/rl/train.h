@@ -69,8 +69,8 @@ struct TrainConfig {
   int checkpoint_every = 1;  // updates between checkpoints written to disk
   int eval_pairs = 200;      // held-out pose pairs evaluated at the end (0 = none)
   // Validation on annotated frames (sim-to-real): with a folder, every `val_every` updates and
-  // after the last one, the policy registers each frame from `val_inits` random starts (the
-  // validator of Train's caller); best.pt keeps the best-scoring policy.
+  // after the one that reaches `steps`, the policy registers each frame from `val_inits` random
+  // starts (the validator of Train's caller); best.pt keeps the best-scoring policy.
   std::string val_frames;  // folder of annotated frames (eval-frames' layout); empty = none
   int val_every = 10;      // updates between validations
   int val_inits = 4;       // random starts per frame
