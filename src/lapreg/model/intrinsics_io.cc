@@ -33,6 +33,55 @@ Intrinsics FromMatrix(const cv::Mat& K, const fs::path& path) {
   return k;
 }
 
+// OpenCV's storage parser throws on malformed files, and crashed on some (scripts/fuzz): it runs
+// isolated, in one child for the process (IsolatedDecoder), handing back the matrix (9 doubles, or
+// none) and the image size.
+struct ParsedCalibration {
+  int rows = 0, cols = 0, channels = 0, width = 0, height = 0;
+  double k[9] = {};
+};
+
+std::string ParseCalibration(const std::string& file) {
+  const fs::path path = file;
+  ParsedCalibration out;
+  cv::setNumThreads(0);  // the child has none of the parent's worker threads
+  try {
+    cv::FileStorage fs(path.string(), cv::FileStorage::READ);
+    if (!fs.isOpened()) FailInput(path, "not a valid OpenCV calibration file");
+    cv::Mat K;
+    for (const char* key : {"camera_matrix", "cameraMatrix", "K", "intrinsics"}) {
+      if (!fs[key].empty()) {
+        fs[key] >> K;
+        break;
+      }
+    }
+    out.rows = K.rows, out.cols = K.cols, out.channels = K.channels();
+    if (out.rows == 3 && out.cols == 3 && out.channels == 1) {
+      cv::Mat Kd;
+      K.convertTo(Kd, CV_64F);
+      for (int i = 0; i < 9; ++i) out.k[i] = Kd.at<double>(i / 3, i % 3);
+    }
+    auto integer = [&](const char* key, int* value) {
+      const cv::FileNode node = fs[key];
+      if (node.empty()) return;
+      if (!node.isInt()) FailInput(path, std::string(key) + " must be an integer");
+      node >> *value;
+    };
+    integer("image_width", &out.width);
+    integer("image_height", &out.height);
+    const cv::FileNode size = fs["image_size"];
+    if (!size.empty()) {
+      if (!size.isSeq() || size.size() != 2 || !size[0].isInt() || !size[1].isInt())
+        FailInput(path, "image_size must be [width, height]");
+      size[0] >> out.width;
+      size[1] >> out.height;
+    }
+  } catch (const cv::Exception&) {
+    FailInput(path, "not a valid OpenCV calibration file");
+  }
+  return std::string(reinterpret_cast<const char*>(&out), sizeof out);
+}
+
 }  // namespace
 
 Intrinsics ReadIntrinsicsFile(const fs::path& path, std::optional<int> width,
@@ -41,51 +90,9 @@ Intrinsics ReadIntrinsicsFile(const fs::path& path, std::optional<int> width,
   int file_w = 0, file_h = 0;
   if (IsOpenCvStorage(path)) {
     ReadFileOrFail(path);  // existence and readability, with our message
-    // OpenCV's storage parser throws on malformed files, and crashed on some (scripts/fuzz): it
-    // runs isolated, handing back the matrix (9 doubles, or none) and the image size.
-    struct Parsed {
-      int rows = 0, cols = 0, channels = 0, width = 0, height = 0;
-      double k[9] = {};
-    } parsed;
-    const std::string bytes = RunIsolated(path, [&] {
-      Parsed out;
-      cv::setNumThreads(0);  // the child has none of the parent's worker threads
-      try {
-        cv::FileStorage fs(path.string(), cv::FileStorage::READ);
-        if (!fs.isOpened()) FailInput(path, "not a valid OpenCV calibration file");
-        cv::Mat K;
-        for (const char* key : {"camera_matrix", "cameraMatrix", "K", "intrinsics"}) {
-          if (!fs[key].empty()) {
-            fs[key] >> K;
-            break;
-          }
-        }
-        out.rows = K.rows, out.cols = K.cols, out.channels = K.channels();
-        if (out.rows == 3 && out.cols == 3 && out.channels == 1) {
-          cv::Mat Kd;
-          K.convertTo(Kd, CV_64F);
-          for (int i = 0; i < 9; ++i) out.k[i] = Kd.at<double>(i / 3, i % 3);
-        }
-        auto integer = [&](const char* key, int* value) {
-          const cv::FileNode node = fs[key];
-          if (node.empty()) return;
-          if (!node.isInt()) FailInput(path, std::string(key) + " must be an integer");
-          node >> *value;
-        };
-        integer("image_width", &out.width);
-        integer("image_height", &out.height);
-        const cv::FileNode size = fs["image_size"];
-        if (!size.empty()) {
-          if (!size.isSeq() || size.size() != 2 || !size[0].isInt() || !size[1].isInt())
-            FailInput(path, "image_size must be [width, height]");
-          size[0] >> out.width;
-          size[1] >> out.height;
-        }
-      } catch (const cv::Exception&) {
-        FailInput(path, "not a valid OpenCV calibration file");
-      }
-      return std::string(reinterpret_cast<const char*>(&out), sizeof out);
-    });
+    static IsolatedDecoder parser(ParseCalibration);
+    ParsedCalibration parsed;
+    const std::string bytes = parser.Run(path, path.string());
     if (bytes.size() != sizeof parsed) FailInput(path, "not a valid OpenCV calibration file");
     std::memcpy(&parsed, bytes.data(), sizeof parsed);
     file_w = parsed.width;

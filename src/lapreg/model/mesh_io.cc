@@ -548,8 +548,10 @@ TriMesh ReadMesh(const fs::path& path) {
   if (ext == ".stl") CheckStl(path);
   if (ext == ".vtk") CheckLegacyVtk(path);
   if (ext == ".vtp" || ext == ".vtu") CheckVtkXml(path);
-  // VTK's readers trust the file (scripts/fuzz crashed every one of them): in a child process.
-  TriMesh mesh = UnpackMesh(RunIsolated(path, [&] { return PackMesh(ReadWithVtk(path)); }), path);
+  // VTK's readers trust the file (scripts/fuzz crashed every one of them): in a child process,
+  // one for the process (a patient's parts are several files).
+  static IsolatedDecoder vtk([](const std::string& file) { return PackMesh(ReadWithVtk(file)); });
+  TriMesh mesh = UnpackMesh(vtk.Run(path, path.string()), path);
   CheckAndClean(mesh, path);
   return mesh;
 }

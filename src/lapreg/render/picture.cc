@@ -139,20 +139,26 @@ cv::Mat ComparisonPicture(const cv::Mat& background, const float* annotation, co
 
 cv::Mat ReadImageFile(const std::filesystem::path& path, int flags) {
   ReadFileOrFail(path);  // existence and readability, with our message
-  // Across the pipe: rows, cols and type, then the pixels.
-  const std::string bytes = RunIsolated(path, [&] {
+  // One decoding child for the process: a video's frames are several images each. The request:
+  // the flags, then the path; the answer: rows, cols and type, then the pixels.
+  static IsolatedDecoder decoder([](const std::string& request) {
+    int read_flags = 0;
+    std::memcpy(&read_flags, request.data(), sizeof read_flags);
+    const std::string file = request.substr(sizeof read_flags);
     cv::Mat m;
     cv::setNumThreads(0);  // the child has none of the parent's worker threads
     try {
-      m = cv::imread(path.string(), flags);
+      m = cv::imread(file, read_flags);
     } catch (const cv::Exception&) {
     }
-    if (m.empty()) FailInput(path, "not a readable image");
+    if (m.empty()) FailInput(file, "not a readable image");
     m = m.isContinuous() ? m : m.clone();
     const int header[3] = {m.rows, m.cols, m.type()};
     return std::string(reinterpret_cast<const char*>(header), sizeof header) +
            std::string(reinterpret_cast<const char*>(m.data), m.total() * m.elemSize());
   });
+  const std::string bytes = decoder.Run(
+      path, std::string(reinterpret_cast<const char*>(&flags), sizeof flags) + path.string());
   int header[3] = {0, 0, 0};
   if (bytes.size() >= sizeof header) std::memcpy(header, bytes.data(), sizeof header);
   const cv::Mat view(header[0], header[1], header[2],

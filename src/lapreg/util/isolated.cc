@@ -2,10 +2,12 @@
 
 #include <signal.h>
 #include <sys/resource.h>
+#include <sys/socket.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
 #include <cerrno>
+#include <cstdint>
 #include <cstring>
 #include <fstream>
 
@@ -20,15 +22,45 @@ namespace {
 // The child's answer: one status byte, then the result or the message.
 constexpr char kResult = 'R', kInputError = 'E', kOtherError = 'X';
 
-bool WriteAll(int fd, const char* data, size_t n) {
+// Messages on the socket: their length (8 bytes), then their bytes. MSG_NOSIGNAL: a child that
+// died makes a send fail, not kill lapreg with SIGPIPE.
+bool SendAll(int fd, const char* data, size_t n) {
   while (n > 0) {
-    const ssize_t w = ::write(fd, data, n);
+    const ssize_t w = ::send(fd, data, n, MSG_NOSIGNAL);
     if (w < 0 && errno == EINTR) continue;
     if (w <= 0) return false;
     data += w;
     n -= size_t(w);
   }
   return true;
+}
+
+bool ReceiveAll(int fd, char* data, size_t n) {
+  while (n > 0) {
+    const ssize_t r = ::recv(fd, data, n, 0);
+    if (r < 0 && errno == EINTR) continue;
+    if (r <= 0) return false;
+    data += r;
+    n -= size_t(r);
+  }
+  return true;
+}
+
+bool SendMessage(int fd, const std::string& m) {
+  const uint64_t n = m.size();
+  return SendAll(fd, reinterpret_cast<const char*>(&n), sizeof n) &&
+         SendAll(fd, m.data(), m.size());
+}
+
+bool ReceiveMessage(int fd, std::string& m) {
+  uint64_t n = 0;
+  if (!ReceiveAll(fd, reinterpret_cast<char*>(&n), sizeof n)) return false;
+  try {
+    m.resize(n);
+  } catch (const std::exception&) {
+    return false;
+  }
+  return ReceiveAll(fd, m.data(), n);
 }
 
 size_t AddressSpaceInUse() {
@@ -38,37 +70,47 @@ size_t AddressSpaceInUse() {
   return pages * size_t(::sysconf(_SC_PAGESIZE));
 }
 
-[[noreturn]] void RunChild(int fd, const std::function<std::string()>& decode,
-                           const IsolationLimits& limits) {
+[[noreturn]] void Serve(int fd, const IsolatedDecoder::Decode& decode,
+                        const IsolationLimits& limits) {
   // A crash ends the child, silently: the handlers it inherited (a sanitizer's, a fuzzer's)
   // would report it as the parent's own.
   for (int sig : {SIGSEGV, SIGBUS, SIGABRT, SIGFPE, SIGILL}) ::signal(sig, SIG_DFL);
   if (__sanitizer_set_death_callback) __sanitizer_set_death_callback(nullptr);
   // Bound the address space the decoder may add (a sanitizer's reserved shadow counts in the
-  // parent's share), and its time.
+  // parent's share), and each call's time.
   const rlim_t cap = rlim_t(AddressSpaceInUse() + limits.memory_bytes);
   const struct rlimit as = {cap, cap};
   ::setrlimit(RLIMIT_AS, &as);
-  ::alarm(unsigned(limits.seconds));
-  std::string answer;
-  try {
-    answer = kResult + decode();
-  } catch (const InputError& e) {
-    answer = kInputError + std::string(e.what());
-  } catch (const std::exception& e) {
-    answer = kOtherError + std::string(e.what());
-  } catch (...) {
-    answer = std::string(1, kOtherError);
+  std::string request;
+  while (ReceiveMessage(fd, request)) {  // until the parent closes its end
+    ::alarm(unsigned(limits.seconds));
+    std::string answer;
+    try {
+      answer = kResult + decode(request);
+    } catch (const InputError& e) {
+      answer = kInputError + std::string(e.what());
+    } catch (const std::exception& e) {
+      answer = kOtherError + std::string(e.what());
+    } catch (...) {
+      answer = std::string(1, kOtherError);
+    }
+    ::alarm(0);
+    if (!SendMessage(fd, answer)) ::_exit(3);
   }
-  ::_exit(WriteAll(fd, answer.data(), answer.size()) ? 0 : 3);
+  ::_exit(0);
 }
 
 }  // namespace
 
-std::string RunIsolated(const std::filesystem::path& file,
-                        const std::function<std::string()>& decode, const IsolationLimits& limits) {
+IsolatedDecoder::IsolatedDecoder(Decode decode, IsolationLimits limits)
+    : decode_(std::move(decode)), limits_(limits) {}
+
+IsolatedDecoder::~IsolatedDecoder() { Stop(); }
+
+void IsolatedDecoder::Start(const std::filesystem::path& file) {
   int fds[2];
-  if (::pipe(fds) != 0) FailInput(file, std::string("cannot read: pipe: ") + std::strerror(errno));
+  if (::socketpair(AF_UNIX, SOCK_STREAM | SOCK_CLOEXEC, 0, fds) != 0)
+    FailInput(file, std::string("cannot read: socketpair: ") + std::strerror(errno));
   const pid_t pid = ::fork();
   if (pid < 0) {
     ::close(fds[0]);
@@ -77,41 +119,56 @@ std::string RunIsolated(const std::filesystem::path& file,
   }
   if (pid == 0) {
     ::close(fds[0]);
-    RunChild(fds[1], decode, limits);
+    Serve(fds[1], decode_, limits_);
   }
   ::close(fds[1]);
-  std::string answer;
-  char buf[1 << 16];
-  for (;;) {
-    const ssize_t n = ::read(fds[0], buf, sizeof buf);
-    if (n < 0 && errno == EINTR) continue;
-    if (n <= 0) break;
-    answer.append(buf, size_t(n));
-  }
-  ::close(fds[0]);
+  pid_ = pid;
+  socket_ = fds[0];
+}
+
+int IsolatedDecoder::Stop() {
+  if (pid_ < 0) return 0;
+  ::close(socket_);  // the child's loop ends
   int status = 0;
-  while (::waitpid(pid, &status, 0) < 0 && errno == EINTR) {
+  while (::waitpid(pid_, &status, 0) < 0 && errno == EINTR) {
   }
 #if defined(__clang__)
   // LLVM's OpenMP runtime (clang builds: scripts/fuzz) registers each process it runs in under
   // /dev/shm and unregisters at exit, which a child's _exit or crash skips.
   ::unlink(
-      ("/dev/shm/__KMP_REGISTERED_LIB_" + std::to_string(pid) + "_" + std::to_string(::getuid()))
+      ("/dev/shm/__KMP_REGISTERED_LIB_" + std::to_string(pid_) + "_" + std::to_string(::getuid()))
           .c_str());
 #endif
-  if (WIFSIGNALED(status)) {
-    const int sig = WTERMSIG(status);
-    FailInput(file,
-              sig == SIGALRM
-                  ? "malformed: reading it took over " + std::to_string(limits.seconds) + " s"
-                  : "malformed: its reader crashed on it (signal " + std::to_string(sig) + ")");
-  }
-  if (!WIFEXITED(status) || WEXITSTATUS(status) != 0 || answer.empty())
+  pid_ = socket_ = -1;
+  return status;
+}
+
+std::string IsolatedDecoder::Run(const std::filesystem::path& file, const std::string& request) {
+  std::lock_guard<std::mutex> lock(mutex_);
+  if (pid_ < 0) Start(file);
+  std::string answer;
+  if (!SendMessage(socket_, request) || !ReceiveMessage(socket_, answer) || answer.empty()) {
+    // The child ended during the call: how, says its status.
+    const int status = Stop();
+    if (WIFSIGNALED(status)) {
+      const int sig = WTERMSIG(status);
+      FailInput(file,
+                sig == SIGALRM
+                    ? "malformed: reading it took over " + std::to_string(limits_.seconds) + " s"
+                    : "malformed: its reader crashed on it (signal " + std::to_string(sig) + ")");
+    }
     FailInput(file, "malformed: its reader failed on it (out of memory or aborted)");
+  }
+  if (answer[0] == kResult) return answer.substr(1);
+  Stop();  // the next call starts from a fresh child, whatever the failure left behind
   if (answer[0] == kInputError) throw InputError(answer.substr(1));
-  if (answer[0] == kOtherError)
-    FailInput(file, "malformed: " + (answer.size() > 1 ? answer.substr(1) : "unreadable"));
-  return answer.substr(1);
+  FailInput(file, "malformed: " + (answer.size() > 1 ? answer.substr(1) : "unreadable"));
+}
+
+std::string RunIsolated(const std::filesystem::path& file,
+                        const std::function<std::string()>& decode, const IsolationLimits& limits) {
+  IsolatedDecoder child([&](const std::string&) { return decode(); }, limits);
+  return child.Run(file, "");
 }
 
 }  // namespace lapreg

@@ -1,7 +1,9 @@
 #include "lapreg/util/isolated.h"
 
 #include <gtest/gtest.h>
+#include <unistd.h>
 
+#include <chrono>
 #include <csignal>
 #include <thread>
 #include <vector>
@@ -63,6 +65,57 @@ TEST(RunIsolated, CrashesLimitsAndThrowsBecomeOneInputErrorNamingTheFile) {
             small);
       },
       "e.yaml: malformed: reading it took over 1 s");
+}
+
+TEST(IsolatedDecoder, OneChildServesEveryCallUntilACallEndsIt) {
+  // The child answers with its process id and the request: one child for many calls.
+  IsolatedDecoder decoder([](const std::string& request) {
+    if (request == "crash") std::raise(SIGSEGV);
+    if (request == "bad") FailInput("x.png", "bad");
+    return std::to_string(::getpid()) + " " + request;
+  });
+  auto pid_of = [](const std::string& answer) { return answer.substr(0, answer.find(' ')); };
+  const std::string first = decoder.Run("a.png", "one");
+  EXPECT_EQ(first.substr(first.find(' ')), " one");
+  EXPECT_NE(pid_of(first), std::to_string(::getpid()));
+  for (int k = 0; k < 20; ++k)
+    EXPECT_EQ(decoder.Run("a.png", std::to_string(k)), pid_of(first) + " " + std::to_string(k));
+  // Larger than a socket's buffer, both ways.
+  EXPECT_EQ(decoder.Run("a.png", std::string(3 << 20, 'x')).size(),
+            pid_of(first).size() + 1 + (size_t(3) << 20));
+  // A crash names the file of its call, and the next call gets a fresh child.
+  ExpectInputError([&] { decoder.Run("b.png", "crash"); },
+                   "b.png: malformed: its reader crashed on it (signal 11)");
+  const std::string after_crash = decoder.Run("a.png", "two");
+  EXPECT_NE(pid_of(after_crash), pid_of(first));
+  // An InputError keeps its message; a fresh child serves the next call too.
+  ExpectInputError([&] { decoder.Run("x.png", "bad"); }, "x.png: bad");
+  EXPECT_NE(pid_of(decoder.Run("a.png", "three")), pid_of(after_crash));
+  // Calls from several threads take turns.
+  std::vector<std::thread> threads;
+  std::vector<std::string> answers(4);
+  for (int t = 0; t < 4; ++t)
+    threads.emplace_back([&, t] { answers[t] = decoder.Run("a.png", "t" + std::to_string(t)); });
+  for (auto& t : threads) t.join();
+  for (int t = 0; t < 4; ++t)
+    EXPECT_EQ(answers[t].substr(answers[t].find(' ')), " t" + std::to_string(t));
+}
+
+TEST(IsolatedDecoder, EachCallHasTheTimeLimitAndAHangEndsOnlyThatCall) {
+  IsolationLimits limits;
+  limits.seconds = 1;
+  IsolatedDecoder decoder(
+      [](const std::string& request) {
+        // Calls of 0.6 s each: only the time of one call counts against the limit.
+        std::this_thread::sleep_for(std::chrono::milliseconds(request == "hang" ? 30000 : 600));
+        return request;
+      },
+      limits);
+  EXPECT_EQ(decoder.Run("f.png", "a"), "a");
+  EXPECT_EQ(decoder.Run("f.png", "b"), "b");
+  ExpectInputError([&] { decoder.Run("g.png", "hang"); },
+                   "g.png: malformed: reading it took over 1 s");
+  EXPECT_EQ(decoder.Run("f.png", "c"), "c");
 }
 
 }  // namespace
