@@ -3,8 +3,8 @@
 #include <algorithm>
 #include <cmath>
 #include <opencv2/imgproc.hpp>
-#include <opencv2/ximgproc.hpp>
 #include <string>
+#include <vector>
 
 #include "lapreg/util/errors.h"
 
@@ -103,19 +103,56 @@ void DepthStyle::Validate(const char* flag) const {
         "shift, blur (<= 0.2) and noise must be >= 0");
 }
 
+namespace {
+
+// Zhang and Suen's thinning (CACM 27(3), 1984), as cv::ximgproc::thinning computes it, but visiting
+// only the set pixels: ximgproc passes over every pixel of the image twice an iteration, which at
+// 1080p made the measures of a frame (eval-frames, track) cost more than its registration. Each
+// sub-iteration clears, all at once, the set pixels P1 (never on the image's border) with
+//   2 <= B <= 6       B: set neighbours among P2..P9 (N, NE, E, SE, S, SW, W, NW)
+//   A == 1            A: 0 -> 1 transitions around P2, P3, ..., P9, P2
+//   first:  P2 P4 P6 == 0 and P4 P6 P8 == 0;  second:  P2 P4 P8 == 0 and P2 P6 P8 == 0
+// until an iteration clears none. 0/255 bytes out.
+cv::Mat ZhangSuenThinning(const cv::Mat& binary) {
+  const int H = binary.rows, W = binary.cols;
+  cv::Mat img = (binary > 0) / 255;
+  uint8_t* p = img.data;
+  std::vector<int> set;  // interior set pixels still set
+  for (int y = 1; y < H - 1; ++y)
+    for (int x = 1; x < W - 1; ++x)
+      if (p[y * W + x]) set.push_back(y * W + x);
+  const int offsets[8] = {-W, -W + 1, 1, W + 1, W, W - 1, -1, -W - 1};  // P2..P9
+  std::vector<int> cleared;
+  for (bool changed = true; changed;) {
+    changed = false;
+    for (int sub = 0; sub < 2; ++sub) {
+      cleared.clear();
+      for (const int i : set) {
+        int n[8], b = 0, a = 0;
+        for (int k = 0; k < 8; ++k) b += n[k] = p[i + offsets[k]];
+        if (b < 2 || b > 6) continue;
+        for (int k = 0; k < 8; ++k) a += !n[k] && n[(k + 1) % 8];
+        if (a != 1) continue;
+        // n[0] = P2, n[2] = P4, n[4] = P6, n[6] = P8.
+        const bool m1 = sub == 0 ? n[0] && n[2] && n[4] : n[0] && n[2] && n[6];
+        const bool m2 = sub == 0 ? n[2] && n[4] && n[6] : n[0] && n[4] && n[6];
+        if (!m1 && !m2) cleared.push_back(i);
+      }
+      for (const int i : cleared) p[i] = 0;
+      if (!cleared.empty()) {
+        changed = true;
+        set.erase(std::remove_if(set.begin(), set.end(), [&](int i) { return !p[i]; }), set.end());
+      }
+    }
+  }
+  return img * 255;
+}
+
+}  // namespace
+
 cv::Mat CentreLine(const cv::Mat& on) {
-  const cv::Mat binary = on > 0;
-  const cv::Rect box = cv::boundingRect(binary);
-  if (box.empty()) return binary;
-  // Thinning decides each pixel from its 3 x 3 neighbourhood and only ever clears pixels: the
-  // set pixels' bounding box with a margin of 2 px thins as the whole image does, at a fraction
-  // of its cost at full resolution.
-  const cv::Rect roi = cv::Rect(box.x - 2, box.y - 2, box.width + 4, box.height + 4) &
-                       cv::Rect(0, 0, binary.cols, binary.rows);
-  cv::Mat line = cv::Mat::zeros(binary.size(), CV_8U), thinned;
-  cv::ximgproc::thinning(binary(roi), thinned);
-  thinned.copyTo(line(roi));
-  return cv::countNonZero(line) ? line : binary;
+  const cv::Mat line = ZhangSuenThinning(on);
+  return cv::countNonZero(line) ? line : on > 0;
 }
 
 Strokes DrawStrokes(const Strokes& rendered, const AnnotationStyle& s, std::mt19937_64& rng) {

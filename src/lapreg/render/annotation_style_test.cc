@@ -37,20 +37,32 @@ AnnotationStyle Clean() {  // strokes only: no gaps, truncation, drops
   return s;
 }
 
-TEST(AnnotationStyle, CentreLineIsTheWholeImagesThinning) {
-  // CentreLine thins only the box around the set pixels; its definition is the thinning of the
-  // whole image. Random thick scribbles, some touching the border, and an empty image.
+TEST(AnnotationStyle, CentreLineIsOpenCVsThinning) {
+  // CentreLine's own Zhang-Suen thinning against the library's (cv::ximgproc::thinning), on the
+  // whole image: random thick scribbles, some touching the border; random pixel noise, which
+  // meets every neighbourhood the rules tell apart; an annotation-sized stroke; an empty image.
+  auto expected = [](const cv::Mat& on) {
+    cv::Mat whole;
+    cv::ximgproc::thinning(on > 0, whole);
+    return cv::countNonZero(whole) ? whole : on > 0;
+  };
   std::mt19937_64 rng(11);
   std::uniform_int_distribution<int> x(-20, 339), y(-20, 219), w(1, 15);
   for (int k = 0; k < 20; ++k) {
     cv::Mat on = cv::Mat::zeros(200, 320, CV_8U);
     for (int s = 0; s < 1 + k % 4; ++s)
       cv::line(on, cv::Point(x(rng), y(rng)), cv::Point(x(rng), y(rng)), 255, w(rng));
-    cv::Mat whole;
-    cv::ximgproc::thinning(on > 0, whole);
-    if (cv::countNonZero(whole) == 0) whole = on > 0;
-    EXPECT_TRUE(Same(CentreLine(on), whole)) << "scribble " << k;
+    EXPECT_TRUE(Same(CentreLine(on), expected(on))) << "scribble " << k;
   }
+  for (int k = 0; k < 10; ++k) {
+    cv::Mat noise(60, 90, CV_8U);
+    cv::RNG(uint64_t(100 + k)).fill(noise, cv::RNG::UNIFORM, 0, 256);
+    const cv::Mat on = noise < 40 + 20 * k;  // 16 % to 86 % of the pixels set
+    EXPECT_TRUE(Same(CentreLine(on), expected(on))) << "noise " << k;
+  }
+  cv::Mat stroke = cv::Mat::zeros(1080, 1920, CV_8U);
+  cv::ellipse(stroke, {960, 540}, {700, 400}, 10, 200, 340, 1, 12);
+  EXPECT_TRUE(Same(CentreLine(stroke), expected(stroke)));
   const cv::Mat none = cv::Mat::zeros(50, 60, CV_8U);
   EXPECT_EQ(cv::countNonZero(CentreLine(none)), 0);
 }
