@@ -81,11 +81,12 @@ cv::Mat TargetBackground(const Patient& patient, const std::optional<Mat4>& targ
 cv::Mat DrawModelOver(const Patient& patient, const Mat4& cam_from_model, const cv::Mat& frame,
                       const std::string& what);
 
-/// The model at `cam_from_model` against a real frame's full-resolution `annotation`, over
-/// `background` (the RGB frame or TargetBackground): render/picture.h's ComparisonPicture.
-cv::Mat DrawComparison(const Patient& patient, const Mat4& cam_from_model,
-                       const cv::Mat& background, const RealTarget& annotation,
-                       const std::string& title, const std::string& what);
+/// The model's full-resolution `render` (FrameRenderer::Render) against a real frame's
+/// `annotation` at the same size, over `background` (the RGB frame or TargetBackground):
+/// render/picture.h's ComparisonPicture; InputError naming `what` where the sizes differ.
+cv::Mat DrawComparison(const std::vector<float>& render, const cv::Mat& background,
+                       const RealTarget& annotation, const std::string& title,
+                       const std::string& what);
 
 /// Options eval, eval-frames and track share: the agent and how the methods run.
 struct MethodArgs {

@@ -230,6 +230,7 @@ void AddEvalCommands(CLI::App& app) {
       rc.step_head = cfg.step_mode;
       rc.align_fallback = cfg.align_fallback;
       const int S = l.policy ? (*l.policy)->config.input_size : 0;
+      const FrameRenderer full_renderer(l.patient);
 
       StagedPath staged(a->out, StagedPath::Kind::kDirectory);
       nlohmann::json report = {{"config", cfg.ToJson()}, {"frames", nlohmann::json::array()}};
@@ -261,7 +262,8 @@ void AddEvalCommands(CLI::App& app) {
         const std::vector<Mat4> starts = FrameStarts(l.bank, a->inits, cfg.seed, fi);
         // The starts themselves, as a reference row.
         std::vector<double> start_dice;
-        for (const Mat4& s : starts) start_dice.push_back(FrameDice(l.patient, s, full_target));
+        for (const Mat4& s : starts)
+          start_dice.push_back(FrameDice(full_renderer.Render(s), full_target));
         nlohmann::json fj = {{"frame", fc.frame},
                              {"start_dice_median", Median(start_dice)},
                              {"methods", nlohmann::json::array()}};
@@ -269,7 +271,8 @@ void AddEvalCommands(CLI::App& app) {
               " % | | | | | | | | | | |\n";
         const std::optional<Mat4>& truth = ft.truth;
         if (truth) {
-          const FrameAlignment al = MeasureFrameAlignment(l.patient, *truth, full_target);
+          const FrameAlignment al =
+              MeasureFrameAlignment(full_renderer.Render(*truth), full_target);
           fj["truth"] = FrameAlignmentJson(al);
           fj["truth"]["cam_from_model"] = PoseToJson(*truth);
           md += "| " + fc.frame + " | the truth | " + FrameAlignmentCells(al) + "0 | | |\n";
@@ -280,11 +283,11 @@ void AddEvalCommands(CLI::App& app) {
           sc.seed = StreamSeed(cfg.seed ^ 0xc3a5ull, fi);
           const TargetRegistration r = RegisterTarget(method, l.policy ? &*l.policy : nullptr,
                                                       l.patient, l.bank, starts, views, rc, sc);
-          const FrameAlignment al = MeasureFrameAlignment(l.patient, r.cam_from_model, full_target);
+          const std::vector<float> render = full_renderer.Render(r.cam_from_model);
+          const FrameAlignment al = MeasureFrameAlignment(render, full_target);
           const std::string png = fc.frame + "_" + MethodName(method) + ".png";
-          WritePng(staged.path() / png,
-                   DrawComparison(l.patient, r.cam_from_model, background, full_target,
-                                  fc.frame + ", " + MethodName(method), png));
+          WritePng(staged.path() / png, DrawComparison(render, background, full_target,
+                                                       fc.frame + ", " + MethodName(method), png));
           nlohmann::json mj = {{"method", MethodName(method)},
                                {"cam_from_model", PoseToJson(r.cam_from_model)},
                                {"seconds", r.seconds},

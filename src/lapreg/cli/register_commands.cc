@@ -333,8 +333,8 @@ void AddRegisterCommands(CLI::App& app) {
       // model over the target's liver.
       const cv::Mat picture =
           target_pose ? DrawModelOver(patient, result.cam_from_model, background, what)
-                      : DrawComparison(patient, result.cam_from_model, background,
-                                       LoadFrameTarget(*images, a->frame, 0),
+                      : DrawComparison(FrameRenderer(patient).Render(result.cam_from_model),
+                                       background, LoadFrameTarget(*images, a->frame, 0),
                                        a->frame.frame + ", " + MethodName(method), what);
       StagedPath json(a->out, StagedPath::Kind::kFile);
       WriteFileAtomic(json.path(), out.dump(2) + "\n");

@@ -33,19 +33,17 @@ cv::Mat DrawModelOver(const Patient& patient, const Mat4& cam_from_model, const 
   return OverlayPicture(frame, obs.data());
 }
 
-cv::Mat DrawComparison(const Patient& patient, const Mat4& cam_from_model,
-                       const cv::Mat& background, const RealTarget& annotation,
-                       const std::string& title, const std::string& what) {
-  const int H = patient.intrinsics.height, W = patient.intrinsics.width;
-  if (background.cols != W || background.rows != H || annotation.width != W ||
-      annotation.height != H)
+cv::Mat DrawComparison(const std::vector<float>& render, const cv::Mat& background,
+                       const RealTarget& annotation, const std::string& title,
+                       const std::string& what) {
+  const int H = annotation.height, W = annotation.width;
+  if (background.cols != W || background.rows != H)
     FailInput(what, "frame is " + std::to_string(background.cols) + "x" +
                         std::to_string(background.rows) + " but the patient's camera is " +
                         std::to_string(W) + "x" + std::to_string(H));
-  const Renderer renderer(patient, FullResolutionSettings(H, W));
-  std::vector<float> obs(size_t(kNumChannels) * H * W);
-  renderer.Observe({cam_from_model}, obs.data());  // the model under instruments too
-  return ComparisonPicture(background, annotation.obs.data(), obs.data(), title);
+  if (render.size() != size_t(kNumChannels) * H * W)
+    throw std::invalid_argument("DrawComparison: the render is not at the annotation's size");
+  return ComparisonPicture(background, annotation.obs.data(), render.data(), title);
 }
 
 namespace {

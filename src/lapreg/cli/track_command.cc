@@ -90,6 +90,7 @@ void AddTrackCommand(CLI::App& app) {
     Tracker tracker(l.patient, l.bank, l.policy ? &*l.policy : nullptr, tc);
     const int S = l.policy ? (*l.policy)->config.input_size : 0;
     const char* method = MethodName(tc.method);
+    const FrameRenderer full_renderer(l.patient);
 
     StagedPath staged(a->out, StagedPath::Kind::kDirectory);
     const int H = l.patient.intrinsics.height, W = l.patient.intrinsics.width;
@@ -125,8 +126,9 @@ void AddTrackCommand(CLI::App& app) {
       const FrameTargets ft = LoadFrameTargets(l.patient, fc, S, tc.full.alignment);
       const TrackedFrame t = tracker.Next(ft.views);  // the tracker's clock: this call alone
 
-      // Measures: full resolution, as eval-frames.
-      const FrameAlignment al = MeasureFrameAlignment(l.patient, t.cam_from_model, ft.full);
+      // Measures: full resolution, as eval-frames; the overlay draws the same render.
+      const std::vector<float> render = full_renderer.Render(t.cam_from_model);
+      const FrameAlignment al = MeasureFrameAlignment(render, ft.full);
       const std::optional<Mat4>& truth = ft.truth;
       const double m =
           truth ? PoseError(RelativePose(*truth, t.cam_from_model), l.patient.liver_moments) : NAN;
@@ -172,9 +174,8 @@ void AddTrackCommand(CLI::App& app) {
       lig.push_back(al.mean_px[0]), ridge.push_back(al.mean_px[1]), sil.push_back(al.mean_px[2]);
 
       const std::string png = fc.frame + ".png";
-      const cv::Mat picture =
-          DrawComparison(l.patient, t.cam_from_model, TargetBackground(l.patient, std::nullopt, fc),
-                         ft.full, fc.frame + ", track " + method, png);
+      const cv::Mat picture = DrawComparison(render, TargetBackground(l.patient, std::nullopt, fc),
+                                             ft.full, fc.frame + ", track " + method, png);
       WritePng(staged.path() / png, picture);
       if (video.isOpened()) video.write(picture);
       fj["overlay"] = png;

@@ -659,40 +659,68 @@ double MaxOver(const cv::Mat& on, const cv::Mat& dist) {
   return m;
 }
 
-// The model at the target's full resolution, its instrument pixels hidden.
-std::vector<float> FullResolutionRender(const Patient& patient, const Mat4& cam_from_model,
-                                        const RealTarget& t) {
-  if (t.height != patient.intrinsics.height || t.width != patient.intrinsics.width)
-    throw std::invalid_argument("the target is not at the camera's full resolution");
-  std::vector<float> obs(size_t(kNumChannels) * t.height * t.width);
-  Renderer(patient, FullResolutionSettings(t.height, t.width))
-      .Observe({cam_from_model}, obs.data(), t.visibility.data());
+}  // namespace
+
+FrameRenderer::FrameRenderer(const Patient& patient)
+    : renderer_(patient,
+                FullResolutionSettings(patient.intrinsics.height, patient.intrinsics.width)) {}
+
+std::vector<float> FrameRenderer::Render(const Mat4& cam_from_model) const {
+  std::vector<float> obs(size_t(kNumChannels) * height() * width());
+  renderer_.Observe({cam_from_model}, obs.data());
   return obs;
+}
+
+namespace {
+
+void CheckFullResolution(const std::vector<float>& render, const RealTarget& t) {
+  if (render.size() != size_t(kNumChannels) * t.height * t.width)
+    throw std::invalid_argument("the target is not at the render's full resolution");
+}
+
+// The target's visible pixels (255): its instruments are left out of the render as they are of
+// its own channels.
+cv::Mat Visible(const RealTarget& t) {
+  return cv::Mat(t.height, t.width, CV_8U, const_cast<uint8_t*>(t.visibility.data())) > 0;
+}
+
+// StructureMask of the render's channel c where the target is visible.
+cv::Mat VisibleStructure(const std::vector<float>& render, int c, const cv::Mat& visible) {
+  cv::Mat on = StructureMask(render.data(), c, true, visible.rows, visible.cols);
+  return on & visible;
 }
 
 }  // namespace
 
-double FrameDice(const Patient& patient, const Mat4& cam_from_model, const RealTarget& t) {
-  const size_t plane = size_t(t.height) * t.width;
-  return MaskDice(FullResolutionRender(patient, cam_from_model, t).data() + kChMask * plane,
-                  t.obs.data() + kChMask * plane, plane);
+double FrameDice(const std::vector<float>& render, const RealTarget& t) {
+  CheckFullResolution(render, t);
+  const cv::Mat visible = Visible(t);
+  const cv::Mat rendered = VisibleStructure(render, kChMask, visible);
+  const cv::Mat annotated = StructureMask(t.obs.data(), kChMask, true, t.height, t.width);
+  const double both = cv::countNonZero(rendered & annotated);
+  const double sum = cv::countNonZero(rendered) + cv::countNonZero(annotated);
+  return sum > 0 ? 2 * both / sum : 1.0;
 }
 
 FrameAlignment MeasureFrameAlignment(const Patient& patient, const Mat4& cam_from_model,
                                      const RealTarget& t) {
+  return MeasureFrameAlignment(FrameRenderer(patient).Render(cam_from_model), t);
+}
+
+FrameAlignment MeasureFrameAlignment(const std::vector<float>& obs, const RealTarget& t) {
+  CheckFullResolution(obs, t);
   const int H = t.height, W = t.width;
-  const size_t plane = size_t(H) * W;
-  const std::vector<float> obs = FullResolutionRender(patient, cam_from_model, t);
+  const cv::Mat visible = Visible(t);
   const float* tgt = t.obs.data();
   FrameAlignment a;
-  a.dice = MaskDice(obs.data() + kChMask * plane, tgt + kChMask * plane, plane);
+  a.dice = FrameDice(obs, t);
   double reprojection_sum = 0;
   int reprojection_count = 0;
   for (int k = 0; k < 3; ++k) {
     const int c = kFrameStructures[k];
     const cv::Mat annotated_full = StructureMask(tgt, c, true, H, W);
     if (cv::countNonZero(annotated_full) == 0) continue;  // NaN: the frame lacks it
-    const cv::Mat rendered_full = StructureMask(obs.data(), c, true, H, W);
+    const cv::Mat rendered_full = VisibleStructure(obs, c, visible);
     if (cv::countNonZero(rendered_full) == 0) {
       a.mean_px[k] = a.hausdorff_px[k] = H + W;
       a.precision[k] = a.sensitivity[k] = 0;

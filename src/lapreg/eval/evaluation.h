@@ -177,11 +177,29 @@ struct FrameAlignment {
   std::array<double, 3> sensitivity = {NAN, NAN, NAN};
   double reprojection_px = NAN;
 };
+/// The model at the camera's full resolution, as the frame measures and the overlays see it: one
+/// renderer for a command's poses (building one at 1080p costs about as much as a render), one
+/// render of a pose for its measures and its overlay.
+class FrameRenderer {
+ public:
+  explicit FrameRenderer(const Patient& patient);
+  /// [6, H, W]: the model under instruments too (an overlay shows it there; the measures leave
+  /// the target's instrument pixels out themselves).
+  std::vector<float> Render(const Mat4& cam_from_model) const;
+  int height() const { return renderer_.height(); }
+  int width() const { return renderer_.width(); }
+
+ private:
+  Renderer renderer_;
+};
+/// Of `render` (FrameRenderer::Render) against the full-resolution target.
+FrameAlignment MeasureFrameAlignment(const std::vector<float>& render,
+                                     const RealTarget& full_resolution_target);
+/// The same, rendering `cam_from_model` first.
 FrameAlignment MeasureFrameAlignment(const Patient& patient, const Mat4& cam_from_model,
                                      const RealTarget& full_resolution_target);
 /// MeasureFrameAlignment's Dice alone (eval-frames' row of the starts).
-double FrameDice(const Patient& patient, const Mat4& cam_from_model,
-                 const RealTarget& full_resolution_target);
+double FrameDice(const std::vector<float>& render, const RealTarget& full_resolution_target);
 /// Its report fields: dice, ligament_px, ridge_px, silhouette_px (mean_px), reprojection_px,
 /// and per structure hausdorff_px, precision and sensitivity (null for NaN).
 nlohmann::json FrameAlignmentJson(const FrameAlignment& alignment);
