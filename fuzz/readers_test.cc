@@ -34,8 +34,9 @@ TEST(FuzzReaders, EverySeedIsAcceptedByItsReader) {
   }
 }
 
-// fuzz/corpus/READER/ holds every input that once crashed a reader or failed its sanitizers
-// (scripts/fuzz): each must now be read or refused with an InputError, in the ordinary build too.
+// fuzz/corpus/READER/ holds every input that once crashed or hung a reader or failed its
+// sanitizers (scripts/fuzz): each must now be read or refused with an InputError, in the ordinary
+// build too (a hang within IsolationLimits' seconds).
 TEST(FuzzReaders, TheRegressionCorpusIsReadOrRefused) {
   const fs::path corpus = fs::path(LAPREG_SOURCE_DIR) / "fuzz" / "corpus";
   int replayed = 0;

@@ -72,9 +72,9 @@ size_t AddressSpaceInUse() {
 
 [[noreturn]] void Serve(int fd, const IsolatedDecoder::Decode& decode,
                         const IsolationLimits& limits) {
-  // A crash ends the child, silently: the handlers it inherited (a sanitizer's, a fuzzer's)
-  // would report it as the parent's own.
-  for (int sig : {SIGSEGV, SIGBUS, SIGABRT, SIGFPE, SIGILL}) ::signal(sig, SIG_DFL);
+  // A crash or the time limit ends the child, silently: the handlers it inherited (a
+  // sanitizer's, libFuzzer's for SIGALRM) would report it as the parent's own.
+  for (int sig : {SIGSEGV, SIGBUS, SIGABRT, SIGFPE, SIGILL, SIGALRM}) ::signal(sig, SIG_DFL);
   if (__sanitizer_set_death_callback) __sanitizer_set_death_callback(nullptr);
   // Bound the address space the decoder may add (a sanitizer's reserved shadow counts in the
   // parent's share), and each call's time.
@@ -160,8 +160,10 @@ std::string IsolatedDecoder::Run(const std::filesystem::path& file, const std::s
     FailInput(file, "malformed: its reader failed on it (out of memory or aborted)");
   }
   if (answer[0] == kResult) return answer.substr(1);
-  Stop();  // the next call starts from a fresh child, whatever the failure left behind
+  // lapreg's own refusal leaves the decoder as it was; any other exception (a decoder's own, an
+  // allocation beyond the limit) may not, and the next call starts from a fresh child.
   if (answer[0] == kInputError) throw InputError(answer.substr(1));
+  Stop();
   FailInput(file, "malformed: " + (answer.size() > 1 ? answer.substr(1) : "unreadable"));
 }
 

@@ -26,7 +26,11 @@ namespace lapreg {
 
 struct IsolationLimits {
   size_t memory_bytes = size_t(2) << 30;  // address space the child may add to the parent's
-  int seconds = 60;                       // time a call may take before the child is killed
+  // Time a call may take before the child is killed: decoding any of lapreg's inputs takes well
+  // under a second here (a 1080p frame's PNG 20 ms, patient 4's liver 50 ms), and OpenCV's YAML
+  // parser loops forever on some files (fuzz/corpus/intrinsics_yaml/); below scripts/fuzz's hang
+  // limit of 10 s, so that a refused hang is not a finding.
+  int seconds = 8;
 };
 
 class IsolatedDecoder {

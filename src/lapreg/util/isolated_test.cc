@@ -5,6 +5,7 @@
 
 #include <chrono>
 #include <csignal>
+#include <stdexcept>
 #include <thread>
 #include <vector>
 
@@ -72,6 +73,7 @@ TEST(IsolatedDecoder, OneChildServesEveryCallUntilACallEndsIt) {
   IsolatedDecoder decoder([](const std::string& request) {
     if (request == "crash") std::raise(SIGSEGV);
     if (request == "bad") FailInput("x.png", "bad");
+    if (request == "throw") throw std::runtime_error("decoder's own");
     return std::to_string(::getpid()) + " " + request;
   });
   auto pid_of = [](const std::string& answer) { return answer.substr(0, answer.find(' ')); };
@@ -88,9 +90,12 @@ TEST(IsolatedDecoder, OneChildServesEveryCallUntilACallEndsIt) {
                    "b.png: malformed: its reader crashed on it (signal 11)");
   const std::string after_crash = decoder.Run("a.png", "two");
   EXPECT_NE(pid_of(after_crash), pid_of(first));
-  // An InputError keeps its message; a fresh child serves the next call too.
+  // An InputError (lapreg's own refusal) keeps its message and the child; another exception
+  // names the file, and a fresh child serves the next call.
   ExpectInputError([&] { decoder.Run("x.png", "bad"); }, "x.png: bad");
-  EXPECT_NE(pid_of(decoder.Run("a.png", "three")), pid_of(after_crash));
+  EXPECT_EQ(pid_of(decoder.Run("a.png", "three")), pid_of(after_crash));
+  ExpectInputError([&] { decoder.Run("y.png", "throw"); }, "y.png: malformed: decoder's own");
+  EXPECT_NE(pid_of(decoder.Run("a.png", "four")), pid_of(after_crash));
   // Calls from several threads take turns.
   std::vector<std::thread> threads;
   std::vector<std::string> answers(4);
