@@ -1,6 +1,7 @@
 // Subcommand track: a video's frames registered in order, each from the last (eval/tracking.h),
 // measured as eval-frames measures a frame, with the pose change between frames and an overlay
 // per frame (PNGs, and overlay.avi where OpenCV's Motion-JPEG writer opens).
+#include <algorithm>
 #include <cstdio>
 #include <iostream>
 #include <nlohmann/json.hpp>
@@ -29,6 +30,7 @@ void AddTrackCommand(CLI::App& app) {
     double lost_ratio = 3, fps = 10;
     double sigma_mm = TrackConfig::LocalSearch().sigma_mm;
     double sigma_deg = TrackConfig::LocalSearch().sigma_deg;
+    int track_width = TrackConfig::LocalSearch().fine_width;
     bool no_video = false;
   };
   auto a = std::make_shared<Args>();
@@ -56,6 +58,9 @@ void AddTrackCommand(CLI::App& app) {
   cmd->add_option("--track-sigma-deg", a->sigma_deg,
                   "cmaes, rl+cmaes: initial rotation step of the local search, degrees")
       ->capture_default_str();
+  cmd->add_option("--track-width", a->track_width,
+                  "cmaes, rl+cmaes: render width of a later frame's local search and lost test, px")
+      ->capture_default_str();
   cmd->add_option("--fps", a->fps, "Frame rate of overlay.avi")->capture_default_str();
   cmd->add_flag("--no-video", a->no_video, "PNG overlays only");
   cmd->callback([=] {
@@ -65,6 +70,8 @@ void AddTrackCommand(CLI::App& app) {
     if (!(a->fps > 0)) FailInput("--fps", "must be > 0");
     if (!(a->sigma_mm > 0)) FailInput("--track-sigma-mm", "must be > 0");
     if (!(a->sigma_deg > 0)) FailInput("--track-sigma-deg", "must be > 0");
+    if (a->track_width < 16 || a->track_width > 4096)
+      FailInput("--track-width", "must lie in 16..4096");
     LoadedMethods l = LoadMethods(*a);
     if (a->cfg.methods.size() != 1) FailInput("--method", "give one method");
     TrackConfig tc;
@@ -73,7 +80,8 @@ void AddTrackCommand(CLI::App& app) {
     tc.full_starts = a->inits;
     tc.local = TrackConfig::LocalSearch();
     tc.local.alignment = tc.full.alignment;
-    tc.local.fine_width = tc.full.fine_width;  // local and full costs compare
+    tc.local.fine_width = a->track_width;
+    tc.local.coarse_width = std::min(tc.local.coarse_width, a->track_width);
     tc.local.fine_truncation = tc.full.fine_truncation;
     tc.local.coarse_renders = a->track_renders / 2;
     tc.local.fine_renders = a->track_renders - a->track_renders / 2;
@@ -108,6 +116,7 @@ void AddTrackCommand(CLI::App& app) {
                              {"track_starts", a->track_starts},
                              {"track_sigma_mm", a->sigma_mm},
                              {"track_sigma_deg", a->sigma_deg},
+                             {"track_width", a->track_width},
                              {"lost_ratio", a->lost_ratio},
                              {"align_weights", AlignWeightsText(tc.full.alignment)},
                              {"seed", a->cfg.seed}};

@@ -36,9 +36,9 @@ struct TrackConfig {
   double lost_floor = 0.3;
   uint64_t seed = 0;
 
-  /// The local search's defaults: one start, no screening or restarts, steps of 0.5 mm and 0.25°, 20
-  /// renders at 160 px then 20 at 320 px (the full search's fine size and truncation, so that
-  /// local and full costs compare).
+  /// The local search's defaults: one start, no screening or restarts, steps of 0.5 mm and 0.25°,
+  /// 20 renders at 160 px then 20 at 240 px with the full search's fine truncation. The lost test
+  /// compares costs at the local fine size: a full registration's result is scored there again.
   static FrameSearchConfig LocalSearch();
   /// InputError naming the flag of a bad value.
   void Validate() const;

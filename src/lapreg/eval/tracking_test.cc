@@ -172,12 +172,14 @@ TEST(Tracking, TrackCommandFollowsASyntheticSequence) {
   };
   EXPECT_EQ(run({"--lost-ratio", "1", "--out", out}), 2);
   EXPECT_EQ(run({"--track-sigma-mm", "0", "--out", out}), 2);
+  EXPECT_EQ(run({"--track-width", "8", "--out", out}), 2);
   EXPECT_EQ(run({"--method", "rl", "--out", out}), 2);  // no agent
   EXPECT_EQ(run({"--frame", "00", "--out", out}), 2);
   EXPECT_FALSE(std::filesystem::exists(out));
   ASSERT_EQ(run({"--frames", "00,01,02,03,04,05", "--out", out}), 0);
   const auto report = nlohmann::json::parse(ReadFileOrFail(tmp / "track" / "track.json"));
   const auto& s = report["summary"];
+  EXPECT_EQ(report["config"]["track_width"].get<int>(), TrackConfig::LocalSearch().fine_width);
   EXPECT_EQ(s["frames"].get<int>(), 6);
   EXPECT_GE(s["full_registrations"].get<int>(), 1);
   EXPECT_LT(s["m_median"].get<double>(), 10);
