@@ -28,7 +28,8 @@ FrameSearchConfig TrackConfig::LocalSearch() {
   c.sigma_deg = 0.25;
   c.fine_scale = 0.5;
   // 240 px, not the full search's 320: a later frame starts within a millimetre of its pose, and
-  // 240 px tracked as well at two thirds of the time (BENCHMARKS.md, "Video tracking").
+  // at 240 px 194 of 200 tracked frames stayed below 10 mm^2, in 60 % of 320 px's time
+  // (BENCHMARKS.md, "Video tracking").
   c.fine_width = 240;
   return c;
 }
