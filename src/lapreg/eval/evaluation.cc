@@ -690,16 +690,20 @@ cv::Mat VisibleStructure(const std::vector<float>& render, int c, const cv::Mat&
   return on & visible;
 }
 
-}  // namespace
-
-double FrameDice(const std::vector<float>& render, const RealTarget& t) {
-  CheckFullResolution(render, t);
-  const cv::Mat visible = Visible(t);
+// The liver masks' Dice over the visible pixels (the target's own mask is zero elsewhere).
+double VisibleDice(const std::vector<float>& render, const RealTarget& t, const cv::Mat& visible) {
   const cv::Mat rendered = VisibleStructure(render, kChMask, visible);
   const cv::Mat annotated = StructureMask(t.obs.data(), kChMask, true, t.height, t.width);
   const double both = cv::countNonZero(rendered & annotated);
   const double sum = cv::countNonZero(rendered) + cv::countNonZero(annotated);
   return sum > 0 ? 2 * both / sum : 1.0;
+}
+
+}  // namespace
+
+double FrameDice(const std::vector<float>& render, const RealTarget& t) {
+  CheckFullResolution(render, t);
+  return VisibleDice(render, t, Visible(t));
 }
 
 FrameAlignment MeasureFrameAlignment(const Patient& patient, const Mat4& cam_from_model,
@@ -713,7 +717,7 @@ FrameAlignment MeasureFrameAlignment(const std::vector<float>& obs, const RealTa
   const cv::Mat visible = Visible(t);
   const float* tgt = t.obs.data();
   FrameAlignment a;
-  a.dice = FrameDice(obs, t);
+  a.dice = VisibleDice(obs, t, visible);
   double reprojection_sum = 0;
   int reprojection_count = 0;
   for (int k = 0; k < 3; ++k) {
