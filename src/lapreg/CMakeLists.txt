@@ -105,6 +105,7 @@ add_library(lapreg_core STATIC
   eval/plots.cc
   optim/cmaes.cc
   optim/cmaes_registration.cc
+  optim/contour_refine.cc
   optim/frame_search.cc
   render/alignment.cc
   render/annotation_style.cc
@@ -171,6 +172,7 @@ if(LAPREG_BUILD_TESTS)
     model/patient_test.cc
     net/net_test.cc
     net/networks_device_test.cc
+    optim/contour_refine_test.cc
     optim/optim_test.cc
     render/alignment_test.cc
     render/annotation_style_test.cc

@@ -31,6 +31,8 @@ void AddTrackCommand(CLI::App& app) {
     double sigma_mm = TrackConfig::LocalSearch().sigma_mm;
     double sigma_deg = TrackConfig::LocalSearch().sigma_deg;
     int track_width = TrackConfig::LocalSearch().fine_width;
+    std::string track_refine = "contours";
+    int contour_renders = ContourRefineConfig{}.renders;
     bool no_video = false;
   };
   auto a = std::make_shared<Args>();
@@ -61,6 +63,14 @@ void AddTrackCommand(CLI::App& app) {
   cmd->add_option("--track-width", a->track_width,
                   "cmaes, rl+cmaes: render width of a later frame's local search and lost test, px")
       ->capture_default_str();
+  cmd->add_option("--track-refine", a->track_refine,
+                  "cmaes: a later frame's first step, contours (Gauss-Newton on the contours' "
+                  "distances, the local search only where its result looks lost) or search (the "
+                  "local search alone)")
+      ->capture_default_str();
+  cmd->add_option("--track-contour-renders", a->contour_renders,
+                  "cmaes with contours: renders of the Gauss-Newton refinement at most")
+      ->capture_default_str();
   cmd->add_option("--fps", a->fps, "Frame rate of overlay.avi")->capture_default_str();
   cmd->add_flag("--no-video", a->no_video, "PNG overlays only");
   cmd->callback([=] {
@@ -72,6 +82,8 @@ void AddTrackCommand(CLI::App& app) {
     if (!(a->sigma_deg > 0)) FailInput("--track-sigma-deg", "must be > 0");
     if (a->track_width < 16 || a->track_width > 4096)
       FailInput("--track-width", "must lie in 16..4096");
+    if (a->track_refine != "contours" && a->track_refine != "search")
+      FailInput("--track-refine", "must be contours or search, not '" + a->track_refine + "'");
     LoadedMethods l = LoadMethods(*a);
     if (a->cfg.methods.size() != 1) FailInput("--method", "give one method");
     TrackConfig tc;
@@ -94,6 +106,8 @@ void AddTrackCommand(CLI::App& app) {
     tc.local_steps = a->track_steps;
     tc.perturbed_starts = a->track_starts;
     tc.lost_ratio = a->lost_ratio;
+    tc.contours = a->track_refine == "contours";
+    tc.contour.renders = a->contour_renders;
     tc.seed = a->cfg.seed;
     Tracker tracker(l.patient, l.bank, l.policy ? &*l.policy : nullptr, tc);
     const int S = l.policy ? (*l.policy)->config.input_size : 0;
@@ -117,6 +131,8 @@ void AddTrackCommand(CLI::App& app) {
                              {"track_sigma_mm", a->sigma_mm},
                              {"track_sigma_deg", a->sigma_deg},
                              {"track_width", a->track_width},
+                             {"track_refine", a->track_refine},
+                             {"track_contour_renders", a->contour_renders},
                              {"lost_ratio", a->lost_ratio},
                              {"align_weights", AlignWeightsText(tc.full.alignment)},
                              {"seed", a->cfg.seed}};
@@ -148,6 +164,7 @@ void AddTrackCommand(CLI::App& app) {
                            {"renders", t.renders},
                            {"cost", t.cost},
                            {"full_registration", t.full},
+                           {"searched", t.searched},
                            {"lost", t.lost},
                            {"local_cost", NumberOrNull(t.local_cost)},
                            {"m_final", NumberOrNull(m)}};
@@ -191,9 +208,10 @@ void AddTrackCommand(CLI::App& app) {
       WriteFileAtomic(staged.path() / (fc.frame + ".json"), fj.dump(1) + "\n");
       per_frame.push_back(fj);
       rows += "| " + fc.frame + " | " +
-              (t.lost   ? "lost, registered afresh"
-               : t.full ? "full"
-                        : "from the last") +
+              (t.lost       ? "lost, registered afresh"
+               : t.full     ? "full"
+               : t.searched ? "from the last, searched"
+                            : "from the last") +
               " | " + FrameAlignmentCells(al) + Px(m) + " | " + Px(change.deg) + " / " +
               Px(change.mm) + " | " + Px(1000 * t.seconds) + " | " + std::to_string(t.renders) +
               " |\n";

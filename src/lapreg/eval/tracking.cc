@@ -37,6 +37,7 @@ FrameSearchConfig TrackConfig::LocalSearch() {
 void TrackConfig::Validate() const {
   full.Validate();
   local.Validate();
+  contour.Validate();
   if (full_starts < 1) FailInput("--inits", "must be >= 1");
   if (local_steps < 1) FailInput("--track-steps", "must be >= 1");
   if (perturbed_starts < 0) FailInput("--track-starts", "must be >= 0");
@@ -65,6 +66,12 @@ Tracker::Tracker(const Patient& patient, const PoseBank& bank, Policy* policy,
               std::string("--method ") + MethodName(config_.method) + " needs a trained agent");
 }
 
+AlignmentSettings Tracker::FineSettings(const TargetViews& target) const {
+  AlignmentSettings settings = target.alignment;
+  settings.truncation = config_.local.fine_truncation;
+  return settings;
+}
+
 TargetRegistration Tracker::Local(const TargetViews& target, const Mat4& from,
                                   uint64_t seed) const {
   std::vector<Mat4> starts = {from};
@@ -82,13 +89,11 @@ TargetRegistration Tracker::Local(const TargetViews& target, const Mat4& from,
   sc.seed = StreamSeed(seed, 3);
   TargetRegistration r = RegisterTarget(config_.method, policy_, patient_, bank_, starts, target,
                                         rc, sc, &local_renderers_);
+  // CMA-ES returns the best pose it sampled, never its start: where the camera barely moved,
+  // the previous pose may align better than every sample. Never worse than standing still.
   if (r.search) {
-    // CMA-ES returns the best pose it sampled, never its start: where the camera barely moved,
-    // the previous pose may align better than every sample. Never worse than standing still.
-    AlignmentSettings settings = target.alignment;
-    settings.truncation = sc.fine_truncation;
     const Alignment still =
-        AlignPose(local_renderers_.fine, from, target.search(sc.fine_width), settings);
+        AlignPose(local_renderers_.fine, from, target.search(sc.fine_width), FineSettings(target));
     ++r.renders;
     if (still.cost < r.search->alignment.cost) {
       r.cam_from_model = r.search->cam_from_model = from;
@@ -96,6 +101,33 @@ TargetRegistration Tracker::Local(const TargetViews& target, const Mat4& from,
       r.search->origin = "previous pose";
     }
   }
+  return r;
+}
+
+TargetRegistration Tracker::Contours(const TargetViews& target, const Mat4& from) const {
+  const RealTarget fine = target.search(config_.local.fine_width);
+  const AlignmentSettings settings = FineSettings(target);
+  ContourRefineConfig cc = config_.contour;
+  cc.truncation = config_.local.fine_truncation;
+  const ContourRefinement c = RefineByContours(local_renderers_.fine, from, fine, settings,
+                                               patient_.liver_moments.mean, cc);
+  // The result and the previous pose scored in one batch (two images, both cores): the result
+  // where it aligns better, never worse than standing still.
+  const Renderer& renderer = local_renderers_.fine;
+  const size_t obs_size = size_t(kNumChannels) * renderer.height() * renderer.width();
+  std::vector<float> obs(2 * obs_size);
+  renderer.Observe({c.cam_from_model, from}, obs.data(),
+                   fine.visibility.empty() ? nullptr : fine.visibility.data());
+  const AlignmentTarget aligned(fine.obs.data(), fine.height, fine.width, settings);
+  const Alignment refined = aligned.Compare(obs.data()),
+                  still = aligned.Compare(obs.data() + obs_size);
+  TargetRegistration r;
+  r.search.emplace();
+  const bool moved = refined.cost <= still.cost;
+  r.cam_from_model = r.search->cam_from_model = moved ? c.cam_from_model : from;
+  r.search->alignment = moved ? refined : still;
+  r.search->origin = moved ? "contours" : "previous pose";
+  r.renders = r.search->renders = c.renders + 2;
   return r;
 }
 
@@ -132,10 +164,19 @@ TrackedFrame Tracker::Next(const TargetViews& target) {
     out.cost = Cost(target, out.registration, config_.full);
     out.renders = out.registration.renders;
   } else {
-    out.registration = Local(target, *previous_, seed);
+    const double limit = std::max(config_.lost_ratio * Median(costs_), config_.lost_floor);
+    const bool contours = config_.contours && config_.method == Method::kCmaes;
+    out.registration = contours ? Contours(target, *previous_) : Local(target, *previous_, seed);
     out.cost = Cost(target, out.registration, config_.local);
     out.renders = out.registration.renders;
-    if (out.cost > std::max(config_.lost_ratio * Median(costs_), config_.lost_floor)) {
+    if (contours && out.cost > limit) {
+      out.searched = true;
+      TargetRegistration searched = Local(target, out.registration.cam_from_model, seed);
+      const double cost = Cost(target, searched, config_.local);
+      out.renders += searched.renders;
+      if (cost < out.cost) out.registration = std::move(searched), out.cost = cost;
+    }
+    if (out.cost > limit) {
       out.lost = out.full = true;
       out.local_cost = out.cost;
       TargetRegistration again = Full(target, out.registration.cam_from_model, seed);

@@ -1,30 +1,37 @@
 // Registration of a video, frame after frame (`lapreg track`): the first frame registered as
 // `register` does (random starts, the frame search, the agent), each later one from the previous
 // result with a small budget, and registered afresh when its alignment cost says the track is lost.
-//   cmaes     a later frame is a local frame search from the previous pose: no screening, no
-//             restarts, small steps, `local` budgets; the previous pose itself where it aligns
-//             better than every pose the search sampled.
+//   cmaes     a later frame is refined from the previous pose by the contours' Gauss-Newton steps
+//             (optim/contour_refine.h: a few renders), and where that result's cost passes the
+//             lost limit, by a local frame search from it (no screening, no restarts, small
+//             steps, `local` budgets); either keeps the previous pose where it aligns better.
+//             `contours` false: the local search alone.
 //   rl        the agent from the previous pose and `perturbed_starts` poses near it, at most
 //             `local_steps` steps; the best-aligned result wins.
 //   rl+cmaes  the agent's local result, then the local frame search from it.
 // Lost: the frame's alignment cost (render/alignment.h, at the local search's fine size) above
-// `lost_ratio` times the median cost of the frames tracked so far and above `lost_floor`; the
-// full registration from random starts and the previous pose then replaces the local result
-// where it aligns better.
+// `lost_ratio` times the median cost of the frames tracked so far and above `lost_floor` after
+// the local steps (the local search included); the full registration from random starts and the
+// previous pose then replaces the local result where it aligns better.
 #pragma once
 
 #include <optional>
 #include <vector>
 
 #include "lapreg/eval/evaluation.h"
+#include "lapreg/optim/contour_refine.h"
 
 namespace lapreg {
 
 struct TrackConfig {
   Method method = Method::kCmaes;
-  FrameSearchConfig full;    // the first frame's and a lost frame's registration
-  int full_starts = 10;      // random pose-bank starts of a full registration
-  FrameSearchConfig local;   // the local search of cmaes and rl+cmaes (LocalSearch())
+  FrameSearchConfig full;   // the first frame's and a lost frame's registration
+  int full_starts = 10;     // random pose-bank starts of a full registration
+  FrameSearchConfig local;  // the local search of cmaes and rl+cmaes (LocalSearch())
+  // cmaes: a later frame's first step is the contours' refinement at the local search's fine
+  // size, truncated as its fine stage (`contour.truncation` is set from local.fine_truncation).
+  bool contours = true;
+  ContourRefineConfig contour;
   RegisterConfig rl;         // the agent's inference (threshold, step head, fallback)
   int local_steps = 32;      // rl: step limit of a later frame
   int perturbed_starts = 3;  // rl: starts near the previous pose, besides it
@@ -50,6 +57,7 @@ struct TrackedFrame {
   int renders = 0;
   double cost = 0;                  // alignment cost at the local search's fine size
   bool full = false;                // registered afresh: the first frame, or a lost one
+  bool searched = false;            // cmaes: the contours' result passed the limit; searched
   bool lost = false;                // the local result's cost passed the limit
   double local_cost = NAN;          // a lost frame's local result's cost
   TargetRegistration registration;  // of the pose returned
@@ -65,6 +73,8 @@ class Tracker {
 
  private:
   TargetRegistration Local(const TargetViews& target, const Mat4& from, uint64_t seed) const;
+  TargetRegistration Contours(const TargetViews& target, const Mat4& from) const;
+  AlignmentSettings FineSettings(const TargetViews& target) const;  // the local fine stage's
   TargetRegistration Full(const TargetViews& target, const std::optional<Mat4>& from,
                           uint64_t seed) const;
   // r's alignment cost at the local search's fine size; `ran`: the search that made r.

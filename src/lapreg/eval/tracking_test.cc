@@ -47,32 +47,46 @@ double M(const Mat4& truth, const Mat4& found) {
 
 TEST(Tracking, FollowsASmoothSequenceFromTheLastPose) {
   // 48 frames along a smooth camera path, about 0.5 mm apart (m 0.3 mm² between neighbours): the
-  // first is registered in full, each later one by the local search from the last result, at a
-  // fraction of the renders, as precisely.
+  // first is registered in full, each later one from the last result, at a fraction of the
+  // renders, as precisely: by the contours' refinement (the default), or by the local search.
   const auto& f = Data();
   std::vector<Mat4> candidates(f.bank.poses.begin(), f.bank.poses.begin() + 200);
   const std::vector<Mat4> path =
       CameraPath(ChainedKeys(candidates, 2, f.patient.liver_moments, 4), 48);
-  const TrackConfig config = SmallTrack();
-  Tracker tracker(f.patient, f.bank, nullptr, config);
-  std::vector<TrackedFrame> frames;
-  for (const Mat4& pose : path) frames.push_back(tracker.Next(Rendered(pose)));
-  ASSERT_EQ(frames.size(), 48u);
-  EXPECT_TRUE(frames[0].full);
-  EXPECT_LT(M(path[0], frames[0].cam_from_model), 10);
-  // Each CMA-ES run within a generation of its budget, the final alignment and the previous pose.
-  const int local_budget = config.local.coarse_renders + config.local.fine_renders + 2 * 9 + 2;
-  for (size_t i = 1; i < frames.size(); ++i) {
-    EXPECT_FALSE(frames[i].full) << "frame " << i;
-    EXPECT_FALSE(frames[i].lost) << "frame " << i;
-    EXPECT_LT(M(path[i], frames[i].cam_from_model), 10) << "frame " << i;
-    EXPECT_LE(frames[i].renders, local_budget);
-    EXPECT_LT(frames[i].renders * 5, frames[0].renders);
+  for (const bool contours : {true, false}) {
+    SCOPED_TRACE(contours ? "contours" : "local search");
+    TrackConfig config = SmallTrack();
+    config.contours = contours;
+    Tracker tracker(f.patient, f.bank, nullptr, config);
+    std::vector<TrackedFrame> frames;
+    for (const Mat4& pose : path) frames.push_back(tracker.Next(Rendered(pose)));
+    ASSERT_EQ(frames.size(), 48u);
+    EXPECT_TRUE(frames[0].full);
+    EXPECT_LT(M(path[0], frames[0].cam_from_model), 10);
+    // Contours: its renders and the two poses scored. The search: each CMA-ES run within a
+    // generation of its budget, the final alignment and the previous pose.
+    const int local_budget =
+        contours ? 2 * config.contour.renders + 2
+                 : config.local.coarse_renders + config.local.fine_renders + 2 * 9 + 2;
+    for (size_t i = 1; i < frames.size(); ++i) {
+      EXPECT_FALSE(frames[i].full) << "frame " << i;
+      EXPECT_FALSE(frames[i].lost) << "frame " << i;
+      EXPECT_FALSE(frames[i].searched) << "frame " << i;
+      EXPECT_LT(M(path[i], frames[i].cam_from_model), 10) << "frame " << i;
+      EXPECT_LE(frames[i].renders, local_budget);
+      EXPECT_LT(frames[i].renders * 5, frames[0].renders);
+      const std::string& origin = frames[i].registration.search->origin;
+      if (contours)
+        EXPECT_TRUE(origin == "contours" || origin == "previous pose") << origin;
+      else
+        EXPECT_NE(origin, "contours");
+    }
+    // The same seed, the same track.
+    Tracker again(f.patient, f.bank, nullptr, config);
+    for (size_t i = 0; i < 3; ++i)
+      EXPECT_TRUE(
+          again.Next(Rendered(path[i])).cam_from_model.isApprox(frames[i].cam_from_model, 0));
   }
-  // The same seed, the same track.
-  Tracker again(f.patient, f.bank, nullptr, config);
-  for (size_t i = 0; i < 3; ++i)
-    EXPECT_TRUE(again.Next(Rendered(path[i])).cam_from_model.isApprox(frames[i].cam_from_model, 0));
 }
 
 TEST(Tracking, RegistersAfreshWhenTheTrackIsLost) {
@@ -89,6 +103,8 @@ TEST(Tracking, RegistersAfreshWhenTheTrackIsLost) {
   const TrackedFrame t1 = tracker.Next(Rendered(b));
   const TrackedFrame t2 = tracker.Next(Rendered(far));
   EXPECT_FALSE(t1.lost);
+  EXPECT_FALSE(t1.searched);
+  EXPECT_TRUE(t2.searched);  // the contours' result passed the limit, then the local search's
   EXPECT_TRUE(t2.lost);
   EXPECT_TRUE(t2.full);
   EXPECT_GT(t2.local_cost, 3 * t1.cost);
@@ -173,6 +189,8 @@ TEST(Tracking, TrackCommandFollowsASyntheticSequence) {
   EXPECT_EQ(run({"--lost-ratio", "1", "--out", out}), 2);
   EXPECT_EQ(run({"--track-sigma-mm", "0", "--out", out}), 2);
   EXPECT_EQ(run({"--track-width", "8", "--out", out}), 2);
+  EXPECT_EQ(run({"--track-refine", "gauss", "--out", out}), 2);
+  EXPECT_EQ(run({"--track-contour-renders", "0", "--out", out}), 2);
   EXPECT_EQ(run({"--method", "rl", "--out", out}), 2);  // no agent
   EXPECT_EQ(run({"--frame", "00", "--out", out}), 2);
   EXPECT_FALSE(std::filesystem::exists(out));
@@ -180,6 +198,9 @@ TEST(Tracking, TrackCommandFollowsASyntheticSequence) {
   const auto report = nlohmann::json::parse(ReadFileOrFail(tmp / "track" / "track.json"));
   const auto& s = report["summary"];
   EXPECT_EQ(report["config"]["track_width"].get<int>(), TrackConfig::LocalSearch().fine_width);
+  EXPECT_EQ(report["config"]["track_refine"].get<std::string>(), "contours");
+  const std::string origin = report["frames"][1]["search"]["origin"].get<std::string>();
+  EXPECT_TRUE(origin == "contours" || origin == "previous pose") << origin;
   EXPECT_EQ(s["frames"].get<int>(), 6);
   EXPECT_GE(s["full_registrations"].get<int>(), 1);
   EXPECT_LT(s["m_median"].get<double>(), 10);
