@@ -5,15 +5,19 @@
 // buffer, the model point behind each. Those points are then moved by robust Gauss-Newton steps:
 // each rendered point towards the nearest target pixel of its structure, and each target pixel
 // pulls the rendered point nearest to it, so that both directions count as in the alignment cost
-// (render/alignment.h), whose weights it takes; each direction is a mean over its pixels. Then
-// the model is rendered again at the new pose, `renders` times at most.
+// (render/alignment.h), whose weights it takes; each direction is a mean over its pixels. A
+// residual is the distance along the curve's normal at the pixel matched (point to line: a curve
+// may slide along itself), the whole offset where the pixels there draw no line. Then the model
+// is rendered again at the new pose, `renders` times at most.
 //   Outline: the liver-mask pixels with a 4-neighbour in the image that is visible background: the
 //            occluding contour, not the image border nor an instrument's edge. It stands for the
 //            mask and the silhouette: it weighs mask_weight + silhouette_weight.
 //   Robust:  Tukey's biweight of the residual's length, zero beyond `truncation` x the image
 //            diagonal (the cost's truncation): a deformed lobe or a stray stroke pulls nothing.
+//   Prior:   1/2 xi^T P xi of the motion xi from the start (see `stiffness`), so that the pose
+//            stays put along the directions that the few contours of a frame leave free.
 //   Steps:   about the liver's centroid (its translation apart from the rotation), Levenberg-
-//            Marquardt damped, taken only where the robust sum falls.
+//            Marquardt damped, taken only where the robust sum plus the prior falls.
 #pragma once
 
 #include "lapreg/env/real_target.h"
