@@ -468,6 +468,26 @@ TEST(RealTarget, SplitsARidgeThatCrossesTheLigament) {
   EXPECT_THROW(BuildRealTarget(FrameFiles::Find(tmp.path(), "09"), k, opt), InputError);
 }
 
+// A frame with the liver mask alone (a segmentation's output): no landmarks, no silhouette.
+TEST(RealTarget, AFrameMayBeTheLiverMaskAlone) {
+  testing::TempDir tmp;
+  Intrinsics k;
+  k.width = 320, k.height = 240, k.fx = k.fy = 250, k.cx = 159.5, k.cy = 119.5;
+  cv::Mat mask(240, 320, CV_8U, cv::Scalar(0));
+  cv::circle(mask, {150, 120}, 90, cv::Scalar(255), cv::FILLED);
+  cv::imwrite((tmp / "01_liver_mask.png").string(), mask);
+  const FrameFiles files = FrameFiles::Find(tmp.path(), "01");
+  EXPECT_FALSE(files.contours || files.ligament || files.ridge || files.silhouette);
+  TargetOptions opt;
+  opt.size = 64;
+  const RealTarget t = BuildRealTarget(files, k, opt);
+  const int n = 64 * 64;
+  for (int c : {kChLigament, kChRidgeRight, kChRidgeLeft, kChSilhouette, kChDepth})
+    EXPECT_EQ(ChannelPixels(t.obs.data(), c, n), 0) << c;
+  // The circle of radius 90 px, scaled per axis (320 x 240 -> 64 x 64): an ellipse of 18 x 24.
+  EXPECT_NEAR(ChannelPixels(t.obs.data(), kChMask, n), M_PI * 18 * 24, 60);
+}
+
 TEST(RealTarget, AFrameReadOnceGivesTheTargetsOfReadingItAgainAtEverySize) {
   testing::TempDir tmp;
   Intrinsics k;

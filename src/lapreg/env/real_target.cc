@@ -48,9 +48,7 @@ FrameFiles FrameFiles::Find(const fs::path& dir, const std::string& frame) {
   f.ridge_right = file("ridge_right.png");
   f.ridge_left = file("ridge_left.png");
   f.silhouette = file("silhouette.png");
-  if (!f.contours && !f.ligament && !f.ridge && !f.ridge_right && !f.silhouette)
-    FailInput(dir / (frame + "_contours.png"),
-              "no such file, and no per-structure PNGs (_ligament, _ridge, _silhouette) either");
+  // Neither contours nor per-structure PNGs: the liver mask alone (a segmentation's output).
   for (const char* ext : {"depth.png", "depth.npy", "depth.exr"})
     if (!f.depth) f.depth = file(ext);
   f.visibility = file("liver_mask_without_tool.png");

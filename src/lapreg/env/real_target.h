@@ -5,7 +5,7 @@
 //   NN_liver_mask.png              liver mask (non-zero = liver)                  required
 //   NN_contours.png                colour-coded landmark contours                 or, instead:
 //   NN_ligament.png, NN_ridge.png (or NN_ridge_right.png and NN_ridge_left.png),
-//   NN_silhouette.png              one binary PNG per structure
+//   NN_silhouette.png              one binary PNG per structure   (neither: the mask alone)
 //   NN_depth.png | .npy | .exr     depth estimate, larger = nearer unless told    optional
 //   NN_liver_mask_without_tool.png the liver minus instruments: the visibility    optional
 //

@@ -2,6 +2,7 @@
 
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <nlohmann/json.hpp>
 #include <random>
 
@@ -217,6 +218,24 @@ TEST(Tracking, TrackCommandFollowsASyntheticSequence) {
   const std::string md = ReadFileOrFail(tmp / "track" / "report.md");
   EXPECT_NE(md.find("| from the last |"), std::string::npos);
   EXPECT_NE(md.find("Against the true poses"), std::string::npos);
+  // Frames of the liver mask alone (a segmentation's output): tracked by its outline.
+  const std::filesystem::path masks = tmp / "masks";
+  std::filesystem::create_directories(masks);
+  for (const char* name : {"00", "01", "02", "03"})
+    for (const char* suffix : {"_liver_mask.png", "_pose.json"})
+      std::filesystem::copy_file(std::filesystem::path(frames) / (std::string(name) + suffix),
+                                 masks / (std::string(name) + suffix));
+  std::vector<std::string> mask_args = common;
+  *(std::find(mask_args.begin(), mask_args.end(), "--frame-dir") + 1) = masks.string();
+  for (const char* a : {"--no-video", "--out"}) mask_args.push_back(a);
+  mask_args.push_back((tmp / "masks_track").string());
+  ASSERT_EQ(RunCli(mask_args), 0);
+  const auto mr = nlohmann::json::parse(ReadFileOrFail(tmp / "masks_track" / "track.json"));
+  EXPECT_EQ(mr["summary"]["frames"].get<int>(), 4);
+  EXPECT_TRUE(mr["summary"]["ligament_px_median"].is_null());
+  EXPECT_LT(mr["summary"]["m_median"].get<double>(), 50);
+  EXPECT_GT(mr["summary"]["dice_median"].get<double>(), 0.95);
+
   // The agent's way (an untrained one here): its local steps, then the local search.
   const std::string agent = testing::UntrainedEncoder(tmp).string();
   ASSERT_EQ(run({"--method", "rl+cmaes", "--agent", agent, "--track-steps", "4", "--track-starts",
