@@ -148,9 +148,8 @@ double Tracker::Cost(const TargetViews& target, const TargetRegistration& r,
   // The search's own final cost where it was computed as the local search's is.
   if (r.search && ran.fine_width == l.fine_width && ran.fine_truncation == l.fine_truncation)
     return r.search->alignment.cost;
-  AlignmentSettings settings = target.alignment;
-  settings.truncation = l.fine_truncation;
-  return AlignPose(local_renderers_.fine, r.cam_from_model, target.search(l.fine_width), settings)
+  return AlignPose(local_renderers_.fine, r.cam_from_model, target.search(l.fine_width),
+                   FineSettings(target))
       .cost;
 }
 

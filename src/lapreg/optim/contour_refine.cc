@@ -121,6 +121,12 @@ double Weight(int s, const AlignmentSettings& a) {
   return a.merge_ridges ? a.ridge_weight : 0.5 * a.ridge_weight;
 }
 
+// Pixel coordinates of camera-frame point P (z > 0) in camera k.
+Vec2 PixelOf(const Intrinsics& k, const Vec3& P) {
+  const double iz = 1 / P.z();
+  return {k.fx * P.x() * iz + k.cx, k.fy * P.y() * iz + k.cy};
+}
+
 // Tukey's biweight: rho(r) and the IRLS weight psi(r) / r, scale c.
 double TukeyRho(double r, double c) {
   if (r >= c) return c * c / 6;
@@ -209,14 +215,9 @@ class Problem {
     const Vec3 t = pose.topRightCorner<3, 1>();
     // A residual: the distance from q along the curve's normal (point to line), or where that is
     // zero the whole offset (point to point).
-    const auto add = [&](const Vec3& x_model, const Vec2& q, const Vec2& normal, double w) {
-      const Vec3 P = R * x_model + t;
-      if (!(P.z() > 1e-6)) {
-        sum += w * c_ * c_ / 6;
-        return;
-      }
-      const double iz = 1 / P.z();
-      const Vec2 u(k.fx * P.x() * iz + k.cx, k.fy * P.y() * iz + k.cy);
+    // P: the point in the camera frame (z > 0), u: its pixel.
+    const auto add = [&](const Vec3& P, const Vec2& u, const Vec2& q, const Vec2& normal,
+                         double w) {
       const Vec2 e = u - q;
       const bool line = normal.squaredNorm() > 0;
       const double r = line ? std::abs(normal.dot(e)) : e.norm();
@@ -226,6 +227,7 @@ class Problem {
       if (!h) return;
       const double irls = w * TukeyWeight(r, c_);
       if (irls == 0) return;
+      const double iz = 1 / P.z();
       Eigen::Matrix<double, 2, 3> du;
       du << k.fx * iz, 0, -k.fx * P.x() * iz * iz, 0, k.fy * iz, -k.fy * P.y() * iz * iz;
       Mat26 J;
@@ -248,20 +250,26 @@ class Problem {
       const double w_render = 0.5 * slot.weight / double(slot.model.size());
       for (const Vec3& x : slot.model) {
         const Vec3 P = R * x + t;
-        const int px = P.z() > 1e-6 ? int(std::lround(k.fx * P.x() / P.z() + k.cx)) : -1;
-        const int py = P.z() > 1e-6 ? int(std::lround(k.fy * P.y() / P.z() + k.cy)) : -1;
+        const Vec2 u = P.z() > 1e-6 ? PixelOf(k, P) : Vec2(-1, -1);
+        const int px = int(std::lround(u.x())), py = int(std::lround(u.y()));
         if (px < 0 || py < 0 || px >= W_ || py >= H_) {
-          sum += w_render * c_ * c_ / 6;  // out of the image: the truncated cost
+          sum += w_render * c_ * c_ / 6;  // behind the camera or out of the image: truncated
           continue;
         }
         const int i = target.At(px, py);
-        add(x, Vec2(target.pixels[i].x, target.pixels[i].y), target.normals[i], w_render);
+        add(P, u, Vec2(target.pixels[i].x, target.pixels[i].y), target.normals[i], w_render);
       }
       // Target -> render: each target pixel to its nearest rendered point (as rendered).
       const double w_target = 0.5 * slot.weight / double(target.pixels.size());
       for (size_t j = 0; j < target.pixels.size(); ++j) {
         const int i = slot.nearest_rendered[j];
-        add(slot.model[i], Vec2(target.pixels[j].x, target.pixels[j].y), slot.normal[i], w_target);
+        const Vec3 P = R * slot.model[i] + t;
+        if (!(P.z() > 1e-6)) {
+          sum += w_target * c_ * c_ / 6;
+          continue;
+        }
+        add(P, PixelOf(k, P), Vec2(target.pixels[j].x, target.pixels[j].y), slot.normal[i],
+            w_target);
       }
     }
     if (count) *count = n, *squared = sq;
@@ -286,8 +294,7 @@ class Problem {
       for (const Vec3& x : slot.model) {
         const Vec3 pa = (a * x.homogeneous()).head<3>(), pb = (b * x.homogeneous()).head<3>();
         if (!(pa.z() > 1e-6 && pb.z() > 1e-6)) continue;
-        sum += std::hypot(k.fx * (pa.x() / pa.z() - pb.x() / pb.z()),
-                          k.fy * (pa.y() / pa.z() - pb.y() / pb.z()));
+        sum += (PixelOf(k, pa) - PixelOf(k, pb)).norm();
         ++n;
       }
     return n ? sum / n : 0;
