@@ -11,6 +11,8 @@ option(LAPREG_BUILD_TESTS "Build the unit tests" ON)
 option(LAPREG_BUILD_BENCH "Build the Google Benchmark executables" ON)
 # ON (scripts/fuzz, with clang): the readers' libFuzzer harness, build-fuzz/lapreg_fuzz.
 option(LAPREG_BUILD_FUZZ "Build the libFuzzer harness of the file readers" OFF)
+# ON: LibTorch's headers compiled once a build (src/lapreg/CMakeLists.txt says where).
+option(LAPREG_PCH "Precompile LibTorch's headers" ON)
 # OFF: the CPU rasteriser without its AVX2 clone (for compilers without target_clones, and to
 # test the plain x86-64 path on a CPU that has AVX2).
 option(LAPREG_SIMD_CLONES "Compile the rasteriser's image code and the observation's pixel loops for AVX-512 and AVX2 too, chosen at run time" ON)

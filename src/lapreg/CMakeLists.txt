@@ -57,10 +57,13 @@ if(LAPREG_HAVE_CUDA)
   set_source_files_properties(render/rasterizer_cuda.cu PROPERTIES COMPILE_OPTIONS "-fmad=false;--expt-relaxed-constexpr")
 endif()
 
-# The networks, LibTorch and nlohmann-json only, for the same reason.
-add_library(lapreg_nets STATIC net/networks.cc net/onednn_trunk.cc net/precision.cc)
+# The networks and their checkpoints, LibTorch, nlohmann-json and lapreg_util only, for the same
+# reason (and so that the fuzzing harness reads checkpoints without the rest of LibTorch's code).
+add_library(lapreg_nets STATIC net/checkpoint.cc net/networks.cc net/onednn_trunk.cc
+            net/precision.cc)
 target_include_directories(lapreg_nets PUBLIC ${PROJECT_SOURCE_DIR}/src)
-target_link_libraries(lapreg_nets PUBLIC nlohmann_json::nlohmann_json ${TORCH_LIBRARIES})
+target_link_libraries(lapreg_nets PUBLIC lapreg_util nlohmann_json::nlohmann_json
+                      ${TORCH_LIBRARIES})
 if(LAPREG_HAVE_ONEDNN)
   target_compile_definitions(lapreg_nets PRIVATE LAPREG_HAVE_ONEDNN=1)
   target_include_directories(lapreg_nets PRIVATE ${LAPREG_DNNL_INCLUDE_DIR})
@@ -136,7 +139,6 @@ endif()
 add_library(lapreg_torch STATIC
   env/augment.cc
   env/batch_env.cc
-  net/checkpoint.cc
   net/pretrain.cc
   render/observation_torch.cc
   eval/evaluation.cc
@@ -145,12 +147,23 @@ add_library(lapreg_torch STATIC
   rl/train.cc
 )
 target_link_libraries(lapreg_torch PUBLIC lapreg_core lapreg_nets)
+# LibTorch's headers cost about 38 s of GCC in every translation unit that includes them (Zen 1):
+# compiled once a build instead, as a precompiled header that the targets of the whole program
+# share (they have the same flags; lapreg_nets, built without OpenMP, has its own). A target that
+# reuses it still includes what it uses itself: scripts/check-libtorch2 compiles files without it.
+if(LAPREG_PCH)
+  target_precompile_headers(lapreg_nets PRIVATE <torch/torch.h>)
+  target_precompile_headers(lapreg_torch PRIVATE <torch/torch.h>)
+endif()
 
 add_library(lapreg_cli STATIC cli/commands.cc cli/demo_command.cc cli/env_commands.cc
             cli/eval_commands.cc cli/frame_validation.cc cli/net_commands.cc
             cli/patient_commands.cc cli/register_commands.cc cli/render_commands.cc
             cli/track_command.cc)
 target_link_libraries(lapreg_cli PUBLIC lapreg_core lapreg_torch)
+if(LAPREG_PCH)
+  target_precompile_headers(lapreg_cli REUSE_FROM lapreg_torch)
+endif()
 if(TARGET CLI11::CLI11)
   target_link_libraries(lapreg_cli PUBLIC CLI11::CLI11)
 endif()
@@ -188,6 +201,13 @@ if(LAPREG_BUILD_TESTS)
   )
   target_link_libraries(lapreg_tests PRIVATE lapreg_cli lapreg_fuzz_readers GTest::gtest
                                              GTest::gtest_main)
+  if(LAPREG_PCH)
+    target_precompile_headers(lapreg_tests REUSE_FROM lapreg_torch)
+    # Loading the 570-MB header costs 12 s, more than these four without LibTorch take whole.
+    set_source_files_properties(render/dilation_test.cc render/rasterizer_test.cc
+                                util/allocator_test.cc util/progress_test.cc
+                                PROPERTIES SKIP_PRECOMPILE_HEADERS ON)
+  endif()
   # Tests find ../shared/data beside the checkout (or $LAPREG_DATA) and skip when it is absent.
   target_compile_definitions(lapreg_tests PRIVATE
     LAPREG_SOURCE_DIR="${PROJECT_SOURCE_DIR}" LAPREG_BINARY_DIR="${PROJECT_BINARY_DIR}")
