@@ -3,7 +3,7 @@
 # compiled with -fsanitize=fuzzer-no-link,address,undefined), the libFuzzer harness.
 add_library(lapreg_fuzz_readers STATIC readers.cc)
 target_include_directories(lapreg_fuzz_readers PUBLIC ${PROJECT_SOURCE_DIR})
-target_link_libraries(lapreg_fuzz_readers PUBLIC lapreg_core PRIVATE ${OpenCV_LIBS})
+target_link_libraries(lapreg_fuzz_readers PUBLIC lapreg_core PRIVATE lapreg_nets ${OpenCV_LIBS})
 
 if(LAPREG_BUILD_FUZZ)
   add_executable(lapreg_fuzz fuzz_readers.cc)

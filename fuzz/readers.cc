@@ -15,6 +15,7 @@
 #include "lapreg/model/mesh_io.h"
 #include "lapreg/model/phantom.h"
 #include "lapreg/model/shapes.h"
+#include "lapreg/net/checkpoint.h"
 #include "lapreg/util/atomic_output.h"
 #include "lapreg/util/npy.h"
 
@@ -262,6 +263,25 @@ Readers::Readers(fs::path work) : work_(std::move(work)), parts_(work_ / "parts"
                      const std::vector<float> d(12, 0.5f);
                      return std::vector<Bytes>{EncodeNpy({3, 4}, d.data())};
                    }};
+  // As `--agent` and `--encoder` read them, then a training run's stored tensors as `--resume`.
+  table_["checkpoint"] = {
+      "agent.pt",
+      [](const fs::path& f) {
+        LoadPolicy(f, torch::kCPU);
+        CheckpointReader(f, "").Tensors();
+      },
+      [] {
+        NetConfig c = NetConfig::Preset("lite");
+        c.c1 = 4, c.c2 = 8, c.c3 = 16, c.aux_hidden = 8;
+        PoseRegressor regressor(c);
+        torch::optim::Adam adam(regressor->parameters());
+        Policy policy(c);
+        CheckpointMeta meta{"pose_regressor", c, 3, {{"note", "seed"}}};
+        const Bytes encoder =
+            SerializeCheckpoint(meta, *regressor, &adam, {{"rng", torch::arange(4)}});
+        meta.kind = "policy";
+        return std::vector<Bytes>{encoder, SerializeCheckpoint(meta, *policy, nullptr)};
+      }};
   // First byte: 0 the contours, 1 the liver mask, 2 a PNG depth map, 3 an EXR one; the frame's
   // other files are the fixtures'. The target is then built as register builds it.
   table_["frame"] = {"frame/input",

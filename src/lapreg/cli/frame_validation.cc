@@ -43,7 +43,7 @@ Validation FrameValidation::Score(Policy& policy, const RegisterConfig& config) 
   for (const Frame& f : frames_) {
     const TargetRegistration r =
         RegisterTarget(Method::kRl, &policy, patient_, bank_, f.starts, f.views, config, search_);
-    cost.push_back(AlignPose(*fine_, r.cam_from_model, f.fine, f.fine_settings).cost);
+    cost.push_back(AlignPoses(*fine_, {r.cam_from_model}, f.fine, f.fine_settings)[0].cost);
     const FrameAlignment al = MeasureFrameAlignment(patient_, r.cam_from_model, f.full);
     dice.push_back(al.dice);
     for (int k = 0; k < 3; ++k)

@@ -92,8 +92,8 @@ TargetRegistration Tracker::Local(const TargetViews& target, const Mat4& from,
   // CMA-ES returns the best pose it sampled, never its start: where the camera barely moved,
   // the previous pose may align better than every sample. Never worse than standing still.
   if (r.search) {
-    const Alignment still =
-        AlignPose(local_renderers_.fine, from, target.search(sc.fine_width), FineSettings(target));
+    const Alignment still = AlignPoses(local_renderers_.fine, {from}, target.search(sc.fine_width),
+                                       FineSettings(target))[0];
     ++r.renders;
     if (still.cost < r.search->alignment.cost) {
       r.cam_from_model = r.search->cam_from_model = from;
@@ -113,14 +113,9 @@ TargetRegistration Tracker::Contours(const TargetViews& target, const Mat4& from
                                                patient_.liver_moments.mean, cc);
   // The result and the previous pose scored in one batch (two images, both cores): the result
   // where it aligns better, never worse than standing still.
-  const Renderer& renderer = local_renderers_.fine;
-  const size_t obs_size = size_t(kNumChannels) * renderer.height() * renderer.width();
-  std::vector<float> obs(2 * obs_size);
-  renderer.Observe({c.cam_from_model, from}, obs.data(),
-                   fine.visibility.empty() ? nullptr : fine.visibility.data());
-  const AlignmentTarget aligned(fine.obs.data(), fine.height, fine.width, settings);
-  const Alignment refined = aligned.Compare(obs.data()),
-                  still = aligned.Compare(obs.data() + obs_size);
+  const std::vector<Alignment> scored =
+      AlignPoses(local_renderers_.fine, {c.cam_from_model, from}, fine, settings);
+  const Alignment &refined = scored[0], &still = scored[1];
   TargetRegistration r;
   r.search.emplace();
   const bool moved = refined.cost <= still.cost;
@@ -148,8 +143,8 @@ double Tracker::Cost(const TargetViews& target, const TargetRegistration& r,
   // The search's own final cost where it was computed as the local search's is.
   if (r.search && ran.fine_width == l.fine_width && ran.fine_truncation == l.fine_truncation)
     return r.search->alignment.cost;
-  return AlignPose(local_renderers_.fine, r.cam_from_model, target.search(l.fine_width),
-                   FineSettings(target))
+  return AlignPoses(local_renderers_.fine, {r.cam_from_model}, target.search(l.fine_width),
+                    FineSettings(target))[0]
       .cost;
 }
 

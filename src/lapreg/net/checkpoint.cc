@@ -15,18 +15,20 @@ constexpr int kFormatVersion = 1;
 torch::serialize::InputArchive OpenArchive(const fs::path& path) {
   ReadFileOrFail(path);  // existence and readability, with our message
   // LibTorch's loader crashed on damaged files (its TorchScript type parser recursing without
-  // end): a child process loads the file first (util/isolated.h), and the parent's loading of
-  // the same bytes then repeats one that ended well.
-  RunIsolated(path, [&] {
+  // end): a child process loads the file first (util/isolated.h; one child for the process, as
+  // a resumed run or the fuzzer opens many), and the parent's loading of the same bytes then
+  // repeats one that ended well.
+  static IsolatedDecoder probe([](const std::string& file) {
     at::set_num_threads(1);  // the child has none of the parent's OpenMP workers
     try {
-      torch::serialize::InputArchive probe;
-      probe.load_from(path.string());
+      torch::serialize::InputArchive archive;
+      archive.load_from(file);
     } catch (const std::exception&) {
-      FailInput(path, "not a lapreg checkpoint (unreadable or corrupt)");
+      FailInput(file, "not a lapreg checkpoint (unreadable or corrupt)");
     }
     return std::string();
   });
+  probe.Run(path, path.string());
   torch::serialize::InputArchive archive;
   try {
     archive.load_from(path.string());
@@ -110,6 +112,14 @@ CheckpointReader::CheckpointReader(const fs::path& path, const std::string& kind
     // A field of the wrong type, or a missing config.
     FailInput(path, "not a lapreg checkpoint (bad header)");
   }
+  // A damaged header could ask for gigabytes of network, built before its weights are read: the
+  // file must hold the trunk's weights, at two bytes each (bfloat16) at least.
+  const int64_t parameters = TrunkParameters(meta_.config);
+  const auto bytes = int64_t(fs::file_size(path));
+  if (2 * parameters > bytes)
+    FailInput(path, "header asks for a network of " + std::to_string(parameters) +
+                        " parameters, more than the file's " + std::to_string(bytes) +
+                        " bytes hold");
 }
 
 CheckpointMeta ReadCheckpointMeta(const fs::path& path, const std::string& kind) {
@@ -158,6 +168,24 @@ TensorMap CheckpointReader::Tensors() {
     }
     return out;
   });
+}
+
+Policy LoadPolicy(const std::filesystem::path& checkpoint, const torch::Device& device) {
+  CheckpointReader file(checkpoint, "");
+  const CheckpointMeta& meta = file.meta();
+  Policy policy(meta.config);
+  if (meta.kind == "pose_regressor") {
+    PoseRegressor regressor(meta.config);
+    file.Load(*regressor, nullptr);
+    policy->WarmStart(regressor);
+  } else if (meta.kind == "policy") {
+    file.Load(*policy, nullptr);
+  } else {
+    FailInput(checkpoint, "is a '" + meta.kind + "' checkpoint, expected a policy or an encoder");
+  }
+  policy->to(device);
+  policy->eval();
+  return policy;
 }
 
 void MoveTraining(torch::nn::Module& model, torch::optim::Adam& optimizer,

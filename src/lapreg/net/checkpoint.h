@@ -54,6 +54,10 @@ class CheckpointReader {
 /// The header alone: CheckpointReader(path, kind).meta().
 CheckpointMeta ReadCheckpointMeta(const std::filesystem::path& path, const std::string& kind);
 
+/// A policy for acting: the warm start from a pre-training checkpoint (kind "pose_regressor")
+/// or a trained agent (kind "policy"), on `device`, in eval mode.
+Policy LoadPolicy(const std::filesystem::path& checkpoint, const torch::Device& device);
+
 /// Moves a model and its Adam state to `device` (parameters move in place, so the optimiser
 /// keeps them; its moment estimates must follow).
 void MoveTraining(torch::nn::Module& model, torch::optim::Adam& optimizer,

@@ -330,6 +330,43 @@ TEST(Networks, ConfigFromJsonRoundTripsAndIsValidated) {
   }
 }
 
+// TrunkParameters, the bound a checkpoint's header is held to, counts the networks' own trunks.
+TEST(Networks, TrunkParametersCountsTheEncoderAndTheFusion) {
+  NetConfig odd = NetConfig::Preset("lite");
+  odd.c1 = 5, odd.c2 = 7, odd.c3 = 11;
+  for (const NetConfig& c : {NetConfig::Preset("lite"), NetConfig::Preset("paper"), odd}) {
+    int64_t count = 0;
+    const PoseRegressor regressor(c);
+    const Policy policy(c);
+    for (const auto& p : regressor->encoder->parameters()) count += p.numel();
+    for (const auto& p : regressor->fusion->parameters()) count += p.numel();
+    EXPECT_EQ(TrunkParameters(c), count) << c.preset << " c1 " << c.c1;
+    int64_t policy_trunk = 0;
+    for (const auto& p : policy->encoder->parameters()) policy_trunk += p.numel();
+    for (const auto& p : policy->fusion->parameters()) policy_trunk += p.numel();
+    EXPECT_EQ(policy_trunk, count);
+  }
+  EXPECT_EQ(TrunkParameters(NetConfig::Preset("lite")), 3'421'472);
+}
+
+// A header that asks for a network its file cannot hold is refused before the network is built
+// (a damaged width would otherwise allocate gigabytes).
+TEST(Checkpoint, AHeaderAskingForMoreThanTheFileHoldsIsRefused) {
+  testing::TempDir tmp;
+  NetConfig small = NetConfig::Preset("lite");
+  small.c1 = 4, small.c2 = 8, small.c3 = 16, small.aux_hidden = 8;
+  PoseRegressor model(small);
+  CheckpointMeta meta;
+  meta.kind = "pose_regressor";
+  meta.config = small;
+  SaveCheckpoint(tmp / "ok.pt", meta, *model, nullptr);
+  EXPECT_EQ(ReadCheckpointMeta(tmp / "ok.pt", "").config.c3, 16);
+  meta.config.c2 = meta.config.c3 = 4096;
+  SaveCheckpoint(tmp / "big.pt", meta, *model, nullptr);
+  testing::ExpectInputError([&] { LoadPolicy(tmp / "big.pt", torch::kCPU); },
+                            "big.pt: header asks for a network of 3926090908 parameters");
+}
+
 // Cut or altered copies of a checkpoint: each is loaded whole or refused with an InputError
 // naming it, never a crash or another exception.
 TEST(Checkpoint, DamagedCopiesAreLoadedOrRefused) {

@@ -138,6 +138,14 @@ torch::Tensor FusionImpl::forward(const torch::Tensor& current, const torch::Ten
   return x.mean({2, 3});
 }
 
+int64_t TrunkParameters(const NetConfig& c) {
+  auto conv = [](int64_t in, int64_t out, int64_t k) { return in * out * k * k + out; };
+  auto block = [&](int64_t ch) { return 2 * conv(ch, ch, 3); };
+  const int64_t encoder = conv(6, c.c1, 7) + conv(c.c1, c.c2, 3) + 2 * block(c.c2);
+  const int64_t fusion = 2 * block(2 * c.c2) + conv(2 * c.c2, c.c3, 3) + 2 * block(c.c3);
+  return encoder + fusion;
+}
+
 torch::Tensor RotationFrom6d(const torch::Tensor& r6) {
   const torch::Tensor a = r6.slice(1, 0, 3), b = r6.slice(1, 3, 6);
   const torch::Tensor x = torch::nn::functional::normalize(

@@ -60,6 +60,9 @@ struct FusionImpl : torch::nn::Module {
 };
 TORCH_MODULE(Fusion);
 
+/// The encoder's and the fusion's parameters, which every network kind holds.
+int64_t TrunkParameters(const NetConfig& c);
+
 /// The warm start (paper's ref. [17]): encoder and fusion with a head regressing the camera-frame
 /// correction Delta that takes the current pose to the target's, T_tgt = Delta * T_cur, as a
 /// translation (in units of `kTranslationScale` mm) and a rotation in the 6D representation

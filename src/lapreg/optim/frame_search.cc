@@ -86,15 +86,18 @@ void FrameSearchConfig::Validate() const {
   alignment.Validate();
 }
 
-Alignment AlignPose(const Renderer& renderer, const Mat4& cam_from_model, const RealTarget& target,
-                    const AlignmentSettings& settings) {
+std::vector<Alignment> AlignPoses(const Renderer& renderer, const std::vector<Mat4>& cam_from_model,
+                                  const RealTarget& target, const AlignmentSettings& settings) {
   if (target.height != renderer.height() || target.width != renderer.width())
-    throw std::invalid_argument("AlignPose: the target's size is not the renderer's");
-  std::vector<float> obs(size_t(kNumChannels) * renderer.height() * renderer.width());
-  renderer.Observe({cam_from_model}, obs.data(),
+    throw std::invalid_argument("AlignPoses: the target's size is not the renderer's");
+  const size_t size = size_t(kNumChannels) * renderer.height() * renderer.width();
+  std::vector<float> obs(cam_from_model.size() * size);
+  renderer.Observe(cam_from_model, obs.data(),
                    target.visibility.empty() ? nullptr : target.visibility.data());
-  return AlignmentTarget(target.obs.data(), renderer.height(), renderer.width(), settings)
-      .Compare(obs.data());
+  const AlignmentTarget aligned(target.obs.data(), renderer.height(), renderer.width(), settings);
+  std::vector<Alignment> out;
+  for (size_t k = 0; k < cam_from_model.size(); ++k) out.push_back(aligned.Compare(&obs[k * size]));
+  return out;
 }
 
 SearchRenderers::SearchRenderers(const Patient& patient, const FrameSearchConfig& config)
@@ -192,7 +195,7 @@ FrameSearchResult SearchFrame(const Patient& patient, const std::vector<Mat4>& s
   }
   out.cam_from_model = winner->pose;
   out.origin = winner->origin;
-  out.alignment = AlignPose(fine, winner->pose, fine_target, fc.alignment);
+  out.alignment = AlignPoses(fine, {winner->pose}, fine_target, fc.alignment)[0];
   ++out.renders;
   return out;
 }

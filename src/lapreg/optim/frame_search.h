@@ -69,10 +69,10 @@ Renderer SearchRenderer(const Patient& patient, int width);
 /// Their settings at `height` x `width` px.
 ObservationSettings SearchSettings(int height, int width);
 
-/// The alignment of `cam_from_model`'s render by `renderer` with `target` (at the renderer's size;
-/// its visibility hides the same pixels of the render).
-Alignment AlignPose(const Renderer& renderer, const Mat4& cam_from_model, const RealTarget& target,
-                    const AlignmentSettings& settings);
+/// The alignment of each pose's render by `renderer` with `target` (at the renderer's size; its
+/// visibility hides the same pixels of the renders), the poses rendered in one batch.
+std::vector<Alignment> AlignPoses(const Renderer& renderer, const std::vector<Mat4>& cam_from_model,
+                                  const RealTarget& target, const AlignmentSettings& settings);
 
 /// The search's renderers at its coarse and fine sizes, built once for many searches of one
 /// config (a tracker's frames: building one costs more than a local search's renders).

@@ -20,24 +20,6 @@ Controller ParseController(const std::string& name, const std::string& flag) {
   FailInput(flag, "expected agent, oracle or random, got '" + name + "'");
 }
 
-Policy LoadPolicy(const std::filesystem::path& checkpoint, const torch::Device& device) {
-  CheckpointReader file(checkpoint, "");
-  const CheckpointMeta& meta = file.meta();
-  Policy policy(meta.config);
-  if (meta.kind == "pose_regressor") {
-    PoseRegressor regressor(meta.config);
-    file.Load(*regressor, nullptr);
-    policy->WarmStart(regressor);
-  } else if (meta.kind == "policy") {
-    file.Load(*policy, nullptr);
-  } else {
-    FailInput(checkpoint, "is a '" + meta.kind + "' checkpoint, expected a policy or an encoder");
-  }
-  policy->to(device);
-  policy->eval();
-  return policy;
-}
-
 std::vector<Mat4> RandomStarts(const PoseBank& bank, int k, uint64_t seed) {
   if (bank.poses.empty()) FailInput("--poses", "the pose bank holds no poses");
   std::mt19937_64 rng(StreamSeed(seed, 0x1417ull));

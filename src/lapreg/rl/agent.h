@@ -18,6 +18,7 @@
 #include <vector>
 
 #include "lapreg/env/batch_env.h"
+#include "lapreg/net/checkpoint.h"  // LoadPolicy
 #include "lapreg/net/networks.h"
 
 namespace lapreg {
@@ -84,10 +85,6 @@ Registration StopAtThreshold(const Registration& run, double threshold);
 /// The index of the most confident registration (highest terminate probability at its result):
 /// the winner among K initialisations of one target.
 size_t MostConfident(const std::vector<Registration>& regs);
-
-/// A policy for acting: the warm start from a pre-training checkpoint (kind "pose_regressor")
-/// or a trained agent (kind "policy"), on `device`, in eval mode.
-Policy LoadPolicy(const std::filesystem::path& checkpoint, const torch::Device& device);
 
 /// Runs the registrations, `config.batch` at a time. `policy` only for kAgent; the oracle needs
 /// target poses. `env` gives the render size, step sizes and pivot; its episode ends, batch size
