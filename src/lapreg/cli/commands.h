@@ -75,6 +75,9 @@ TargetViews LoadTargetViews(const Patient& patient, const std::optional<Mat4>& t
 /// resolution, for overlays without an RGB frame.
 cv::Mat TargetBackground(const Patient& patient, const std::optional<Mat4>& target_pose,
                          const FrameChoice& frame);
+/// The same picture of a frame's full-resolution target (the frame's mask, without reading it
+/// again).
+cv::Mat AnnotationBackground(const RealTarget& full);
 
 /// The model's landmarks and silhouette at `cam_from_model`, rendered at full resolution and
 /// drawn over `frame` (the camera's size; InputError naming `what` otherwise).

@@ -277,7 +277,7 @@ void AddEvalCommands(CLI::App& app) {
           fj["truth"]["cam_from_model"] = PoseToJson(*truth);
           md += "| " + fc.frame + " | the truth | " + FrameAlignmentCells(al) + "0 | | |\n";
         }
-        const cv::Mat background = TargetBackground(l.patient, std::nullopt, fc);
+        const cv::Mat background = AnnotationBackground(full_target);
         for (Method method : cfg.methods) {
           FrameSearchConfig sc = cfg.search;
           sc.seed = StreamSeed(cfg.seed ^ 0xc3a5ull, fi);

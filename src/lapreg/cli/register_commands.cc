@@ -27,6 +27,14 @@ namespace fs = std::filesystem;
 
 namespace lapreg::cli {
 
+namespace {
+cv::Mat Grey(const cv::Mat& mask255) {
+  cv::Mat grey;
+  mask255.convertTo(grey, CV_8U, 80.0 / 255.0);
+  return grey;
+}
+}  // namespace
+
 cv::Mat TargetBackground(const Patient& patient, const std::optional<Mat4>& target_pose,
                          const FrameChoice& frame) {
   cv::Mat mask;
@@ -44,9 +52,17 @@ cv::Mat TargetBackground(const Patient& patient, const std::optional<Mat4>& targ
     if (mask.channels() > 1) cv::cvtColor(mask, mask, cv::COLOR_BGR2GRAY);
     mask = mask > 0;
   }
-  cv::Mat grey;
-  mask.convertTo(grey, CV_8U, 80.0 / 255.0);
-  return grey;
+  return Grey(mask);
+}
+
+cv::Mat AnnotationBackground(const RealTarget& full) {
+  // The target hides instrument pixels in every channel; the frame's mask holds them.
+  cv::Mat mask(full.height, full.width, CV_8U);
+  const size_t plane = size_t(full.height) * full.width;
+  const float* liver = full.obs.data() + kChMask * plane;
+  for (size_t i = 0; i < plane; ++i)
+    mask.data[i] = (liver[i] > 0.5f || !full.visibility[i]) ? 255 : 0;
+  return Grey(mask);
 }
 
 void AddCmaesOptions(CLI::App* cmd, CmaesRegistrationConfig& c) {

@@ -1,9 +1,15 @@
 // Subcommand track: a video's frames registered in order, each from the last (eval/tracking.h),
 // measured as eval-frames measures a frame, with the pose change between frames and an overlay
 // per frame (PNGs, and overlay.avi where OpenCV's Motion-JPEG writer opens).
+#include <sys/resource.h>
+#include <sys/syscall.h>
+#include <unistd.h>
+
 #include <algorithm>
 #include <cstdio>
+#include <future>
 #include <iostream>
+#include <memory>
 #include <nlohmann/json.hpp>
 #include <opencv2/videoio.hpp>
 
@@ -145,12 +151,14 @@ void AddTrackCommand(CLI::App& app) {
     std::optional<Mat4> previous, previous_truth;
     const Vec3& centroid = l.patient.liver_moments.mean;
     Progress progress("track", int64_t(frames.size()), "frames");
-    for (size_t i = 0; i < frames.size(); ++i) {
+    auto choice = [&](size_t i) {
       FrameChoice fc = a->frame;
       fc.frame = frames[i];
-      const FrameTargets ft = LoadFrameTargets(l.patient, fc, S, tc.full.alignment);
-      const TrackedFrame t = tracker.Next(ft.views);  // the tracker's clock: this call alone
-
+      return fc;
+    };
+    // A frame's measures, overlay and JSON, in frame order (one at a time).
+    auto emit = [&](size_t i, const FrameTargets& ft, const TrackedFrame& t) {
+      const FrameChoice fc = choice(i);
       // Measures: full resolution, as eval-frames; the overlay draws the same render.
       const std::vector<float> render = full_renderer.Render(t.cam_from_model);
       const FrameAlignment al = MeasureFrameAlignment(render, ft.full);
@@ -200,8 +208,8 @@ void AddTrackCommand(CLI::App& app) {
       lig.push_back(al.mean_px[0]), ridge.push_back(al.mean_px[1]), sil.push_back(al.mean_px[2]);
 
       const std::string png = fc.frame + ".png";
-      const cv::Mat picture = DrawComparison(render, TargetBackground(l.patient, std::nullopt, fc),
-                                             ft.full, fc.frame + ", track " + method, png);
+      const cv::Mat picture = DrawComparison(render, AnnotationBackground(ft.full), ft.full,
+                                             fc.frame + ", track " + method, png);
       WritePng(staged.path() / png, picture);
       if (video.isOpened()) video.write(picture);
       fj["overlay"] = png;
@@ -225,7 +233,32 @@ void AddTrackCommand(CLI::App& app) {
           Px(al.mean_px[2]).c_str(), truth ? ("  m " + Px(m) + " mm^2").c_str() : "",
           1000 * t.seconds);
       progress.Update(int64_t(i + 1));
+    };
+    // Three stages overlapped: frame i+1's files are read and frame i-1's measures and overlay
+    // made while frame i is registered (the registration is a twentieth of a frame's work at
+    // 1080p: BENCHMARKS.md, "Video tracking"). An error of any stage ends the command as before.
+    // Both helper stages yield to the registration (nice 10 on their own threads, and on the
+    // OpenMP workers they start), so that they fill the cores' idle time instead of slowing the
+    // pose that a live overlay waits for.
+    auto yielding = [] { ::setpriority(PRIO_PROCESS, pid_t(::syscall(SYS_gettid)), 10); };
+    auto load = [&](size_t i) {
+      yielding();
+      return LoadFrameTargets(l.patient, choice(i), S, tc.full.alignment);
+    };
+    std::future<FrameTargets> loading = std::async(std::launch::async, load, 0);
+    std::future<void> emitting;
+    for (size_t i = 0; i < frames.size(); ++i) {
+      auto ft = std::make_shared<const FrameTargets>(loading.get());
+      if (i + 1 < frames.size()) loading = std::async(std::launch::async, load, i + 1);
+      // The tracker's clock: this call alone.
+      auto t = std::make_shared<const TrackedFrame>(tracker.Next(ft->views));
+      if (emitting.valid()) emitting.get();
+      emitting = std::async(std::launch::async, [&emit, &yielding, i, ft, t] {
+        yielding();
+        emit(i, *ft, *t);
+      });
     }
+    if (emitting.valid()) emitting.get();
     progress.Finish();
     const bool wrote_video = video.isOpened();
     video.release();
