@@ -237,13 +237,17 @@ void AddTrackCommand(CLI::App& app) {
     // Three stages overlapped: frame i+1's files are read and frame i-1's measures and overlay
     // made while frame i is registered (the registration is a twentieth of a frame's work at
     // 1080p: BENCHMARKS.md, "Video tracking"). An error of any stage ends the command as before.
-    // Both helper stages yield to the registration (nice 10 on their own threads, and on the
+    // Both helper stages yield to the registration (nice 19 on their own threads, and on the
     // OpenMP workers they start), so that they fill the cores' idle time instead of slowing the
     // pose that a live overlay waits for.
-    auto yielding = [] { ::setpriority(PRIO_PROCESS, pid_t(::syscall(SYS_gettid)), 10); };
+    auto yielding = [] { ::setpriority(PRIO_PROCESS, pid_t(::syscall(SYS_gettid)), 19); };
     auto load = [&](size_t i) {
       yielding();
-      return LoadFrameTargets(l.patient, choice(i), S, tc.full.alignment);
+      FrameTargets ft = LoadFrameTargets(l.patient, choice(i), S, tc.full.alignment);
+      // The later frames' target at the track width, built here (and kept by the views) rather
+      // than in the registration's time.
+      if (i > 0) ft.views.search(tc.local.fine_width);
+      return ft;
     };
     std::future<FrameTargets> loading = std::async(std::launch::async, load, 0);
     std::future<void> emitting;

@@ -3,6 +3,7 @@
 #include <gtest/gtest.h>
 
 #include <algorithm>
+#include <fstream>
 #include <nlohmann/json.hpp>
 #include <random>
 
@@ -235,6 +236,12 @@ TEST(Tracking, TrackCommandFollowsASyntheticSequence) {
   EXPECT_TRUE(mr["summary"]["ligament_px_median"].is_null());
   EXPECT_LT(mr["summary"]["m_median"].get<double>(), 50);
   EXPECT_GT(mr["summary"]["dice_median"].get<double>(), 0.95);
+  // A frame damaged past the early check (its file is there) fails the command from the reading
+  // stage, which runs beside the registration of the frame before: exit 2, nothing written.
+  std::ofstream(masks / "02_liver_mask.png", std::ios::binary) << "\x89PNG damaged";
+  mask_args.back() = (tmp / "damaged_track").string();
+  EXPECT_EQ(RunCli(mask_args), 2);
+  EXPECT_FALSE(std::filesystem::exists(tmp / "damaged_track"));
 
   // The agent's way (an untrained one here): its local steps, then the local search.
   const std::string agent = testing::UntrainedEncoder(tmp).string();
