@@ -36,7 +36,9 @@ std::string SerializeCheckpoint(const CheckpointMeta& meta, torch::nn::Module& m
 class CheckpointReader {
  public:
   /// InputError naming the file when it is not a lapreg checkpoint, of another format version,
-  /// or (with a non-empty `kind`) of another kind.
+  /// (with a non-empty `kind`) of another kind, or when its header's network has more weights
+  /// than the file could hold (TrunkParameters, two bytes each: a damaged width must not build
+  /// gigabytes of network).
   CheckpointReader(const std::filesystem::path& path, const std::string& kind);
   const CheckpointMeta& meta() const { return meta_; }
   /// Loads weights (and the optimiser's state when given) into a model built from
