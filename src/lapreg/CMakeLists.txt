@@ -70,6 +70,9 @@ if(LAPREG_HAVE_ONEDNN)
   target_link_libraries(lapreg_nets PRIVATE ${LAPREG_DNNL_LIBRARY})
 endif()
 target_compile_options(lapreg_nets PRIVATE -Wall -Wextra)
+if(LAPREG_PCH)  # LibTorch's headers compiled once (below, at lapreg_torch, why)
+  target_precompile_headers(lapreg_nets PRIVATE <torch/torch.h>)
+endif()
 
 if(LAPREG_DEVICE_KIT)
   if(LAPREG_BUILD_TESTS)
@@ -152,7 +155,6 @@ target_link_libraries(lapreg_torch PUBLIC lapreg_core lapreg_nets)
 # share (they have the same flags; lapreg_nets, built without OpenMP, has its own). A target that
 # reuses it still includes what it uses itself: scripts/check-libtorch2 compiles files without it.
 if(LAPREG_PCH)
-  target_precompile_headers(lapreg_nets PRIVATE <torch/torch.h>)
   target_precompile_headers(lapreg_torch PRIVATE <torch/torch.h>)
 endif()
 
