@@ -548,5 +548,54 @@ TEST(CrashSafety, AKilledEvaluationLeavesNoReport) {
   EXPECT_TRUE(NothingBesides(tmp.path(), {"report", "err", encoder.filename().string()}));
 }
 
+// What models/ ships: a run's policy without Adam's state and the environments' tensors, which
+// --agent does not need; the same weights, the run's config.json and eval.json beside them.
+TEST(ExportAgent, KeepsTheWeightsAndDropsTheTrainingState) {
+  TempDir tmp;
+  const fs::path run = tmp / "run";
+  fs::create_directories(run);
+  torch::manual_seed(5);
+  Policy policy(NetConfig::Preset("lite"));
+  torch::optim::Adam adam(policy->parameters(), torch::optim::AdamOptions(1e-3));
+  torch::Tensor sum = torch::zeros({});
+  for (const auto& p : policy->parameters()) sum = sum + p.square().sum();
+  sum.backward();
+  adam.step();  // Adam's moments exist from its first step on
+  CheckpointMeta meta;
+  meta.kind = "policy";
+  meta.config = policy->config;
+  meta.step = 7;
+  meta.extra = {{"update", 3}};
+  SaveCheckpoint(run / "agent.pt", meta, *policy, &adam, {{"env_pose", torch::rand({64, 4, 4})}});
+  Write(run / "config.json", "{\"seed\": 1}\n");
+  Write(run / "eval.json", "{\"success_rate\": 0.5}\n");
+
+  const Result r =
+      RunLapreg({"export-agent", "--agent", run.string(), "--out", (tmp / "model").string()});
+  ASSERT_EQ(r.code, 0) << r.err;
+  const fs::path model = tmp / "model" / "agent.pt";
+  EXPECT_TRUE(testing::SameParameters(*LoadPolicy(run / "agent.pt", torch::kCPU),
+                                      *LoadPolicy(model, torch::kCPU)));
+  // Adam holds two moments a weight: the weights alone are about a third of the run's file.
+  EXPECT_LT(fs::file_size(model), 0.4 * fs::file_size(run / "agent.pt"));
+  CheckpointReader exported(model, "policy");
+  EXPECT_EQ(exported.meta().step, 7);
+  EXPECT_EQ(exported.meta().extra["update"], 3);
+  EXPECT_TRUE(exported.Tensors().empty());
+  EXPECT_EQ(Bytes(tmp / "model" / "config.json"), Bytes(run / "config.json"));
+  EXPECT_EQ(Bytes(tmp / "model" / "eval.json"), Bytes(run / "eval.json"));
+
+  // An encoder is not an agent, and a missing run is named; neither leaves a folder.
+  const fs::path encoder = testing::UntrainedEncoder(tmp);
+  ExpectBadInput(
+      RunLapreg({"export-agent", "--agent", encoder.string(), "--out", (tmp / "x").string()}),
+      encoder.string());
+  ExpectBadInput(RunLapreg({"export-agent", "--agent", (tmp / "none").string(), "--out",
+                            (tmp / "x").string()}),
+                 "none");
+  EXPECT_FALSE(fs::exists(tmp / "x"));
+  EXPECT_TRUE(NothingBesides(tmp.path(), {"run", "model", "encoder.pt"}));
+}
+
 }  // namespace
 }  // namespace lapreg

@@ -1,7 +1,9 @@
-// Subcommands that train networks: pretrain (the warm start) and train (the agent).
+// Subcommands that train networks: pretrain (the warm start) and train (the agent), and
+// export-agent (a trained agent's weights alone, as models/ ships them).
 #include <atomic>
 #include <csignal>
 #include <cstdio>
+#include <filesystem>
 #include <iostream>
 
 #include "lapreg/cli/commands.h"
@@ -9,6 +11,7 @@
 #include "lapreg/net/checkpoint.h"
 #include "lapreg/net/pretrain.h"
 #include "lapreg/rl/train.h"
+#include "lapreg/util/atomic_output.h"
 #include "lapreg/util/errors.h"
 #include "lapreg/util/progress.h"
 #include "lapreg/util/stats.h"
@@ -118,6 +121,40 @@ void AddTrainCommand(CLI::App& app) {
     std::printf("Run in %s%s\n", a->out.c_str(), r.interrupted ? " (continue with --resume)" : "");
   });
 }
+
+// A run's agent.pt holds Adam's state and the environments' beside the weights (three times
+// their size); what --agent needs is the weights, the run's config.json and eval.json.
+void AddExportAgentCommand(CLI::App& app) {
+  auto* cmd = app.add_subcommand(
+      "export-agent", "Write a trained agent's weights alone, with its config and evaluation");
+  struct Args {
+    std::string agent, out;
+  };
+  auto a = std::make_shared<Args>();
+  cmd->add_option("--agent", a->agent, "RUN_DIR of lapreg train (or its agent.pt)")->required();
+  cmd->add_option("--out", a->out, "Folder to write (agent.pt, config.json, eval.json)")
+      ->required();
+  cmd->callback([=] {
+    namespace fs = std::filesystem;
+    const fs::path from = AgentCheckpoint(a->agent);
+    CheckpointReader file(from, "policy");
+    const CheckpointMeta meta = file.meta();
+    Policy policy(meta.config);
+    file.Load(*policy, nullptr);
+    // The header (hyper-parameters, step, curriculum) stays; the tensors of the environments'
+    // state and Adam's do not.
+    StagedPath out(a->out, StagedPath::Kind::kDirectory);
+    SaveCheckpoint(out.path() / "agent.pt", meta, *policy, nullptr);
+    const fs::path run = fs::is_directory(a->agent) ? fs::path(a->agent) : from.parent_path();
+    for (const char* name : {"config.json", "eval.json"})
+      if (fs::exists(run / name)) WriteFileAtomic(out.path() / name, ReadFileOrFail(run / name));
+    out.Commit();
+    std::printf("wrote %s: the policy of step %lld (%.1f MB, from %.1f MB)\n", a->out.c_str(),
+                (long long)meta.step, fs::file_size(fs::path(a->out) / "agent.pt") / 1e6,
+                fs::file_size(from) / 1e6);
+  });
+}
+
 }  // namespace
 
 void AddNetCommands(CLI::App& app) {
@@ -176,6 +213,7 @@ void AddNetCommands(CLI::App& app) {
               << (r.interrupted ? " (continue with --resume)" : "") << "\n";
   });
   AddTrainCommand(app);
+  AddExportAgentCommand(app);
 }
 
 }  // namespace lapreg::cli
