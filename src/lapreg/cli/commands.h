@@ -71,12 +71,10 @@ TargetViews LoadTargetViews(const Patient& patient, const std::optional<Mat4>& t
                             const FrameChoice& frame, int agent_size,
                             const AlignmentSettings& weights, const FrameImages* images = nullptr);
 
-/// A grey picture of the target's liver (rendered at `target_pose`, or the frame's mask) at full
-/// resolution, for overlays without an RGB frame.
-cv::Mat TargetBackground(const Patient& patient, const std::optional<Mat4>& target_pose,
-                         const FrameChoice& frame);
-/// The same picture of a frame's full-resolution target (the frame's mask, without reading it
-/// again).
+/// Grey pictures of a target's liver at full resolution, for overlays without an RGB frame: the
+/// patient rendered at `cam_from_model`, or a frame's full-resolution target (its mask as the
+/// alignment reads it: values over 127, and the instruments' pixels).
+cv::Mat RenderedBackground(const Patient& patient, const Mat4& cam_from_model);
 cv::Mat AnnotationBackground(const RealTarget& full);
 
 /// The model's landmarks and silhouette at `cam_from_model`, rendered at full resolution and
@@ -85,7 +83,7 @@ cv::Mat DrawModelOver(const Patient& patient, const Mat4& cam_from_model, const 
                       const std::string& what);
 
 /// The model's full-resolution `render` (FrameRenderer::Render) against a real frame's
-/// `annotation` at the same size, over `background` (the RGB frame or TargetBackground):
+/// `annotation` at the same size, over `background` (the RGB frame or AnnotationBackground):
 /// render/picture.h's ComparisonPicture; InputError naming `what` where the sizes differ.
 cv::Mat DrawComparison(const std::vector<float>& render, const cv::Mat& background,
                        const RealTarget& annotation, const std::string& title,

@@ -35,24 +35,16 @@ cv::Mat Grey(const cv::Mat& mask255) {
 }
 }  // namespace
 
-cv::Mat TargetBackground(const Patient& patient, const std::optional<Mat4>& target_pose,
-                         const FrameChoice& frame) {
-  cv::Mat mask;
-  if (target_pose) {
-    ObservationSettings s;
-    s.raster.height = patient.intrinsics.height;
-    s.raster.width = patient.intrinsics.width;
-    const Renderer renderer(patient, s);
-    const size_t plane = size_t(s.raster.height) * s.raster.width;
-    std::vector<float> obs(kNumChannels * plane);
-    renderer.Observe({*target_pose}, obs.data());
-    mask = cv::Mat(s.raster.height, s.raster.width, CV_32F, obs.data() + kChMask * plane) > 0.5f;
-  } else {
-    mask = ReadImageFile(FrameFiles::Find(frame.dir, frame.frame).liver_mask, cv::IMREAD_UNCHANGED);
-    if (mask.channels() > 1) cv::cvtColor(mask, mask, cv::COLOR_BGR2GRAY);
-    mask = mask > 0;
-  }
-  return Grey(mask);
+cv::Mat RenderedBackground(const Patient& patient, const Mat4& cam_from_model) {
+  ObservationSettings s;
+  s.raster.height = patient.intrinsics.height;
+  s.raster.width = patient.intrinsics.width;
+  const Renderer renderer(patient, s);
+  const size_t plane = size_t(s.raster.height) * s.raster.width;
+  std::vector<float> obs(kNumChannels * plane);
+  renderer.Observe({cam_from_model}, obs.data());
+  return Grey(cv::Mat(s.raster.height, s.raster.width, CV_32F, obs.data() + kChMask * plane) >
+              0.5f);
 }
 
 cv::Mat AnnotationBackground(const RealTarget& full) {
@@ -342,16 +334,22 @@ void AddRegisterCommands(CLI::App& app) {
       summary += buf;
     }
     if (!a->overlay.empty()) {
-      const cv::Mat background = a->image.empty() ? TargetBackground(patient, target_pose, a->frame)
-                                                  : ReadImageFile(a->image, cv::IMREAD_UNCHANGED);
       const std::string what = a->image.empty() ? a->overlay : a->image;
+      const cv::Mat image =
+          a->image.empty() ? cv::Mat() : ReadImageFile(a->image, cv::IMREAD_UNCHANGED);
       // A real frame's overlay shows its annotation beside the model; a rendered target's, the
-      // model over the target's liver.
-      const cv::Mat picture =
-          target_pose ? DrawModelOver(patient, result.cam_from_model, background, what)
-                      : DrawComparison(FrameRenderer(patient).Render(result.cam_from_model),
-                                       background, LoadFrameTarget(*images, a->frame, 0),
-                                       a->frame.frame + ", " + MethodName(method), what);
+      // model over the target's liver. Without an RGB frame, the liver's grey is the target's.
+      cv::Mat picture;
+      if (target_pose) {
+        picture =
+            DrawModelOver(patient, result.cam_from_model,
+                          image.empty() ? RenderedBackground(patient, *target_pose) : image, what);
+      } else {
+        const RealTarget full = LoadFrameTarget(*images, a->frame, 0);
+        picture = DrawComparison(FrameRenderer(patient).Render(result.cam_from_model),
+                                 image.empty() ? AnnotationBackground(full) : image, full,
+                                 a->frame.frame + ", " + MethodName(method), what);
+      }
       StagedPath json(a->out, StagedPath::Kind::kFile);
       WriteFileAtomic(json.path(), out.dump(2) + "\n");
       WritePng(a->overlay, picture);
