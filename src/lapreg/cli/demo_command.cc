@@ -1,8 +1,10 @@
 // Subcommand demo: first patient 4's real frames registered by the frame search (where
-// ../shared/data is), then the whole method on one patient (the built-in phantom by default) in
-// one command: pose bank, pre-training, PPO, evaluation against the oracle and random moves, a
-// report with overlays. Each stage runs the subcommand a user would run, so the demo is also the
-// worked example of the workflow; a stage whose output exists is reused.
+// ../shared/data is), then held-out pose pairs of the built-in phantom registered by the agent
+// that models/ ships (by CMA-ES where none is shipped), and patient 4's shipped agent on its
+// pairs and frames; with --train, the whole method on one patient instead: pose bank,
+// pre-training, PPO, evaluation against the oracle and random moves. Each stage runs the
+// subcommand a user would run, so the demo is also the worked example of the workflow; a stage
+// whose output exists is reused; the report has overlays.
 #include <chrono>
 #include <cstdio>
 #include <cstdlib>
@@ -114,24 +116,96 @@ std::optional<FrameRows> RegisterPatient4Frames(const fs::path& data, const fs::
   return rows;
 }
 
+// The first `count` held-out pairs of `poses` registered by `register` (by `agent`, else by
+// CMA-ES) with an overlay each, into dir: the report's lines.
+std::string PairOverlays(const std::string& patient_dir, const PoseBank& poses,
+                         const std::string& agent, int count, uint64_t seed, const fs::path& dir) {
+  const auto tasks = HeldOutPairs(poses, count, seed + 1000);  // not the training seed
+  std::string md;
+  for (int k = 0; k < count; ++k) {
+    const std::string i = std::to_string(k), png = "overlay_" + i + ".png";
+    const std::string target = (dir / ("target_" + i + ".json")).string();
+    const std::string start = (dir / ("start_" + i + ".json")).string();
+    const fs::path result = dir / ("result_" + i + ".json");
+    WritePoseFile(target, *tasks[k].target_pose);
+    WritePoseFile(start, tasks[k].start);
+    std::vector<std::string> args = {
+        "lapreg", "register", "--patient", patient_dir,     "--target-pose", target,
+        "--init", start,      "--out",     result.string(), "--overlay",     (dir / png).string()};
+    if (agent.empty())
+      args.insert(args.end(), {"--method", "cmaes"});
+    else
+      args.insert(args.end(), {"--agent", agent});
+    Run(args);
+    const auto r = nlohmann::json::parse(ReadFileOrFail(result));
+    md += "- pair " + i + ": final m " + Px(r["m_final"].get<double>()) + " mm² ![](" + png + ")\n";
+  }
+  return md;
+}
+
+// One method's row of an `eval` report (report.json's first method).
+struct PairsRow {
+  double success = 0, median_m = 0, seconds = 0;
+  int count = 0;
+};
+
+PairsRow EvaluatePairs(const std::string& patient_dir, const std::string& bank,
+                       const std::string& agent, int pairs, const std::string& seed,
+                       const fs::path& out) {
+  if (fs::exists(out / "report.json")) {
+    std::cout << "reusing " << out.string() << "\n";
+  } else {
+    std::vector<std::string> args = {"lapreg",  "eval", "--patient", patient_dir,
+                                     "--poses", bank,   "--pairs",   std::to_string(pairs),
+                                     "--seed",  seed,   "--out",     out.string()};
+    if (agent.empty())
+      args.insert(args.end(), {"--methods", "cmaes"});
+    else
+      args.insert(args.end(), {"--agent", agent, "--methods", "rl", "--thresholds", "0.8"});
+    Run(args);
+  }
+  const auto m = nlohmann::json::parse(ReadFileOrFail(out / "report.json"))["methods"][0];
+  return {m["below_50"].get<double>(), m["m_median"].get<double>(),
+          m["seconds_median"].get<double>(), m["count"].get<int>()};
+}
+
+std::string Describe(const PairsRow& r) {
+  char seconds[32];
+  std::snprintf(seconds, sizeof seconds, "%.2f", r.seconds);
+  return Px(100 * r.success) + " % of " + std::to_string(r.count) +
+         " held-out pairs below 50 mm², median final m " + Px(r.median_m) + " mm², " + seconds +
+         " s a registration";
+}
+
 }  // namespace
 
 void AddDemoCommand(CLI::App& app) {
   auto* cmd = app.add_subcommand(
-      "demo", "The whole pipeline on the built-in phantom (or --patient): train, register, report");
+      "demo",
+      "Registration out of the box: patient 4's frames, rendered pairs by the shipped agents "
+      "(models/); --train: the whole pipeline on the phantom (or --patient)");
   struct Args {
-    std::string patient, out = "out/demo", data;
-    bool no_frames = false;
+    std::string patient, out = "out/demo", data, models = "models";
+    bool no_frames = false, train = false;
     double minutes = 10;
-    int pairs = 100;
+    int pairs = 100, cmaes_pairs = 20;
     uint64_t seed = 1;
   };
   auto a = std::make_shared<Args>();
+  cmd->add_flag("--train", a->train,
+                "Train an agent here instead (pose bank, pre-training, PPO, evaluation)");
   cmd->add_option("--patient", a->patient, "Patient folder (default: the built-in phantom)");
   cmd->add_option("--out", a->out, "Output folder")->capture_default_str();
-  cmd->add_option("--minutes", a->minutes, "Training budget, pre-training and PPO together")
+  cmd->add_option("--models", a->models, "Folder of the shipped agents (NAME/agent.pt)")
       ->capture_default_str();
-  cmd->add_option("--pairs", a->pairs, "Held-out pose pairs to evaluate")->capture_default_str();
+  cmd->add_option("--minutes", a->minutes,
+                  "With --train: training budget, pre-training and PPO together")
+      ->capture_default_str();
+  cmd->add_option("--pairs", a->pairs, "Held-out pose pairs an agent registers")
+      ->capture_default_str();
+  cmd->add_option("--cmaes-pairs", a->cmaes_pairs,
+                  "Held-out pose pairs CMA-ES registers where no agent is shipped")
+      ->capture_default_str();
   cmd->add_option("--seed", a->seed, "Seed of every stage")->capture_default_str();
   cmd->add_option("--data", a->data,
                   "Folder holding patient4/ (default: $LAPREG_DATA, else ../shared/data)");
@@ -139,12 +213,17 @@ void AddDemoCommand(CLI::App& app) {
   cmd->callback([=] {
     if (!(a->minutes > 0)) FailInput("--minutes", "must be > 0");
     if (a->pairs < 1) FailInput("--pairs", "must be >= 1");
+    if (a->cmaes_pairs < 1) FailInput("--cmaes-pairs", "must be >= 1");
     SetTorchThreads(0);  // the evaluation below runs here, also when every stage is reused
     const auto t0 = std::chrono::steady_clock::now();
+    auto elapsed = [&] {
+      return FormatDuration(
+          std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count());
+    };
     const fs::path dir(a->out);
     fs::create_directories(dir);
     const std::string seed = std::to_string(a->seed);
-    const int n = 7;
+    const int n = a->train ? 6 : 4;
     Stage(1, n, "patient 4's real frames: the frame search (no agent), overlays");
     std::optional<FrameRows> frames;
     if (a->no_frames)
@@ -152,7 +231,8 @@ void AddDemoCommand(CLI::App& app) {
     else
       frames = RegisterPatient4Frames(DataFolder(a->data), dir, seed);
     std::string patient_dir = a->patient;
-    Stage(2, n, "patient");
+    Stage(2, n,
+          "patient and its pose bank (views around the reference pose showing the landmarks)");
     if (patient_dir.empty()) {
       patient_dir = (dir / "phantom").string();
       if (fs::exists(dir / "phantom" / "patient.json"))
@@ -161,15 +241,59 @@ void AddDemoCommand(CLI::App& app) {
         Run({"lapreg", "phantom", "--out", patient_dir});
     }
     const std::string bank = (dir / "poses.bank").string();
-    Stage(3, n, "pose bank (views around the reference pose showing the landmarks)");
     if (fs::exists(bank))
       std::cout << "reusing " << bank << "\n";
     else
       Run({"lapreg", "poses", "--patient", patient_dir, "--count", "20000", "--seed", seed, "--out",
            bank});
+
+    if (!a->train) {
+      // The phantom's shipped agent (another patient's would not fit it); CMA-ES without one.
+      const fs::path models(a->models);
+      auto shipped = [&](const std::string& name) {
+        return fs::exists(models / name / "agent.pt") ? (models / name).string() : std::string();
+      };
+      const std::string agent = a->patient.empty() ? shipped("phantom") : "";
+      const std::string by =
+          agent.empty() ? "CMA-ES (no agent shipped in " + (models / "phantom").string() + ")"
+                        : "the shipped agent " + agent;
+      const int pairs = agent.empty() ? a->cmaes_pairs : a->pairs;
+      Stage(3, n, "rendered pose pairs: " + std::to_string(pairs) + " held-out pairs by " + by);
+      const PairsRow row = EvaluatePairs(patient_dir, bank, agent, pairs, seed, dir / "pairs");
+      std::cout << Describe(row) << "\n";
+      std::string md = "# lapreg demo\n\n" + (frames ? frames->md : "");
+      std::string last = "held-out pairs of " + patient_dir + " by " + by + ": " + Describe(row);
+      // Patient 4's shipped agent, where its frames' stage made the patient and its bank.
+      const std::string p4_agent = frames ? shipped("patient4") : "";
+      if (!p4_agent.empty()) {
+        const std::string p4 = (dir / "patient4").string(), p4_bank = (dir / "p4.bank").string();
+        std::cout << "patient 4's shipped agent " << p4_agent << "\n";
+        const PairsRow p4_row =
+            EvaluatePairs(p4, p4_bank, p4_agent, a->pairs, seed, dir / "p4_pairs");
+        std::cout << Describe(p4_row) << "\n";
+        md += "## Patient 4's shipped agent\n\n`" + p4_agent + "`: " + Describe(p4_row) + ".\n\n";
+        last += "; patient 4 by " + p4_agent + ": " + Describe(p4_row);
+      }
+      Stage(4, n, "report with overlays");
+      const Patient patient = LoadPatientWithReference(patient_dir);
+      md += "## Rendered pose pairs of `" + patient_dir + "`\n\nBy " + by + ": " + Describe(row) +
+            " (m: mean squared distance of the liver's points, paper Eq. 2; full report: "
+            "[pairs/report.md](pairs/report.md)).\n\nOverlays (grey: the target's liver; colours: "
+            "the model at the result):\n\n" +
+            PairOverlays(patient_dir, ReadPoseBank(bank, patient), agent, std::min(3, pairs),
+                         a->seed, dir);
+      WriteFileAtomic(dir / "report.md", md);
+      if (frames)
+        last = "patient 4's real frames by the frame search: " + frames->summary +
+               " (overlays in " + (dir / "frames").string() + "); " + last;
+      std::printf("\ndemo done in %s: %s. Report: %s\n", elapsed().c_str(), last.c_str(),
+                  (dir / "report.md").c_str());
+      return;
+    }
+
     const std::string encoder = (dir / "encoder.pt").string();
     const std::string pre_minutes = Minutes(0.3 * a->minutes);
-    Stage(4, n,
+    Stage(3, n,
           "warm start: pose-regression pre-training of the encoder (" + pre_minutes + " min)");
     if (fs::exists(encoder))
       std::cout << "reusing " << encoder << "\n";
@@ -178,7 +302,7 @@ void AddDemoCommand(CLI::App& app) {
            "--minutes", pre_minutes, "--steps", "1000000", "--seed", seed, "--out", encoder});
     const std::string run = (dir / "agent").string();
     const std::string rl_minutes = Minutes(0.7 * a->minutes);
-    Stage(5, n, "agent: imitation of the greedy oracle, then PPO (" + rl_minutes + " min)");
+    Stage(4, n, "agent: imitation of the greedy oracle, then PPO (" + rl_minutes + " min)");
     if (fs::exists(dir / "agent" / "agent.pt"))
       std::cout << "reusing " << run << "\n";
     else
@@ -204,7 +328,7 @@ void AddDemoCommand(CLI::App& app) {
            "--seed",
            seed});
 
-    Stage(6, n, "evaluation on " + std::to_string(a->pairs) + " held-out pose pairs");
+    Stage(5, n, "evaluation on " + std::to_string(a->pairs) + " held-out pose pairs");
     const Patient patient = LoadPatientWithReference(patient_dir);
     const PoseBank poses = ReadPoseBank(bank, patient);
     Policy policy = LoadAgent(run, "auto", false);
@@ -214,7 +338,6 @@ void AddDemoCommand(CLI::App& app) {
     RegisterConfig rc;
     std::vector<std::string> rows;
     RegistrationSummary agent;
-    std::vector<Registration> agent_regs;
     double agent_seconds = 0;
     struct Controlled {
       Controller controller;
@@ -234,10 +357,10 @@ void AddDemoCommand(CLI::App& app) {
       const RegistrationSummary sum = Summarise(regs, kTerminateBelowM);
       rows.push_back(Row(name, sum, s));
       std::cout << rows.back() << "\n";
-      if (c == Controller::kAgent) agent = sum, agent_regs = regs, agent_seconds = s;
+      if (c == Controller::kAgent) agent = sum, agent_seconds = s;
     }
 
-    Stage(7, n, "report with overlays");
+    Stage(6, n, "report with overlays");
     std::string md = "# lapreg demo\n\n" + (frames ? frames->md : "") +
                      "## The agent, trained here\n\nPatient `" + patient_dir + "`, " +
                      std::to_string(a->pairs) +
@@ -247,30 +370,17 @@ void AddDemoCommand(CLI::App& app) {
                      "|---|---|---|---|---|\n";
     for (const std::string& r : rows) md += r + "\n";
     md += "\nOverlays (grey: the target's liver; colours: the model at the agent's result):\n\n";
-    for (int k = 0; k < std::min(3, a->pairs); ++k) {
-      const std::string png = "overlay_" + std::to_string(k) + ".png";
-      const std::string target = (dir / ("target_" + std::to_string(k) + ".json")).string();
-      const std::string start = (dir / ("start_" + std::to_string(k) + ".json")).string();
-      WritePoseFile(target, *tasks[k].target_pose);
-      WritePoseFile(start, tasks[k].start);
-      Run({"lapreg", "register", "--patient", patient_dir, "--agent", run, "--target-pose", target,
-           "--init", start, "--out", (dir / ("result_" + std::to_string(k) + ".json")).string(),
-           "--overlay", (dir / png).string()});
-      md += "- pair " + std::to_string(k) + ": m " + std::to_string(int(agent_regs[k].m[0])) +
-            " -> " + std::to_string(int(agent_regs[k].m_final())) + " mm² ![](" + png + ")\n";
-    }
+    md += PairOverlays(patient_dir, poses, run, std::min(3, a->pairs), a->seed, dir);
     const bool converged = agent.success_rate >= kConvergedRate;
     if (!converged)
       md +=
           "\n**Training did not converge**: the agent succeeds on fewer than 60 % of the pairs. "
           "Train longer (--minutes) or on a GPU.\n";
     WriteFileAtomic(dir / "report.md", md);
-    const double secs =
-        std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
     std::printf(
         "\ndemo done in %s: the agent registers %.0f %% of %d held-out pairs (final m < 50 "
         "mm²), median final m %.1f mm², %.3f s per registration. Report: %s\n",
-        FormatDuration(secs).c_str(), 100 * agent.success_rate, a->pairs, agent.median_final_m,
+        elapsed().c_str(), 100 * agent.success_rate, a->pairs, agent.median_final_m,
         agent_seconds / a->pairs, (dir / "report.md").c_str());
     if (frames)
       std::printf("Patient 4's real frames by the frame search: %s (overlays in %s).\n",

@@ -494,15 +494,16 @@ TEST(Register, TheCommandWritesResultAndOverlayOrRefusesBadInput) {
 namespace lapreg {
 namespace {
 
-// The newcomer's command, on a budget of seconds: every stage runs and the report is written.
-// With ../shared/data, the demo first registers patient 4's real frames by the frame search,
-// landmarks included; without it, it says so and goes on.
-TEST(Demo, RunsEveryStageAndWritesItsReport) {
+// The demo's training pipeline, on a budget of seconds: every stage runs and the report is
+// written. With ../shared/data, the demo first registers patient 4's real frames by the frame
+// search, landmarks included; without it, it says so and goes on.
+TEST(Demo, TrainingRunsEveryStageAndWritesItsReport) {
   testing::TempDir tmp;
   const std::optional<std::filesystem::path> data = testing::SharedData();
-  ASSERT_EQ(RunCli({"lapreg", "demo", "--out", (tmp / "demo").string(), "--minutes", "0.05",
-                    "--pairs", "2", "--data", data ? data->string() : (tmp / "none").string()}),
-            0);
+  ASSERT_EQ(
+      RunCli({"lapreg", "demo", "--train", "--out", (tmp / "demo").string(), "--minutes", "0.05",
+              "--pairs", "2", "--data", data ? data->string() : (tmp / "none").string()}),
+      0);
   const std::string report = ReadFileOrFail(tmp / "demo" / "report.md");
   EXPECT_EQ(report.find("## Patient 4's real frames") != std::string::npos, data.has_value());
   if (data) {
@@ -553,6 +554,43 @@ TEST(Register, RegistersARealFrameOfPatientFour) {
   EXPECT_TRUE(r["m_final"].is_null());
   EXPECT_EQ(r["p_terminate"].size(), size_t(r["steps"].get<int>() + 1));
   EXPECT_EQ(cv::imread((tmp / "o.png").string()).cols, 1920);
+}
+
+// Out of the box the demo trains nothing: the phantom's held-out pairs are registered by the
+// agent models/ ships, by CMA-ES where none is shipped, and the report says which.
+TEST(Demo, RegistersByTheShippedAgentOrByCmaes) {
+  namespace fs = std::filesystem;
+  testing::TempDir tmp;
+  auto run = [&](const fs::path& out, const fs::path& models) {
+    return RunCli({"lapreg", "demo", "--out", out.string(), "--models", models.string(),
+                   "--no-frames", "--pairs", "2", "--cmaes-pairs", "2", "--seed", "3"});
+  };
+  ASSERT_EQ(run(tmp / "a", tmp / "none"), 0);
+  const std::string a = ReadFileOrFail(tmp / "a" / "report.md");
+  EXPECT_NE(a.find("CMA-ES (no agent shipped in"), std::string::npos) << a;
+  const auto pairs = nlohmann::json::parse(ReadFileOrFail(tmp / "a" / "pairs" / "report.json"));
+  EXPECT_EQ(pairs["methods"][0]["method"], "cmaes");
+  EXPECT_EQ(pairs["methods"][0]["count"], 2);
+  // CMA-ES registers rendered pairs of the phantom (94.5 % of 200 below 50 mm², BENCHMARKS.md).
+  EXPECT_LT(pairs["methods"][0]["m_median"].get<double>(), 50);
+  for (const char* png : {"overlay_0.png", "overlay_1.png"})
+    EXPECT_TRUE(fs::exists(tmp / "a" / png)) << png;
+  EXPECT_FALSE(fs::exists(tmp / "a" / "encoder.pt"));  // nothing trained
+
+  // A shipped phantom agent (an untrained one here) is the one that registers.
+  fs::create_directories(tmp / "models" / "phantom");
+  fs::copy_file(testing::UntrainedEncoder(tmp), tmp / "models" / "phantom" / "agent.pt");
+  fs::create_directories(tmp / "b");
+  fs::copy(tmp / "a" / "phantom", tmp / "b" / "phantom");  // reused, as the demo reuses them
+  fs::copy_file(tmp / "a" / "poses.bank", tmp / "b" / "poses.bank");
+  ASSERT_EQ(run(tmp / "b", tmp / "models"), 0);
+  const std::string b = ReadFileOrFail(tmp / "b" / "report.md");
+  EXPECT_NE(b.find("the shipped agent " + (tmp / "models" / "phantom").string()), std::string::npos)
+      << b;
+  const auto rl = nlohmann::json::parse(ReadFileOrFail(tmp / "b" / "pairs" / "report.json"));
+  EXPECT_EQ(rl["methods"][0]["method"], "rl");
+  EXPECT_EQ(rl["methods"][0]["count"], 2);
+  EXPECT_TRUE(fs::exists(tmp / "b" / "overlay_1.png"));
 }
 
 }  // namespace
