@@ -267,8 +267,9 @@ Readers::Readers(fs::path work) : work_(std::move(work)), parts_(work_ / "parts"
   table_["checkpoint"] = {
       "agent.pt",
       [](const fs::path& f) {
-        LoadPolicy(f, torch::kCPU);
-        CheckpointReader(f, "").Tensors();
+        CheckpointReader file(f, "");
+        LoadPolicy(file, torch::kCPU);
+        file.Tensors();
       },
       [] {
         NetConfig c = NetConfig::Preset("lite");

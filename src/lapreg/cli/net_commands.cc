@@ -139,8 +139,7 @@ void AddExportAgentCommand(CLI::App& app) {
     const fs::path from = AgentCheckpoint(a->agent);
     CheckpointReader file(from, "policy");
     const CheckpointMeta meta = file.meta();
-    Policy policy(meta.config);
-    file.Load(*policy, nullptr);
+    Policy policy = LoadPolicy(file, torch::kCPU);
     // The header (hyper-parameters, step, curriculum) stays; the tensors of the environments'
     // state and Adam's do not.
     StagedPath out(a->out, StagedPath::Kind::kDirectory);

@@ -172,6 +172,10 @@ TensorMap CheckpointReader::Tensors() {
 
 Policy LoadPolicy(const std::filesystem::path& checkpoint, const torch::Device& device) {
   CheckpointReader file(checkpoint, "");
+  return LoadPolicy(file, device);
+}
+
+Policy LoadPolicy(CheckpointReader& file, const torch::Device& device) {
   const CheckpointMeta& meta = file.meta();
   Policy policy(meta.config);
   if (meta.kind == "pose_regressor") {
@@ -181,7 +185,7 @@ Policy LoadPolicy(const std::filesystem::path& checkpoint, const torch::Device& 
   } else if (meta.kind == "policy") {
     file.Load(*policy, nullptr);
   } else {
-    FailInput(checkpoint, "is a '" + meta.kind + "' checkpoint, expected a policy or an encoder");
+    FailInput(file.path(), "is a '" + meta.kind + "' checkpoint, expected a policy or an encoder");
   }
   policy->to(device);
   policy->eval();

@@ -41,6 +41,7 @@ class CheckpointReader {
   /// gigabytes of network).
   CheckpointReader(const std::filesystem::path& path, const std::string& kind);
   const CheckpointMeta& meta() const { return meta_; }
+  const std::filesystem::path& path() const { return path_; }
   /// Loads weights (and the optimiser's state when given) into a model built from
   /// meta().config; InputError when they do not fit.
   void Load(torch::nn::Module& model, torch::optim::Optimizer* optimizer);
@@ -59,6 +60,9 @@ CheckpointMeta ReadCheckpointMeta(const std::filesystem::path& path, const std::
 /// A policy for acting: the warm start from a pre-training checkpoint (kind "pose_regressor")
 /// or a trained agent (kind "policy"), on `device`, in eval mode.
 Policy LoadPolicy(const std::filesystem::path& checkpoint, const torch::Device& device);
+/// The same from a checkpoint already open (its tensors can then be read without opening it
+/// again).
+Policy LoadPolicy(CheckpointReader& file, const torch::Device& device);
 
 /// Moves a model and its Adam state to `device` (parameters move in place, so the optimiser
 /// keeps them; its moment estimates must follow).
