@@ -593,5 +593,57 @@ TEST(Demo, RegistersByTheShippedAgentOrByCmaes) {
   EXPECT_TRUE(fs::exists(tmp / "b" / "overlay_1.png"));
 }
 
+// Every agent that models/ ships still loads and registers: a checkpoint format change that
+// broke one fails here (regenerate or convert it in the same change). Rendered pairs of its
+// patient (the phantom's, or patient 4's from ../shared/data), and patient 4's real frames.
+TEST(ShippedModels, LoadAndRegister) {
+  namespace fs = std::filesystem;
+  const fs::path models = fs::path(LAPREG_SOURCE_DIR) / "models";
+  std::vector<fs::path> agents;
+  if (fs::is_directory(models))
+    for (const auto& e : fs::directory_iterator(models))
+      if (fs::exists(e.path() / "agent.pt")) agents.push_back(e.path());
+  if (agents.empty()) GTEST_SKIP() << "no shipped agents in " << models;
+  testing::TempDir tmp;
+  const std::optional<fs::path> data = testing::SharedData();
+  for (const fs::path& agent : agents) {
+    const std::string name = agent.filename();
+    SCOPED_TRACE(name);
+    fs::path patient;
+    if (name == "patient4") {
+      if (!data) {
+        std::cout << "patient4: ../shared/data is absent, its agent is not checked\n";
+        continue;
+      }
+      patient = tmp / "patient4";
+      testing::InitPatient4(*data, patient);
+    } else {
+      ASSERT_EQ(name, "phantom") << "a shipped agent this test does not know the patient of";
+      patient = tmp / "phantom";
+      ASSERT_EQ(RunCli({"lapreg", "phantom", "--out", patient.string()}), 0);
+    }
+    const fs::path bank = tmp / (name + ".bank"), report = tmp / (name + "_eval");
+    ASSERT_EQ(RunCli({"lapreg", "poses", "--patient", patient.string(), "--count", "2000", "--seed",
+                      "1", "--out", bank.string()}),
+              0);
+    ASSERT_EQ(RunCli({"lapreg", "eval", "--patient", patient.string(), "--poses", bank.string(),
+                      "--agent", agent.string(), "--methods", "rl", "--thresholds", "0.8",
+                      "--pairs", "10", "--seed", "1", "--out", report.string()}),
+              0);
+    const auto m = nlohmann::json::parse(ReadFileOrFail(report / "report.json"))["methods"][0];
+    // Shipped at 80 % or more of 200 pairs; a broken checkpoint registers next to none.
+    EXPECT_GE(m["below_50"].get<double>(), 0.5) << m;
+    if (name != "patient4") continue;
+    const fs::path frames = tmp / "p4_frames";
+    ASSERT_EQ(
+        RunCli({"lapreg", "eval-frames", "--patient", patient.string(), "--poses", bank.string(),
+                "--agent", agent.string(), "--frame-dir", (*data / "patient4" / "frames").string(),
+                "--methods", "rl", "--inits", "4", "--seed", "1", "--out", frames.string()}),
+        0);
+    for (const auto& f : nlohmann::json::parse(ReadFileOrFail(frames / "report.json"))["frames"])
+      EXPECT_GT(f["methods"][0]["dice"].get<double>(), 0.6) << f["frame"];
+  }
+}
+
 }  // namespace
 }  // namespace lapreg
