@@ -170,10 +170,12 @@ PairsRow EvaluatePairs(const std::string& patient_dir, const std::string& bank,
 }
 
 std::string Describe(const PairsRow& r) {
-  char seconds[32];
+  // CMA-ES ends at hundredths of a mm² on rendered pairs: two significant digits there.
+  char m[32], seconds[32];
+  std::snprintf(m, sizeof m, r.median_m < 10 ? "%.2g" : "%.1f", r.median_m);
   std::snprintf(seconds, sizeof seconds, "%.2f", r.seconds);
   return Px(100 * r.success) + " % of " + std::to_string(r.count) +
-         " held-out pairs below 50 mm², median final m " + Px(r.median_m) + " mm², " + seconds +
+         " held-out pairs below 50 mm², median final m " + m + " mm², " + seconds +
          " s a registration";
 }
 
