@@ -138,13 +138,13 @@ void AddExportAgentCommand(CLI::App& app) {
     namespace fs = std::filesystem;
     const fs::path from = AgentCheckpoint(a->agent);
     CheckpointReader file(from, "policy");
-    const CheckpointMeta meta = file.meta();
+    const CheckpointMeta& meta = file.meta();
     Policy policy = LoadPolicy(file, torch::kCPU);
     // The header (hyper-parameters, step, curriculum) stays; the tensors of the environments'
     // state and Adam's do not.
     StagedPath out(a->out, StagedPath::Kind::kDirectory);
     SaveCheckpoint(out.path() / "agent.pt", meta, *policy, nullptr);
-    const fs::path run = fs::is_directory(a->agent) ? fs::path(a->agent) : from.parent_path();
+    const fs::path run = from.parent_path();  // the run's folder, as AgentCheckpoint found it
     for (const char* name : {"config.json", "eval.json"})
       if (fs::exists(run / name)) WriteFileAtomic(out.path() / name, ReadFileOrFail(run / name));
     out.Commit();

@@ -36,14 +36,10 @@ cv::Mat Grey(const cv::Mat& mask255) {
 }  // namespace
 
 cv::Mat RenderedBackground(const Patient& patient, const Mat4& cam_from_model) {
-  ObservationSettings s;
-  s.raster.height = patient.intrinsics.height;
-  s.raster.width = patient.intrinsics.width;
-  const Renderer renderer(patient, s);
-  const size_t plane = size_t(s.raster.height) * s.raster.width;
-  std::vector<float> obs(kNumChannels * plane);
-  renderer.Observe({cam_from_model}, obs.data());
-  return Grey(cv::Mat(s.raster.height, s.raster.width, CV_32F, obs.data() + kChMask * plane) >
+  const FrameRenderer renderer(patient);
+  std::vector<float> obs = renderer.Render(cam_from_model);
+  const size_t plane = size_t(renderer.height()) * renderer.width();
+  return Grey(cv::Mat(renderer.height(), renderer.width(), CV_32F, obs.data() + kChMask * plane) >
               0.5f);
 }
 
