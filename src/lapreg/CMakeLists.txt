@@ -147,6 +147,7 @@ add_library(lapreg_torch STATIC
   eval/evaluation.cc
   eval/tracking.cc
   rl/agent.cc
+  rl/fit_agent.cc
   rl/train.cc
 )
 target_link_libraries(lapreg_torch PUBLIC lapreg_core lapreg_nets)
@@ -195,6 +196,7 @@ if(LAPREG_BUILD_TESTS)
     render/observation_test.cc
     render/rasterizer_test.cc
     render/surface_caps_test.cc
+    rl/fit_agent_test.cc
     rl/rl_test.cc
     util/allocator_test.cc
     util/isolated_test.cc

@@ -1,5 +1,6 @@
-// Subcommands that train networks: pretrain (the warm start) and train (the agent), and
-// export-agent (a trained agent's weights alone, as models/ ships them).
+// Subcommands that train networks: pretrain (the warm start), train (the agent), fit-agent (both
+// within one budget, from the patient alone) and export-agent (a trained agent's weights alone,
+// as models/ ships them).
 #include <atomic>
 #include <csignal>
 #include <cstdio>
@@ -10,6 +11,7 @@
 #include "lapreg/cli/frame_validation.h"
 #include "lapreg/net/checkpoint.h"
 #include "lapreg/net/pretrain.h"
+#include "lapreg/rl/fit_agent.h"
 #include "lapreg/rl/train.h"
 #include "lapreg/util/atomic_output.h"
 #include "lapreg/util/errors.h"
@@ -58,6 +60,9 @@ void AddTrainCommand(CLI::App& app) {
   cmd->add_option("--seed", c.seed, "Seed")->capture_default_str();
   cmd->add_option("--imitation-steps", c.imitation_steps,
                   "Steps of imitation of the greedy oracle (DAgger) before PPO")
+      ->capture_default_str();
+  cmd->add_option("--imitation-share", c.imitation_share,
+                  "Instead of --imitation-steps: imitate for this share of --minutes")
       ->capture_default_str();
   cmd->add_option("--imitation-epochs", c.imitation_epochs, "Passes over each imitation rollout")
       ->capture_default_str();
@@ -119,6 +124,94 @@ void AddTrainCommand(CLI::App& app) {
       std::printf("Best on the validation frames: update %lld (cost %.3f), in best.pt. ",
                   (long long)r.best_val_update, r.best_val_cost);
     std::printf("Run in %s%s\n", a->out.c_str(), r.interrupted ? " (continue with --resume)" : "");
+  });
+}
+
+// The user's one command from a patient to an agent: rl/fit_agent.h, the recipe of runF and runG
+// (lite preset, imitation then PPO with the fusion frozen) fitted to a wall-clock budget.
+void AddFitAgentCommand(CLI::App& app) {
+  auto* cmd = app.add_subcommand(
+      "fit-agent", "Pose bank, pre-training and training of an agent within one time budget");
+  struct Args {
+    std::string patient, out;
+    FitAgentConfig cfg;
+    bool resume = false, bf16 = false;
+    int threads = 0;
+    std::string device = "auto";
+  };
+  auto a = std::make_shared<Args>();
+  FitAgentConfig& c = a->cfg;
+  cmd->add_option("--patient", a->patient, "Patient folder")->required();
+  cmd->add_option("--minutes", c.minutes, "The whole budget, over every session")
+      ->capture_default_str();
+  cmd->add_option("--out", a->out, "Run directory (the agent: --agent RUN_DIR)")->required();
+  cmd->add_flag("--resume", a->resume, "Continue the fit in --out (--minutes may change)");
+  cmd->add_option("--seed", c.seed, "Seed")->capture_default_str();
+  cmd->add_option("--bank", c.bank_candidates, "Pose candidates drawn for the pose bank")
+      ->capture_default_str();
+  cmd->add_option("--preset", c.pretrain.preset, "lite (64 px) or paper (128 px)")
+      ->capture_default_str();
+  cmd->add_option("--pretrain-share", c.pretrain_share,
+                  "Largest share of the budget that pre-training takes")
+      ->capture_default_str();
+  cmd->add_option("--reserve-share", c.reserve_share,
+                  "Share kept for the closing evaluation and loading")
+      ->capture_default_str();
+  cmd->add_option("--stop-rmse", c.pretrain.stop_rmse,
+                  "Pre-training stops once its held-out RMSE after one step is at or below this, "
+                  "mm (0 = never)")
+      ->capture_default_str();
+  cmd->add_option("--plateau-gain", c.pretrain.plateau_gain,
+                  "... or once that RMSE gains less than this share over --plateau-steps")
+      ->capture_default_str();
+  cmd->add_option("--plateau-steps", c.pretrain.plateau_steps, "Window of --plateau-gain, steps")
+      ->capture_default_str();
+  cmd->add_option("--batch", c.pretrain.batch, "Pre-training's pose pairs per step")
+      ->capture_default_str();
+  cmd->add_option("--imitation-share", c.train.imitation_share,
+                  "Share of the training time spent imitating the greedy oracle before PPO")
+      ->capture_default_str();
+  cmd->add_option("--envs", c.train.num_envs, "Training's environments stepped together")
+      ->capture_default_str();
+  cmd->add_option("--rollout", c.train.rollout, "Training's environment steps per update")
+      ->capture_default_str();
+  cmd->add_option("--minibatch", c.train.minibatch, "Training's minibatch size")
+      ->capture_default_str();
+  cmd->add_option("--max-steps", c.train.max_steps, "Step limit of an episode")
+      ->capture_default_str();
+  cmd->add_option("--eval-pairs", c.train.eval_pairs, "Held-out pairs evaluated at the end")
+      ->capture_default_str();
+  AddComputeOptions(cmd, &a->device, &a->bf16);
+  cmd->add_option("--threads", a->threads, "CPU threads (0 = all)")->capture_default_str();
+  cmd->callback([=] {
+    SetTorchThreads(a->threads);
+    a->cfg.pretrain.device = a->cfg.train.device = a->device;
+    a->cfg.pretrain.bf16 = a->cfg.train.bf16 = a->bf16;
+    a->cfg.Validate();
+    NetConfig::Preset(a->cfg.pretrain.preset);  // validates the name
+    const Patient patient = LoadPatientWithReference(a->patient);
+    const FitAgentResult r = WithStopOnInterrupt([&](const std::atomic<bool>* stop) {
+      return FitAgent(patient, a->cfg, a->out, a->resume, stop);
+    });
+    const nlohmann::json& j = r.report;
+    const nlohmann::json &p = j.at("pretrain"), &t = j.at("train");
+    std::printf(
+        "%s in %s of the %s budget: a bank of %lld poses (%s); pre-training %lld steps "
+        "in %s (held-out RMSE after one step %.2f mm, stopped by %s); training %lld "
+        "steps in %s. ",
+        r.interrupted ? "Interrupted" : "Fitted", FormatDuration(j.value("seconds", 0.0)).c_str(),
+        FormatDuration(60 * j.value("minutes", 0.0)).c_str(),
+        (long long)j.at("bank").value("poses", int64_t{0}),
+        FormatDuration(j.at("bank").value("seconds", 0.0)).c_str(),
+        (long long)p.value("steps", int64_t{0}), FormatDuration(p.value("seconds", 0.0)).c_str(),
+        p.value("val_rmse_mm", NAN), p.value("stopped", std::string("-")).c_str(),
+        (long long)t.value("steps", int64_t{0}), FormatDuration(t.value("seconds", 0.0)).c_str());
+    if (t.contains("eval"))
+      std::printf("Held-out: %d pairs, success (m < 50 mm^2) %.1f%%, final m median %.1f mm^2. ",
+                  t.at("eval").value("pairs", 0), 100 * t.at("eval").value("success_rate", 0.0),
+                  t.at("eval").value("median_final_m", NAN));
+    std::printf("%s %s%s\n", r.interrupted ? "Fit in" : "Agent in", a->out.c_str(),
+                r.interrupted ? " (continue with --resume)" : " (register --agent)");
   });
 }
 
@@ -184,6 +277,16 @@ void AddNetCommands(CLI::App& app) {
       ->capture_default_str();
   cmd->add_option("--near-mm", a->cfg.near_mm, "Largest translation of those motions")
       ->capture_default_str();
+  cmd->add_option("--stop-rmse", a->cfg.stop_rmse,
+                  "Stop once the held-out RMSE after one regression step is at or below this, "
+                  "mm (0 = never)")
+      ->capture_default_str();
+  cmd->add_option("--plateau-gain", a->cfg.plateau_gain,
+                  "Stop once that RMSE has gained less than this share over --plateau-steps "
+                  "(0 = never)")
+      ->capture_default_str();
+  cmd->add_option("--plateau-steps", a->cfg.plateau_steps, "Window of --plateau-gain, steps")
+      ->capture_default_str();
   cmd->add_option("--seed", a->cfg.seed, "Seed")->capture_default_str();
   AddSimToRealOptions(cmd, a->cfg.augment);
   cmd->add_option("--threads", a->threads, "CPU threads (0 = all)")->capture_default_str();
@@ -205,13 +308,18 @@ void AddNetCommands(CLI::App& app) {
                     Quantile(v, 0.75));
       return std::string(buf);
     };
-    std::cout << (r.interrupted ? "interrupted at step " : "trained to step ") << r.steps << " in "
-              << r.seconds << " s. Held-out point RMSE (mm) over " << r.eval.before.size()
-              << " pairs, quartiles 25 / 50 / 75 %: before " << quartiles(r.eval.before)
-              << ", after one regression step " << quartiles(r.eval.after) << ". Wrote " << a->out
+    const bool early = r.stopped == "rmse" || r.stopped == "plateau";
+    std::cout << (r.interrupted ? "interrupted at step "
+                  : early       ? "stopped early (held-out RMSE " + r.stopped + ") at step "
+                                : std::string("trained to step "))
+              << r.steps << " in " << r.seconds << " s. Held-out point RMSE (mm) over "
+              << r.eval.before.size() << " pairs, quartiles 25 / 50 / 75 %: before "
+              << quartiles(r.eval.before) << ", after one regression step "
+              << quartiles(r.eval.after) << ". Wrote " << a->out
               << (r.interrupted ? " (continue with --resume)" : "") << "\n";
   });
   AddTrainCommand(app);
+  AddFitAgentCommand(app);
   AddExportAgentCommand(app);
 }
 

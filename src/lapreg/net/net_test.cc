@@ -171,6 +171,57 @@ TEST(Pretrain, AStopRequestSavesAResumableCheckpoint) {
   EXPECT_EQ(Pretrain(d.patient, d.bank, cfg, tmp / "c.pt", true, nullptr).steps, 1);
 }
 
+// The early stops, on histories of held-out RMSE: the threshold on the last validation; the
+// plateau on the best so far against the best a window before, never before a whole window.
+TEST(Pretrain, EarlyStopsByThresholdAndPlateau) {
+  PretrainConfig cfg;
+  EXPECT_EQ(EarlyStop(cfg, {{100, 1.0}, {200, 1.0}}), "");  // both off
+  cfg.stop_rmse = 5;
+  EXPECT_EQ(EarlyStop(cfg, {}), "");
+  EXPECT_EQ(EarlyStop(cfg, {{100, 4.0}, {200, 5.5}}), "");  // the last one decides
+  EXPECT_EQ(EarlyStop(cfg, {{100, 6.0}, {200, 5.0}}), "rmse");
+  cfg.stop_rmse = 0;
+  cfg.plateau_gain = 0.02;
+  cfg.plateau_steps = 300;
+  EXPECT_EQ(EarlyStop(cfg, {{100, 10.0}, {200, 10.0}, {300, 10.0}}), "");  // no whole window
+  EXPECT_EQ(EarlyStop(cfg, {{100, 10.0}, {200, 10.0}, {300, 10.0}, {400, 9.9}}), "plateau");
+  EXPECT_EQ(EarlyStop(cfg, {{100, 10.0}, {200, 10.0}, {300, 10.0}, {400, 9.7}}), "");  // 3 %
+  // A bump after a gain is not a plateau: the best so far counts, not the last value.
+  EXPECT_EQ(EarlyStop(cfg, {{100, 10.0}, {200, 9.0}, {300, 9.5}, {400, 9.6}}), "");
+  // A lucky validation a window ago that nothing since has beaten: a plateau.
+  EXPECT_EQ(EarlyStop(cfg, {{100, 7.0}, {200, 10.0}, {300, 10.0}, {400, 9.0}}), "plateau");
+}
+
+// Stopped early, a checkpoint says so: resuming it takes no step, and its history and time
+// over the sessions are kept.
+TEST(Pretrain, AnEarlyStopIsKeptByItsCheckpoint) {
+  const testing::PhantomWithBank& d = Data();
+  testing::TempDir tmp;
+  PretrainConfig cfg = TinyPretraining(20);
+  cfg.stop_rmse = 1e6;  // met by the first validation
+  const PretrainResult r = Pretrain(d.patient, d.bank, cfg, tmp / "e.pt", false, nullptr);
+  EXPECT_EQ(r.stopped, "rmse");
+  EXPECT_EQ(r.steps, cfg.val_every);
+  ASSERT_EQ(r.history.size(), 1u);
+  EXPECT_EQ(r.history[0].step, cfg.val_every);
+  EXPECT_GT(r.seconds_in_all, 0);
+  const CheckpointMeta meta = ReadCheckpointMeta(tmp / "e.pt", "pose_regressor");
+  EXPECT_EQ(meta.step, cfg.val_every);
+  EXPECT_EQ(meta.extra["val_history"].size(), 1u);
+  const PretrainResult again = Pretrain(d.patient, d.bank, cfg, tmp / "e.pt", true, nullptr);
+  EXPECT_EQ(again.stopped, "rmse");
+  EXPECT_EQ(again.steps, cfg.val_every);
+  EXPECT_EQ(again.history.size(), 1u);
+  EXPECT_GE(again.seconds_in_all, r.seconds_in_all);
+  cfg.stop_rmse = 0;  // without the stop it goes on to its steps
+  const PretrainResult on = Pretrain(d.patient, d.bank, cfg, tmp / "e.pt", true, nullptr);
+  EXPECT_EQ(on.stopped, "steps");
+  EXPECT_EQ(on.steps, 20);
+  EXPECT_EQ(on.history.size(), 10u);
+  cfg.plateau_gain = 1.5;
+  testing::ExpectInputError([&] { cfg.Validate(); }, "--plateau-gain");
+}
+
 TEST(Precision, Bf16ScopeCastsInsideRestoresOutsideAndSeesUpdatedWeights) {
   const torch::Tensor a = torch::rand({8, 8}), b = torch::rand({8, 8});
   {

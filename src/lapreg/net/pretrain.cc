@@ -114,9 +114,41 @@ nlohmann::json PretrainConfig::ToJson() const {
           {"near_share", near_share},
           {"near_deg", near_deg},
           {"near_mm", near_mm},
+          {"stop_rmse", stop_rmse},
+          {"plateau_gain", plateau_gain},
+          {"plateau_steps", plateau_steps},
           {"augment", augment.enabled},
           {"sim_to_real", augment.SimToRealJson()},
           {"bf16", bf16}};
+}
+
+void PretrainConfig::Validate() const {
+  if (steps < 1) FailInput("--steps", "must be >= 1");
+  if (!(minutes >= 0)) FailInput("--minutes", "must be >= 0");
+  if (batch < 1) FailInput("--batch", "must be >= 1");
+  if (!(near_share >= 0 && near_share <= 1)) FailInput("--near-share", "must lie in [0, 1]");
+  if (!(near_deg >= 0)) FailInput("--near-deg", "must be >= 0");
+  if (!(near_mm >= 0)) FailInput("--near-mm", "must be >= 0");
+  if (!(stop_rmse >= 0)) FailInput("--stop-rmse", "must be >= 0");
+  if (!(plateau_gain >= 0 && plateau_gain < 1)) FailInput("--plateau-gain", "must lie in [0, 1)");
+  if (plateau_steps < 1) FailInput("--plateau-steps", "must be >= 1");
+  augment.Validate();
+}
+
+std::string EarlyStop(const PretrainConfig& config, const std::vector<HeldOutRmse>& history) {
+  if (history.empty()) return "";
+  if (config.stop_rmse > 0 && history.back().rmse <= config.stop_rmse) return "rmse";
+  if (config.plateau_gain <= 0) return "";
+  // The best so far against the best of plateau_steps before: a single validation's dip or
+  // bump does not decide, and nothing does before a whole window has been seen.
+  const int64_t then = history.back().step - config.plateau_steps;
+  if (then < history.front().step) return "";
+  double best_then = INFINITY, best_now = INFINITY;
+  for (const HeldOutRmse& v : history) {
+    if (v.step <= then) best_then = std::min(best_then, v.rmse);
+    best_now = std::min(best_now, v.rmse);
+  }
+  return best_now > (1 - config.plateau_gain) * best_then ? "plateau" : "";
 }
 
 torch::Device ResolveDevice(const std::string& name, const std::string& flag) {
@@ -162,13 +194,8 @@ RegressionEval EvaluateRegressor(PoseRegressor& model, const Patient& patient, c
 PretrainResult Pretrain(const Patient& patient, const PoseBank& bank, const PretrainConfig& cfg,
                         const std::filesystem::path& out, bool resume,
                         const std::atomic<bool>* stop) {
-  if (cfg.steps < 1) FailInput("--steps", "must be >= 1");
-  if (cfg.batch < 1) FailInput("--batch", "must be >= 1");
-  if (!(cfg.near_share >= 0 && cfg.near_share <= 1))
-    FailInput("--near-share", "must lie in [0, 1]");
-  if (!(cfg.near_deg >= 0)) FailInput("--near-deg", "must be >= 0");
-  if (!(cfg.near_mm >= 0)) FailInput("--near-mm", "must be >= 0");
-  cfg.augment.Validate();
+  const auto t0 = std::chrono::steady_clock::now();  // --minutes counts the setup too
+  cfg.Validate();
   NetConfig net = NetConfig::Preset(cfg.preset);
   if (!cfg.net_config.empty()) {
     const auto j = nlohmann::json::parse(ReadFileOrFail(cfg.net_config), nullptr, false);
@@ -205,7 +232,7 @@ PretrainResult Pretrain(const Patient& patient, const PoseBank& bank, const Pret
   if (train.size() < 2) FailInput("pose bank", "needs at least two training poses");
 
   PretrainResult result;
-  Progress progress("pretrain", cfg.steps, "steps", meta.step);
+  Progress progress(cfg.progress_label, cfg.steps, "steps", meta.step);
   progress.SetTimeBudget(60 * cfg.minutes);  // this session's, as the loop below stops
   // A resumed run shows its checkpoint's last validation until it measures its own.
   auto saved = [&](const char* key) {
@@ -214,24 +241,42 @@ PretrainResult Pretrain(const Patient& patient, const PoseBank& bank, const Pret
   };
   double loss_avg = NAN, val_before = saved("val_rmse_median_before"),
          val_after = saved("val_rmse_median_after");
+  const double earlier_seconds = std::isnan(saved("seconds")) ? 0 : saved("seconds");
+  if (const auto it = meta.extra.find("val_history"); it != meta.extra.end()) {
+    if (!it->is_array()) FailInput(out.string(), "val_history is not a list");
+    for (const auto& v : *it) {
+      if (!v.is_array() || v.size() != 2 || !v[0].is_number_integer() || !v[1].is_number())
+        FailInput(out.string(), "val_history holds an entry that is not [step, RMSE]");
+      result.history.push_back({v[0].get<int64_t>(), v[1].get<double>()});
+    }
+  }
+  auto elapsed_min = [&] {
+    return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count() / 60.0;
+  };
   auto save = [&](int64_t step) {
     meta.step = step;
     meta.extra["val_rmse_median_before"] = val_before;
     meta.extra["val_rmse_median_after"] = val_after;
+    meta.extra["seconds"] = earlier_seconds + 60 * elapsed_min();
+    nlohmann::json history = nlohmann::json::array();
+    for (const HeldOutRmse& v : result.history) history.push_back({v.step, v.rmse});
+    meta.extra["val_history"] = history;
     SaveCheckpoint(out, meta, *model, &optimizer);
   };
   int64_t step = meta.step;
   const int64_t first_step = step;
-  const auto t0 = std::chrono::steady_clock::now();
-  auto elapsed_min = [&] {
-    return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count() / 60.0;
-  };
   model->train();
-  while (step < cfg.steps) {
-    if ((stop && *stop) || (cfg.minutes > 0 && elapsed_min() >= cfg.minutes)) {
-      result.interrupted = stop && *stop;
-      break;
+  result.stopped = EarlyStop(cfg, result.history);  // a resumed run that had already stopped
+  while (result.stopped.empty()) {
+    if (step >= cfg.steps) {
+      result.stopped = "steps";
+    } else if (stop && *stop) {
+      result.stopped = "interrupted";
+      result.interrupted = true;
+    } else if (cfg.minutes > 0 && elapsed_min() >= cfg.minutes) {
+      result.stopped = "minutes";
     }
+    if (!result.stopped.empty()) break;
     std::mt19937_64 rng(StreamSeed(cfg.seed, uint64_t(step)));
     const Batch b = MakeBatch(renderer, patient.liver_moments, bank.poses, train, cfg.batch, rng,
                               &cfg.augment, &cfg, &models);
@@ -249,6 +294,8 @@ PretrainResult Pretrain(const Patient& patient, const PoseBank& bank, const Pret
       const RegressionEval e = EvaluateRegressor(model, patient, bank, cfg.val_pairs, cfg.seed);
       val_before = e.MedianBefore();
       val_after = e.MedianAfter();
+      result.history.push_back({step, val_after});
+      result.stopped = EarlyStop(cfg, result.history);
     }
     if (step % cfg.checkpoint_every == 0) save(step);
     // Before the first held-out evaluation there is no RMSE to show: say when it comes.
@@ -267,9 +314,12 @@ PretrainResult Pretrain(const Patient& patient, const PoseBank& bank, const Pret
     progress.Update(step, note);
   }
   save(step);
-  progress.Finish("");
+  progress.Finish(result.stopped == "rmse" || result.stopped == "plateau"
+                      ? "  stopped early: held-out RMSE " + std::string(result.stopped)
+                      : "");
   result.steps = step;
   result.seconds = elapsed_min() * 60;
+  result.seconds_in_all = meta.extra["seconds"];  // as saved, so that a resumed run adds to it
   result.eval = EvaluateRegressor(model, patient, bank, cfg.val_pairs, cfg.seed);
   return result;
 }

@@ -37,7 +37,15 @@ struct PretrainConfig {
   double near_share = 0;
   double near_deg = 15;
   double near_mm = 30;
-  std::string device = "auto";  // "cpu", "cuda", or "auto" (CUDA when LibTorch has it)
+  // Early stop, by the held-out RMSE after one regression step (the median of the validation
+  // every `val_every` steps): at or below `stop_rmse` mm, or once it has gained less than the share
+  // `plateau_gain` over the last `plateau_steps` steps (the best so far against the best of that
+  // many steps before). 0 = never. fit-agent splits its budget by them.
+  double stop_rmse = 0;
+  double plateau_gain = 0;
+  int64_t plateau_steps = 1000;
+  std::string device = "auto";              // "cpu", "cuda", or "auto" (CUDA when LibTorch has it)
+  std::string progress_label = "pretrain";  // the progress line's (not a hyper-parameter)
   bool bf16 = false;            // bfloat16 compute (precision.h): about 2x on CPUs with AVX512-BF16
   AugmentConfig augment = [] {  // augmentation of the targets
     AugmentConfig a;
@@ -46,7 +54,19 @@ struct PretrainConfig {
   }();
 
   nlohmann::json ToJson() const;
+  /// InputError naming the flag of the first bad field.
+  void Validate() const;
 };
+
+/// One held-out validation: the step, and the median point RMSE (mm) after one regression step.
+struct HeldOutRmse {
+  int64_t step = 0;
+  double rmse = 0;
+};
+
+/// Why pre-training stops early by `config`'s rules after the validations `history` (in step
+/// order): "rmse", "plateau", or "" to go on.
+std::string EarlyStop(const PretrainConfig& config, const std::vector<HeldOutRmse>& history);
 
 /// Held-out point RMSE (mm) of pairs before and after one regression step.
 struct RegressionEval {
@@ -57,8 +77,12 @@ struct RegressionEval {
 
 struct PretrainResult {
   int64_t steps = 0;
-  double seconds = 0;
+  double seconds = 0;         // this session's wall-clock
+  double seconds_in_all = 0;  // over every session of the checkpoint
   bool interrupted = false;
+  // Why it stopped: "steps", "minutes", "interrupted", or EarlyStop's "rmse" / "plateau".
+  std::string stopped;
+  std::vector<HeldOutRmse> history;  // every validation of the checkpoint, resumed ones included
   RegressionEval eval;
 };
 

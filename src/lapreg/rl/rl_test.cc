@@ -15,6 +15,7 @@
 #include "lapreg/rl/train.h"
 #include "lapreg/util/atomic_output.h"
 #include "lapreg/util/errors.h"
+#include "lapreg/util/progress.h"
 #include "lapreg/util/testing.h"
 
 namespace lapreg {
@@ -227,6 +228,48 @@ TEST(Train, Bf16WithAFrozenFusionTrainsTheHeadsAlone) {
   EXPECT_TRUE(testing::SameParameters(*trained->fusion, *start->fusion));
   EXPECT_FALSE(testing::SameParameters(*trained->actor, *start->actor));
   EXPECT_FALSE(trained->trunk);  // not saved: a loaded agent computes through its modules
+}
+
+// With imitation_share, imitation ends at the first update that starts past that share of the
+// budget; the step is kept with the run, so that resuming with more time does not imitate again.
+TEST(Train, ImitationEndsAtItsShareOfTheBudget) {
+  const auto& d = Data();
+  testing::TempDir tmp;
+  const auto encoder = UntrainedEncoder(tmp);
+  TrainConfig cfg = TinyTraining();
+  cfg.steps = kNoTotal;
+  cfg.imitation_steps = 0;
+  cfg.imitation_share = 0.5;
+  cfg.minutes = 0.15;
+  cfg.eval_pairs = 0;
+  cfg.freeze_fusion = true;  // as fit-agent trains: updates of the heads alone, fast
+  testing::ExpectInputError(
+      [&] {
+        TrainConfig c = cfg;
+        c.minutes = 0;
+        c.Validate();
+      },
+      "--imitation-share");
+  Train(d.patient, d.bank, encoder, cfg, tmp / "run", false, nullptr);
+  const auto lines = ReadJsonLines(tmp / "run" / "metrics.jsonl");
+  const double share_s = cfg.imitation_share * 60 * cfg.minutes;
+  auto started = [](const nlohmann::json& l) {  // the update's start, seconds into the run
+    return l["charts/seconds"].get<double>() - 64 / l["charts/sps"].get<double>();
+  };
+  size_t first_ppo = 0;
+  while (first_ppo < lines.size() && lines[first_ppo]["charts/phase"] == "imitation") ++first_ppo;
+  ASSERT_GE(first_ppo, 1u);
+  ASSERT_LT(first_ppo, lines.size());
+  for (size_t k = first_ppo; k < lines.size(); ++k) EXPECT_EQ(lines[k]["charts/phase"], "ppo");
+  EXPECT_LT(started(lines[first_ppo - 1]), share_s);
+  EXPECT_GE(started(lines[first_ppo]), share_s - 0.05);
+  const int64_t end = lines[first_ppo - 1]["charts/global_step"];
+  EXPECT_EQ(ReadCheckpointMeta(tmp / "run" / "agent.pt", "policy").extra["imitation_end"], end);
+  cfg.minutes = 0.2;  // more time: PPO goes on, imitation does not come back
+  Train(d.patient, d.bank, encoder, cfg, tmp / "run", true, nullptr);
+  const auto more = ReadJsonLines(tmp / "run" / "metrics.jsonl");
+  ASSERT_GT(more.size(), lines.size());
+  for (size_t k = first_ppo; k < more.size(); ++k) EXPECT_EQ(more[k]["charts/phase"], "ppo");
 }
 
 TEST(Train, AnInterruptedRunResumesExactly) {

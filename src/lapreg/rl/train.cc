@@ -46,6 +46,12 @@ void TrainConfig::Validate() const {
   if (!(advance_rate > 0 && advance_rate <= 1)) FailInput("--advance-rate", "must lie in (0, 1]");
   if (advance_window < 1) FailInput("--advance-window", "must be >= 1");
   if (imitation_steps < 0) FailInput("--imitation-steps", "must be >= 0");
+  if (!(imitation_share >= 0 && imitation_share <= 1))
+    FailInput("--imitation-share", "must lie in [0, 1]");
+  if (imitation_share > 0 && imitation_steps > 0)
+    FailInput("--imitation-share", "replaces --imitation-steps; give one of them");
+  if (imitation_share > 0 && minutes <= 0)
+    FailInput("--imitation-share", "is a share of --minutes, which is not set");
   if (checkpoint_every < 1) FailInput("--checkpoint-every", "must be >= 1");
   if (eval_pairs < 0) FailInput("--eval-pairs", "must be >= 0");
   if (val_every < 1) FailInput("--val-every", "must be >= 1");
@@ -67,6 +73,7 @@ nlohmann::json TrainConfig::ToJson() const {
   LAPREG_TRAIN_FIELDS(X)
 #undef X
   j["bf16"] = bf16;  // not read back: a run-time choice, as the device is
+  j["imitation_share"] = imitation_share;
   j["sim_to_real"] = augment.SimToRealJson();
   j["validation"] = {{"frames", val_frames}, {"every", val_every}, {"inits", val_inits}};
   return j;
@@ -78,6 +85,7 @@ TrainConfig TrainConfig::FromJson(const nlohmann::json& j, const std::string& wh
 #define X(f) j.at(#f).get_to(c.f);
     LAPREG_TRAIN_FIELDS(X)
 #undef X
+    if (j.contains("imitation_share")) j.at("imitation_share").get_to(c.imitation_share);
     // Runs from before the sim-to-real augmentations have none.
     if (j.contains("sim_to_real")) c.augment.ReadSimToReal(j.at("sim_to_real"));
     if (j.contains("validation")) {  // nor validation
@@ -129,6 +137,7 @@ struct RunState {
   std::vector<double> returns;   // running return of each environment's episode
   int64_t best_val_update = -1;  // the update of best.pt; -1 before any validation
   double best_val_cost = NAN;
+  int64_t imitation_end = -1;  // the step where imitation ended by imitation_share; -1: not yet
 };
 
 }  // namespace
@@ -137,6 +146,8 @@ TrainResult Train(const Patient& patient, const PoseBank& bank, const fs::path& 
                   const TrainConfig& config_in, const fs::path& run_dir, bool resume,
                   const std::atomic<bool>* stop, const MakeValidator& make_validator) {
   // ---- Setup: hyper-parameters, network, optimiser, environments -----------------------------
+  // The wall-clock budget counts the setup too: --minutes is the command's time.
+  const auto t0 = std::chrono::steady_clock::now();
   const fs::path ckpt = run_dir / "agent.pt", metrics_path = run_dir / "metrics.jsonl",
                  best_path = run_dir / "best.pt";
   TrainConfig cfg = config_in;
@@ -153,6 +164,7 @@ TrainResult Train(const Patient& patient, const PoseBank& bank, const fs::path& 
     cfg.minutes = config_in.minutes;
     cfg.device = config_in.device;
     cfg.bf16 = config_in.bf16;
+    cfg.progress_label = config_in.progress_label;
   } else {
     meta = ReadCheckpointMeta(encoder, "pose_regressor");
     meta.extra = nlohmann::json::object();
@@ -203,6 +215,7 @@ TrainResult Train(const Patient& patient, const PoseBank& bank, const fs::path& 
     run.seconds = x.at("seconds");
     for (int s : x.at("window")) run.window.push_back(s);
     run.returns = x.at("returns").get<std::vector<double>>();
+    if (x.contains("imitation_end")) run.imitation_end = x.at("imitation_end");
     if (x.contains("best_val_update")) {
       run.best_val_update = x.at("best_val_update");
       run.best_val_cost = x.at("best_val_cost");
@@ -253,7 +266,6 @@ TrainResult Train(const Patient& patient, const PoseBank& bank, const fs::path& 
     target_enc = saved.at("target_enc").to(device);
   else
     target_enc = policy->Encode(env.target.to(device));
-  const auto t0 = std::chrono::steady_clock::now();
   auto seconds = [&] {
     return run.seconds +
            std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
@@ -272,6 +284,7 @@ TrainResult Train(const Patient& patient, const PoseBank& bank, const fs::path& 
     meta.extra["update"] = run.update;
     meta.extra["imitation_updates"] = run.imitation_updates;
     meta.extra["stage"] = run.stage;
+    meta.extra["imitation_end"] = run.imitation_end;
     meta.extra["seconds"] = seconds();
     meta.extra["window"] = std::vector<int>(run.window.begin(), run.window.end());
     meta.extra["returns"] = run.returns;
@@ -298,7 +311,7 @@ TrainResult Train(const Patient& patient, const PoseBank& bank, const fs::path& 
   };
   snapshot();
 
-  Progress progress("train", cfg.steps, "steps", run.step);
+  Progress progress(cfg.progress_label, cfg.steps, "steps", run.step);
   if (cfg.minutes > 0) progress.SetTimeBudget(60 * cfg.minutes - seconds());  // over all sessions
   TrainResult result;
   std::vector<Action> actions(N);
@@ -314,7 +327,13 @@ TrainResult Train(const Patient& patient, const PoseBank& bank, const fs::path& 
     // Do not start an update that the wall-clock budget cannot hold.
     if (cfg.minutes > 0 && seconds() + last_update_seconds > 60 * cfg.minutes) break;
     const double update_start = seconds();
-    const bool imitation = run.step < cfg.imitation_steps;
+    if (cfg.imitation_share > 0 && run.imitation_end < 0 &&
+        seconds() >= cfg.imitation_share * 60 * cfg.minutes)
+      run.imitation_end = run.step;
+    const int64_t imitation_end = cfg.imitation_share > 0
+                                      ? (run.imitation_end < 0 ? cfg.steps : run.imitation_end)
+                                      : cfg.imitation_steps;
+    const bool imitation = run.step < imitation_end;
     const bool heads_act = run.stage >= cfg.heads_from_stage;
     const bool expert_drives = imitation && run.imitation_updates == 0;
     for (auto& group : optimizer.param_groups())
@@ -465,10 +484,10 @@ TrainResult Train(const Patient& patient, const PoseBank& bank, const fs::path& 
     const torch::Tensor b_move = flat(buf.move), b_expert = flat(buf.expert),
                         b_logp = flat(buf.logp), b_value = flat(buf.value), b_adv = flat(adv),
                         b_ret = flat(ret), b_m = flat(buf.m);
-    const double ppo_frac = cfg.steps > cfg.imitation_steps
-                                ? std::max(0.0, double(run.step - cfg.imitation_steps) /
-                                                    double(cfg.steps - cfg.imitation_steps))
-                                : 1.0;
+    const double ppo_frac =
+        cfg.steps > imitation_end
+            ? std::max(0.0, double(run.step - imitation_end) / double(cfg.steps - imitation_end))
+            : 1.0;
     const double time_frac = cfg.minutes > 0 ? seconds() / (60 * cfg.minutes) : 0.0;
     const double ent_coef = cfg.ent_coef * std::max(0.0, 1.0 - std::max(ppo_frac, time_frac));
     const torch::Tensor pos_weight = torch::full({1}, cfg.term_pos_weight, b_m.options());

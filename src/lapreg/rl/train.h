@@ -63,11 +63,17 @@ struct TrainConfig {
   double term_threshold = 0.8;  // terminate probability that ends a training episode then
   // Imitation warm start (beyond the paper)
   int64_t imitation_steps = 0;  // DAgger environment steps before PPO; 0 = none
-  int imitation_epochs = 4;     // passes over each imitation rollout
-  double imitation_lr = 1e-3;   // Adam learning rate while imitating (supervised, so larger)
+  // Instead, with `minutes`: imitate until this share of the budget is spent (the step where
+  // imitation ended is kept with the run, so that a resumed run goes on as it would have).
+  // Steps of imitation cost more than PPO's (the oracle labels every state), so a budget, not a
+  // count of steps, is what a caller splitting wall-clock (fit-agent) knows. 0 = none.
+  double imitation_share = 0;
+  int imitation_epochs = 4;    // passes over each imitation rollout
+  double imitation_lr = 1e-3;  // Adam learning rate while imitating (supervised, so larger)
   // Operation
-  int checkpoint_every = 1;  // updates between checkpoints written to disk
-  int eval_pairs = 200;      // held-out pose pairs evaluated at the end (0 = none)
+  int checkpoint_every = 1;              // updates between checkpoints written to disk
+  std::string progress_label = "train";  // the progress line's (not saved with the run)
+  int eval_pairs = 200;                  // held-out pose pairs evaluated at the end (0 = none)
   // Validation on annotated frames (sim-to-real): with a folder, every `val_every` updates and
   // after the one that reaches `steps`, the policy registers each frame from `val_inits` random
   // starts (the validator of Train's caller); best.pt keeps the best-scoring policy.

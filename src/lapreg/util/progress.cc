@@ -64,9 +64,10 @@ void Progress::Print(int64_t done, const std::string& note, bool final) {
   const ProgressRate rate = MeasureRate(start_done_, done, total_, s, budget_);
   // Slow items (registrations, pre-training steps) still show a rate: two significant digits.
   const int digits = rate.per_second >= 10 ? 0 : rate.per_second >= 1 ? 1 : 2;
+  const std::string total = total_ == kNoTotal ? "" : "/" + std::to_string(total_);
   std::fprintf(
-      stderr, "%s%s %lld/%lld %s  %.*f/s  %s %s%s  %s%s", tty_ ? "\r\033[K" : "", label_.c_str(),
-      (long long)done, (long long)total_, unit_.c_str(), digits, rate.per_second,
+      stderr, "%s%s %lld%s %s  %.*f/s  %s %s%s  %s%s", tty_ ? "\r\033[K" : "", label_.c_str(),
+      (long long)done, total.c_str(), unit_.c_str(), digits, rate.per_second,
       final ? "took" : "ETA", FormatDuration(final ? s : rate.eta_seconds).c_str(),
       !final && rate.budget_binds ? " (budget)" : "", note.c_str(), (final || !tty_) ? "\n" : "");
   std::fflush(stderr);

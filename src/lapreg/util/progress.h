@@ -20,6 +20,9 @@ struct ProgressRate {
 ProgressRate MeasureRate(int64_t start, int64_t done, int64_t total, double seconds,
                          double budget_seconds = INFINITY);
 
+/// A total that only a time budget ends (fit-agent's stages): shown as a count alone.
+constexpr int64_t kNoTotal = INT64_MAX;
+
 class Progress {
  public:
   /// `start`: items already done before this run (a resumed one), so that they count towards

@@ -31,6 +31,10 @@ TEST(Progress, TheETAIsWhicheverBudgetEndsTheRunFirst) {
   // Before any rate is known the budget still says when the run stops; past it, now.
   EXPECT_DOUBLE_EQ(MeasureRate(0, 0, 1000, 5, 65).eta_seconds, 60);
   EXPECT_DOUBLE_EQ(MeasureRate(0, 10, 1000, 70, 65).eta_seconds, 0);
+  // A run that only its budget ends (fit-agent's stages).
+  const ProgressRate open = MeasureRate(0, 250, kNoTotal, 10, 60);
+  EXPECT_DOUBLE_EQ(open.eta_seconds, 50);
+  EXPECT_TRUE(open.budget_binds);
 }
 
 TEST(Progress, DurationsReadAsHoursMinutesOrSeconds) {
