@@ -1,9 +1,9 @@
 // Subcommand demo: first patient 4's real frames registered by the frame search (where
 // ../shared/data is), then held-out pose pairs of the built-in phantom registered by the agent
 // that models/ ships (by CMA-ES where none is shipped), and patient 4's shipped agent on its
-// pairs and frames; with --train, the whole method on one patient instead: pose bank,
-// pre-training, PPO, evaluation against the oracle and random moves. Each stage runs the
-// subcommand a user would run, so the demo is also the worked example of the workflow; a stage
+// pairs and frames; with --train, the whole method on one patient instead: fit-agent (pose bank,
+// pre-training, imitation and PPO), evaluation against the oracle and random moves. Each stage runs
+// the subcommand a user would run, so the demo is also the worked example of the workflow; a stage
 // whose output exists is reused; the report has overlays.
 #include <chrono>
 #include <cstdio>
@@ -201,7 +201,7 @@ void AddDemoCommand(CLI::App& app) {
   cmd->add_option("--models", a->models, "Folder of the shipped agents (NAME/agent.pt)")
       ->capture_default_str();
   cmd->add_option("--minutes", a->minutes,
-                  "With --train: training budget, pre-training and PPO together")
+                  "With --train: fit-agent's budget (pose bank, pre-training and training)")
       ->capture_default_str();
   cmd->add_option("--pairs", a->pairs, "Held-out pose pairs an agent registers")
       ->capture_default_str();
@@ -225,7 +225,7 @@ void AddDemoCommand(CLI::App& app) {
     const fs::path dir(a->out);
     fs::create_directories(dir);
     const std::string seed = std::to_string(a->seed);
-    const int n = a->train ? 6 : 4;
+    const int n = a->train ? 5 : 4;
     Stage(1, n, "patient 4's real frames: the frame search (no agent), overlays");
     std::optional<FrameRows> frames;
     if (a->no_frames)
@@ -234,7 +234,9 @@ void AddDemoCommand(CLI::App& app) {
       frames = RegisterPatient4Frames(DataFolder(a->data), dir, seed);
     std::string patient_dir = a->patient;
     Stage(2, n,
-          "patient and its pose bank (views around the reference pose showing the landmarks)");
+          a->train ? "patient"
+                   : "patient and its pose bank (views around the reference pose showing the "
+                     "landmarks)");
     if (patient_dir.empty()) {
       patient_dir = (dir / "phantom").string();
       if (fs::exists(dir / "phantom" / "patient.json"))
@@ -242,12 +244,15 @@ void AddDemoCommand(CLI::App& app) {
       else
         Run({"lapreg", "phantom", "--out", patient_dir});
     }
-    const std::string bank = (dir / "poses.bank").string();
-    if (fs::exists(bank))
-      std::cout << "reusing " << bank << "\n";
-    else
-      Run({"lapreg", "poses", "--patient", patient_dir, "--count", "20000", "--seed", seed, "--out",
-           bank});
+    // With --train the fit makes its own bank (the same: 20,000 candidates, this seed).
+    const std::string bank = (dir / (a->train ? "agent/poses.bank" : "poses.bank")).string();
+    if (!a->train) {
+      if (fs::exists(bank))
+        std::cout << "reusing " << bank << "\n";
+      else
+        Run({"lapreg", "poses", "--patient", patient_dir, "--count", "20000", "--seed", seed,
+             "--out", bank});
+    }
 
     if (!a->train) {
       // The phantom's shipped agent (another patient's would not fit it); CMA-ES without one.
@@ -293,44 +298,18 @@ void AddDemoCommand(CLI::App& app) {
       return;
     }
 
-    const std::string encoder = (dir / "encoder.pt").string();
-    const std::string pre_minutes = Minutes(0.3 * a->minutes);
-    Stage(3, n,
-          "warm start: pose-regression pre-training of the encoder (" + pre_minutes + " min)");
-    if (fs::exists(encoder))
-      std::cout << "reusing " << encoder << "\n";
-    else
-      Run({"lapreg", "pretrain", "--patient", patient_dir, "--poses", bank, "--preset", "lite",
-           "--minutes", pre_minutes, "--steps", "1000000", "--seed", seed, "--out", encoder});
+    // The user's own command for a new patient: rl/fit_agent.h splits the budget.
     const std::string run = (dir / "agent").string();
-    const std::string rl_minutes = Minutes(0.7 * a->minutes);
-    Stage(4, n, "agent: imitation of the greedy oracle, then PPO (" + rl_minutes + " min)");
-    if (fs::exists(dir / "agent" / "agent.pt"))
-      std::cout << "reusing " << run << "\n";
-    else
-      Run({"lapreg",
-           "train",
-           "--patient",
-           patient_dir,
-           "--poses",
-           bank,
-           "--encoder",
-           encoder,
-           "--out",
-           run,
-           "--minutes",
-           rl_minutes,
-           "--steps",
-           "10000000",
-           "--imitation-steps",
-           std::to_string(int64_t(0.6 * 0.7 * a->minutes * 60 * 150)),
-           "--freeze-fusion",
-           "--eval-pairs",
-           "0",
-           "--seed",
-           seed});
+    Stage(3, n,
+          "agent: fit-agent within " + Minutes(a->minutes) +
+              " min (pose bank, pre-training, imitation of the greedy oracle, then PPO)");
+    std::vector<std::string> fit = {
+        "lapreg",       "fit-agent", "--patient", patient_dir, "--minutes", Minutes(a->minutes),
+        "--eval-pairs", "0",         "--seed",    seed,        "--out",     run};
+    if (fs::exists(dir / "agent" / "fit.json")) fit.push_back("--resume");  // or reuse, if done
+    Run(fit);
 
-    Stage(5, n, "evaluation on " + std::to_string(a->pairs) + " held-out pose pairs");
+    Stage(4, n, "evaluation on " + std::to_string(a->pairs) + " held-out pose pairs");
     const Patient patient = LoadPatientWithReference(patient_dir);
     const PoseBank poses = ReadPoseBank(bank, patient);
     Policy policy = LoadAgent(run, "auto", false);
@@ -362,7 +341,7 @@ void AddDemoCommand(CLI::App& app) {
       if (c == Controller::kAgent) agent = sum, agent_seconds = s;
     }
 
-    Stage(6, n, "report with overlays");
+    Stage(5, n, "report with overlays");
     std::string md = "# lapreg demo\n\n" + (frames ? frames->md : "") +
                      "## The agent, trained here\n\nPatient `" + patient_dir + "`, " +
                      std::to_string(a->pairs) +

@@ -37,6 +37,20 @@ auto WithStopOnInterrupt(F work) {
 }  // namespace
 
 namespace {
+// pretrain's early stops (net/pretrain.h), for pretrain and fit-agent alike.
+void AddEarlyStopOptions(CLI::App* cmd, PretrainConfig& c) {
+  cmd->add_option("--stop-rmse", c.stop_rmse,
+                  "Pre-training stops once its held-out RMSE after one regression step is at or "
+                  "below this, mm (0 = never)")
+      ->capture_default_str();
+  cmd->add_option("--plateau-gain", c.plateau_gain,
+                  "... or once that RMSE has gained less than this share over --plateau-steps "
+                  "(0 = never)")
+      ->capture_default_str();
+  cmd->add_option("--plateau-steps", c.plateau_steps, "Window of --plateau-gain, steps")
+      ->capture_default_str();
+}
+
 void AddTrainCommand(CLI::App& app) {
   auto* cmd = app.add_subcommand("train", "Train the registration agent (PPO) on a patient");
   struct Args {
@@ -157,15 +171,7 @@ void AddFitAgentCommand(CLI::App& app) {
   cmd->add_option("--reserve-share", c.reserve_share,
                   "Share kept for the closing evaluation and loading")
       ->capture_default_str();
-  cmd->add_option("--stop-rmse", c.pretrain.stop_rmse,
-                  "Pre-training stops once its held-out RMSE after one step is at or below this, "
-                  "mm (0 = never)")
-      ->capture_default_str();
-  cmd->add_option("--plateau-gain", c.pretrain.plateau_gain,
-                  "... or once that RMSE gains less than this share over --plateau-steps")
-      ->capture_default_str();
-  cmd->add_option("--plateau-steps", c.pretrain.plateau_steps, "Window of --plateau-gain, steps")
-      ->capture_default_str();
+  AddEarlyStopOptions(cmd, c.pretrain);
   cmd->add_option("--batch", c.pretrain.batch, "Pre-training's pose pairs per step")
       ->capture_default_str();
   cmd->add_option("--imitation-share", c.train.imitation_share,
@@ -277,16 +283,7 @@ void AddNetCommands(CLI::App& app) {
       ->capture_default_str();
   cmd->add_option("--near-mm", a->cfg.near_mm, "Largest translation of those motions")
       ->capture_default_str();
-  cmd->add_option("--stop-rmse", a->cfg.stop_rmse,
-                  "Stop once the held-out RMSE after one regression step is at or below this, "
-                  "mm (0 = never)")
-      ->capture_default_str();
-  cmd->add_option("--plateau-gain", a->cfg.plateau_gain,
-                  "Stop once that RMSE has gained less than this share over --plateau-steps "
-                  "(0 = never)")
-      ->capture_default_str();
-  cmd->add_option("--plateau-steps", a->cfg.plateau_steps, "Window of --plateau-gain, steps")
-      ->capture_default_str();
+  AddEarlyStopOptions(cmd, a->cfg);
   cmd->add_option("--seed", a->cfg.seed, "Seed")->capture_default_str();
   AddSimToRealOptions(cmd, a->cfg.augment);
   cmd->add_option("--threads", a->threads, "CPU threads (0 = all)")->capture_default_str();

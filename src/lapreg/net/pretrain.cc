@@ -273,7 +273,7 @@ PretrainResult Pretrain(const Patient& patient, const PoseBank& bank, const Pret
     } else if (stop && *stop) {
       result.stopped = "interrupted";
       result.interrupted = true;
-    } else if (cfg.minutes > 0 && elapsed_min() >= cfg.minutes) {
+    } else if (cfg.minutes > 0 && step > 0 && elapsed_min() >= cfg.minutes) {  // one step at least
       result.stopped = "minutes";
     }
     if (!result.stopped.empty()) break;

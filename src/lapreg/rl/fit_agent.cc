@@ -1,5 +1,6 @@
 #include "lapreg/rl/fit_agent.h"
 
+#include <algorithm>
 #include <chrono>
 #include <cstdio>
 
@@ -65,7 +66,14 @@ FitAgentResult FitAgent(const Patient& patient, const FitAgentConfig& config, co
   if (resume) {
     if (!fs::exists(fit_path)) FailInput("--resume", "no fit to continue at " + fit_path.string());
     state = nlohmann::json::parse(ReadFileOrFail(fit_path), nullptr, false);
-    if (state.is_discarded() || !state.is_object() || !state.contains("settings"))
+    auto stage_ok = [&](const char* k) {
+      return state.contains(k) && state[k].is_object() && state[k].contains("done") &&
+             state[k]["done"].is_boolean() && state[k].contains("seconds") &&
+             state[k]["seconds"].is_number();
+    };
+    if (state.is_discarded() || !state.is_object() || !state.contains("settings") ||
+        !stage_ok("bank") || !stage_ok("pretrain") || !stage_ok("train") ||
+        !state.contains("other_seconds") || !state["other_seconds"].is_number())
       FailInput(fit_path, "not a fit-agent state file");
     const nlohmann::json diff = nlohmann::json::diff(state["settings"], Settings(config));
     if (!diff.empty())
@@ -113,7 +121,8 @@ FitAgentResult FitAgent(const Patient& patient, const FitAgentConfig& config, co
   };
   auto announce = [&](const char* stage, double at_most) {
     std::fprintf(stderr, "fit-agent: %s for at most %s (%s of the %s budget left)\n", stage,
-                 FormatDuration(at_most).c_str(), FormatDuration(budget - spent()).c_str(),
+                 FormatDuration(at_most).c_str(),
+                 FormatDuration(std::max(0.0, budget - spent())).c_str(),
                  FormatDuration(budget).c_str());
   };
 
@@ -143,16 +152,15 @@ FitAgentResult FitAgent(const Patient& patient, const FitAgentConfig& config, co
   if (stop && *stop) return finish(true);
 
   // ---- 2/3: pre-training, until its early stops or its share of the budget -----------------
+  // A budget too small for a stage still gets its first step (pre-training) or update
+  // (training): the fit always ends with an agent, and fit.json says how long it took.
   if (!state["pretrain"]["done"].get<bool>()) {
     const double left = config.pretrain_share * budget - spent();
-    if (left <= 0 && !fs::exists(encoder))
-      FailInput("--minutes", FormatDuration(budget) + " leave no time to pre-train after " +
-                                 FormatDuration(spent()) + " of the pose bank and loading");
-    if (left > 0) {
-      announce("[2/3] pre-training", left);
+    if (left > 0 || !fs::exists(encoder)) {
+      announce("[2/3] pre-training", std::max(0.0, left));
       PretrainConfig pc = config.pretrain;
       pc.steps = kNoTotal;
-      pc.minutes = left / 60;
+      pc.minutes = std::max(left, 1.0) / 60;
       pc.seed = config.seed;
       pc.progress_label = "fit-agent 2/3 pretrain";
       const PretrainResult r = Pretrain(patient, bank, pc, encoder, fs::exists(encoder), stop);
@@ -172,14 +180,11 @@ FitAgentResult FitAgent(const Patient& patient, const FitAgentConfig& config, co
     // other stages have spent.
     const double train_budget =
         (1 - config.reserve_share) * budget - (spent() - state["train"]["seconds"].get<double>());
-    if (train_budget <= state["train"]["seconds"].get<double>())
-      FailInput("--minutes", FormatDuration(budget) + " are spent before training could " +
-                                 (fs::exists(agent) ? "go on" : "start") +
-                                 "; give more with --resume --minutes");
-    announce("[3/3] training", train_budget - state["train"]["seconds"].get<double>());
+    announce("[3/3] training",
+             std::max(0.0, train_budget - state["train"]["seconds"].get<double>()));
     TrainConfig tc = config.train;
     tc.steps = kNoTotal;
-    tc.minutes = train_budget / 60;
+    tc.minutes = std::max(train_budget, 1.0) / 60;
     tc.seed = config.seed;
     tc.progress_label = "fit-agent 3/3 train";
     const TrainResult r = Train(patient, bank, encoder, tc, out, fs::exists(agent), stop);

@@ -28,8 +28,9 @@ struct FitAgentConfig {
   // The largest share of the budget that pre-training may take. runF and runG spent 71-75 % of
   // their time pre-training (BENCHMARKS.md); the training after needs the rest.
   double pretrain_share = 0.7;
-  // Kept for the closing evaluation of train.eval_pairs held-out pairs and the stages' loading.
-  double reserve_share = 0.05;
+  // Kept for what no stage predicts: loading, and the closing evaluation's misprediction (train
+  // holds its predicted time within its own budget).
+  double reserve_share = 0.02;
   // Pre-training's own settings; its steps, minutes and seed are set here. The recipe's early
   // stops: an encoder at runF's held-out RMSE (5.0 mm after one step) gave 81 % success, runG's
   // (5.1 mm) 79 %: below 4.5 mm more pre-training buys less than training does. A gain under

@@ -21,8 +21,8 @@ namespace fs = std::filesystem;
 const testing::PhantomWithBank& Data() { return testing::SharedPhantom(); }
 
 // A fit at the phantom's scale: a small bank, tiny pre-training steps validated often, tiny
-// training updates. Its budget of seconds needs a larger reserve than an hour's 5 %: the
-// evaluations and loading take seconds whatever the budget.
+// training updates. Its budget of seconds needs a larger reserve than an hour's 2 %: loading
+// takes seconds whatever the budget, and tests run side by side slow it unpredictably.
 FitAgentConfig TinyFit(double minutes) {
   FitAgentConfig c;
   c.minutes = minutes;
@@ -33,15 +33,13 @@ FitAgentConfig TinyFit(double minutes) {
   c.pretrain.val_pairs = 8;
   c.pretrain.val_every = 5;
   c.pretrain.checkpoint_every = 5;
-  c.pretrain.device = c.train.device = "cpu";
-  c.train.num_envs = 8;
-  c.train.rollout = 64;
-  c.train.minibatch = 32;
-  c.train.epochs = 2;
-  c.train.imitation_epochs = 1;
-  c.train.max_steps = 16;
-  c.train.advance_window = 4;
-  c.train.eval_pairs = 6;
+  c.pretrain.device = "cpu";
+  // Tiny updates, trained as fit-agent trains: imitation for a share of the time, the fusion
+  // frozen.
+  c.train = testing::TinyTraining();
+  c.train.imitation_steps = 0;
+  c.train.imitation_share = 0.6;
+  c.train.freeze_fusion = true;
   return c;
 }
 
@@ -56,7 +54,8 @@ TEST(FitAgent, FitsWithinItsBudgetAcrossAnInterruption) {
   testing::TempDir tmp;
   const fs::path out = tmp / "fit";
   FitAgentConfig cfg = TinyFit(0.6);
-  cfg.pretrain_share = 0.5;  // time for a few updates of each of imitation and PPO
+  cfg.pretrain_share = 0.4;  // time for a few updates of each of imitation and PPO
+  cfg.train.imitation_share = 0.3;
   std::atomic<bool> stop{false};
   std::thread watcher([&] {
     while (!stop && !fs::exists(out / "encoder.pt"))
@@ -106,7 +105,9 @@ TEST(FitAgent, FitsWithinItsBudgetAcrossAnInterruption) {
   EXPECT_GE(j["seconds"].get<double>(), (1 - cfg.reserve_share - 0.1) * budget);
   EXPECT_LE(j["bank"]["seconds"].get<double>() + j["pretrain"]["seconds"].get<double>(),
             cfg.pretrain_share * budget + 1.0);
-  EXPECT_GE(j["train"]["seconds"].get<double>(), 0.2 * budget);
+  // Training's window, 40 % here, less its closing evaluation's predicted time and the update
+  // it had no time for: seconds each at this scale.
+  EXPECT_GE(j["train"]["seconds"].get<double>(), 0.1 * budget);
   EXPECT_EQ(nlohmann::json::parse(ReadFileOrFail(out / "fit.json")), j);
 
   // The folder is an agent: it registers, and its log shows imitation, then PPO.
@@ -126,16 +127,36 @@ TEST(FitAgent, FitsWithinItsBudgetAcrossAnInterruption) {
 TEST(FitAgent, AnEarlyStopOfPretrainingGivesTrainingTheRest) {
   const auto& d = Data();
   testing::TempDir tmp;
-  FitAgentConfig cfg = TinyFit(0.25);
+  FitAgentConfig cfg = TinyFit(0.4);
   cfg.pretrain.stop_rmse = 1e6;  // any held-out RMSE is good enough
   const FitAgentResult r = FitAgent(d.patient, cfg, tmp / "fit", false, nullptr);
   const nlohmann::json& j = r.report;
   EXPECT_EQ(j["pretrain"]["stopped"], "rmse");
   EXPECT_EQ(j["pretrain"]["steps"], cfg.pretrain.val_every);  // the first validation
   const double budget = 60 * cfg.minutes;
-  // Its least share is 10 % (1 - pretrain_share - reserve_share); it got what pre-training left.
-  EXPECT_GE(j["train"]["seconds"].get<double>(), 0.5 * budget);
+  // Its least share is 10 % (1 - pretrain_share - reserve_share); it got what pre-training left,
+  // but the update it had no time for (seconds each where tests run side by side).
+  EXPECT_GE(j["train"]["seconds"].get<double>(), 0.4 * budget);
   EXPECT_LE(j["seconds"].get<double>(), 1.05 * budget);
+}
+
+// A budget too small for the stages still ends with an agent: a second of pre-training (a step
+// at least), one update of training, and fit.json tells the time it took. A damaged fit.json is
+// refused.
+TEST(FitAgent, ABudgetTooSmallStillEndsWithAnAgent) {
+  const auto& d = Data();
+  testing::TempDir tmp;
+  const FitAgentConfig cfg = TinyFit(0.005);  // 0.3 s
+  const FitAgentResult r = FitAgent(d.patient, cfg, tmp / "fit", false, nullptr);
+  EXPECT_FALSE(r.interrupted);
+  EXPECT_GE(r.report["pretrain"]["steps"].get<int64_t>(), 1);
+  EXPECT_LT(r.report["pretrain"]["seconds"].get<double>(), 10.0);  // its floor of a second
+  EXPECT_EQ(r.report["train"]["updates"], 1);
+  EXPECT_GT(r.report["seconds"].get<double>(), 60 * cfg.minutes);
+  EXPECT_TRUE(LoadPolicy(tmp / "fit" / "agent.pt", torch::kCPU));
+  WriteFileAtomic(tmp / "fit" / "fit.json", R"({"settings": {}, "bank": {"done": 1}})");
+  testing::ExpectInputError([&] { FitAgent(d.patient, cfg, tmp / "fit", true, nullptr); },
+                            "not a fit-agent state file");
 }
 
 TEST(FitAgent, TheCommandRefusesBadInputWithExitCodeTwo) {

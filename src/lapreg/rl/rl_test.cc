@@ -133,22 +133,7 @@ TEST(BatchEnv, RestoringItsStateContinuesExactly) {
   EXPECT_THROW(wrong.Restore(s), InputError);
 }
 
-TrainConfig TinyTraining() {
-  TrainConfig c;
-  c.num_envs = 8;
-  c.rollout = 64;
-  c.minibatch = 32;
-  c.epochs = 2;
-  c.imitation_epochs = 1;
-  c.max_steps = 16;
-  c.steps = 192;  // three updates
-  c.imitation_steps = 64;
-  c.advance_window = 4;
-  c.eval_pairs = 6;
-  c.seed = 11;
-  c.device = "cpu";
-  return c;
-}
+using testing::TinyTraining;
 
 TEST(Train, TheSimToRealSettingsAreSavedAndOlderRunsReadWithout) {
   TrainConfig c;
@@ -240,7 +225,7 @@ TEST(Train, ImitationEndsAtItsShareOfTheBudget) {
   cfg.steps = kNoTotal;
   cfg.imitation_steps = 0;
   cfg.imitation_share = 0.5;
-  cfg.minutes = 0.15;
+  cfg.minutes = 0.3;  // updates of a second or two, more where tests run side by side
   cfg.eval_pairs = 0;
   cfg.freeze_fusion = true;  // as fit-agent trains: updates of the heads alone, fast
   testing::ExpectInputError(
@@ -265,7 +250,7 @@ TEST(Train, ImitationEndsAtItsShareOfTheBudget) {
   EXPECT_GE(started(lines[first_ppo]), share_s - 0.05);
   const int64_t end = lines[first_ppo - 1]["charts/global_step"];
   EXPECT_EQ(ReadCheckpointMeta(tmp / "run" / "agent.pt", "policy").extra["imitation_end"], end);
-  cfg.minutes = 0.2;  // more time: PPO goes on, imitation does not come back
+  cfg.minutes = 0.4;  // more time: PPO goes on, imitation does not come back
   Train(d.patient, d.bank, encoder, cfg, tmp / "run", true, nullptr);
   const auto more = ReadJsonLines(tmp / "run" / "metrics.jsonl");
   ASSERT_GT(more.size(), lines.size());

@@ -316,6 +316,11 @@ TrainResult Train(const Patient& patient, const PoseBank& bank, const fs::path& 
   TrainResult result;
   std::vector<Action> actions(N);
   double last_update_seconds = 0;
+  // The closing evaluation's time, predicted from the last rollout: its pairs at the rollout's
+  // rate of environment steps (an evaluation step costs what a rollout's does: an encoding, the
+  // heads, a render; the oracle is analytic), each as long as the training episodes once the
+  // heads end them, the step limit before. The budget holds it too.
+  double eval_estimate = 0;
   const auto stopped = [&] { return stop && stop->load(); };
 
   // ---- Updates --------------------------------------------------------------------------------
@@ -324,8 +329,11 @@ TrainResult Train(const Patient& patient, const PoseBank& bank, const fs::path& 
       result.interrupted = true;
       break;
     }
-    // Do not start an update that the wall-clock budget cannot hold.
-    if (cfg.minutes > 0 && seconds() + last_update_seconds > 60 * cfg.minutes) break;
+    // Do not start an update that the wall-clock budget cannot hold with the closing evaluation;
+    // but a run does one at least.
+    if (cfg.minutes > 0 && run.update > 0 &&
+        seconds() + last_update_seconds + eval_estimate > 60 * cfg.minutes)
+      break;
     const double update_start = seconds();
     if (cfg.imitation_share > 0 && run.imitation_end < 0 &&
         seconds() >= cfg.imitation_share * 60 * cfg.minutes)
@@ -353,6 +361,7 @@ TrainResult Train(const Patient& patient, const PoseBank& bank, const fs::path& 
     buf.m = torch::empty({T, N});
     std::vector<double> ep_returns, ep_lengths, ep_final_m, ep_success;
     int64_t agree = 0;
+    const double rollout_start = seconds();
     bool abandoned = false;
     for (int t = 0; t < T && !abandoned; ++t) {
       torch::Tensor logits, value, fine_logit, term_logit;
@@ -452,6 +461,13 @@ TrainResult Train(const Patient& patient, const PoseBank& bank, const fs::path& 
     if (abandoned) {
       result.interrupted = true;
       break;
+    }
+    {
+      const double rate = double(T) * N / std::max(1e-9, seconds() - rollout_start);
+      const double episode = heads_act && !ep_lengths.empty()
+                                 ? std::min<double>(cfg.max_steps, Mean(ep_lengths))
+                                 : cfg.max_steps;
+      eval_estimate = cfg.eval_pairs * (episode + 1) / rate;
     }
 
     // ---- Advantages (GAE), bootstrapped from the value of the last observations ----
@@ -568,6 +584,7 @@ TrainResult Train(const Patient& patient, const PoseBank& bank, const fs::path& 
         {"charts/global_step", run.step},
         {"charts/seconds", seconds()},
         {"charts/sps", B / std::max(1e-9, last_update_seconds)},
+        {"charts/closing_eval_s", eval_estimate},
         {"charts/phase", imitation ? "imitation" : "ppo"},
         {"charts/stage", run.stage},
         {"charts/m_succ", cfg.curriculum[run.stage]},
@@ -653,8 +670,13 @@ TrainResult Train(const Patient& patient, const PoseBank& bank, const fs::path& 
     RegisterConfig rc;
     rc.max_steps = cfg.max_steps;
     rc.seed = cfg.seed;
+    // An agent that never terminates takes every pair to the step limit: minutes on a CPU.
+    Progress eval_progress(cfg.progress_label + " eval",
+                           int64_t(cfg.eval_pairs) * (cfg.max_steps + 1), "steps");
+    rc.on_progress = [&](int64_t done, int64_t) { eval_progress.Update(done); };
     const auto regs = Register(Controller::kAgent, &evaluated, patient, bank, ec,
                                HeldOutPairs(bank, cfg.eval_pairs, cfg.seed), rc);
+    eval_progress.Finish();
     result.eval = Summarise(regs, kTerminateBelowM);
     const nlohmann::json j = {{"pairs", result.eval.count},
                               {"threshold", rc.threshold},

@@ -22,6 +22,7 @@
 #include "lapreg/env/pose_bank.h"
 #include "lapreg/net/checkpoint.h"
 #include "lapreg/net/networks.h"
+#include "lapreg/rl/train.h"
 #include "lapreg/util/errors.h"
 
 namespace lapreg::testing {
@@ -114,6 +115,25 @@ inline std::filesystem::path UntrainedEncoder(const TempDir& tmp) {
   meta.config = regressor->config;
   SaveCheckpoint(tmp / "encoder.pt", meta, *regressor, nullptr);
   return tmp / "encoder.pt";
+}
+
+/// Three updates of 64 steps (8 environments, the first one imitation), episodes of 16 steps,
+/// 6 held-out pairs at the end: a training run of seconds on the phantom.
+inline TrainConfig TinyTraining() {
+  TrainConfig c;
+  c.num_envs = 8;
+  c.rollout = 64;
+  c.minibatch = 32;
+  c.epochs = 2;
+  c.imitation_epochs = 1;
+  c.max_steps = 16;
+  c.steps = 192;
+  c.imitation_steps = 64;
+  c.advance_window = 4;
+  c.eval_pairs = 6;
+  c.seed = 11;
+  c.device = "cpu";
+  return c;
 }
 
 /// Patient 4 of ../shared/data (`data`) as `lapreg init-patient` makes it, at `out`.
