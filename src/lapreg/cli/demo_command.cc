@@ -252,9 +252,7 @@ void AddDemoCommand(CLI::App& app) {
       else
         Run({"lapreg", "poses", "--patient", patient_dir, "--count", "20000", "--seed", seed,
              "--out", bank});
-    }
 
-    if (!a->train) {
       // The phantom's shipped agent (another patient's would not fit it); CMA-ES without one.
       const fs::path models(a->models);
       auto shipped = [&](const std::string& name) {

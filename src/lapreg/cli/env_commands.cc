@@ -97,16 +97,8 @@ void AddEnvCommands(CLI::App& app) {
     cmd->callback([=] {
       a->p.Validate();
       const Patient patient = LoadPatientWithReference(a->patient);
-      Progress progress("poses", a->p.candidates, "candidates");
-      int64_t kept = 0;
-      const PoseBank bank = GeneratePoseBank(patient, a->p, [&](int64_t done, int64_t k) {
-        kept = k;
-        progress.Update(done, "kept " + std::to_string(k));
-      });
-      progress.Finish("kept " + std::to_string(kept));
-      if (bank.poses.size() < 20)
-        FailInput("--min-structures", "only " + std::to_string(bank.poses.size()) +
-                                          " poses passed the visibility filter; relax it");
+      const PoseBank bank =
+          GeneratePoseBankShown(patient, a->p, "poses", "--min-structures", "relax it");
       WritePoseBank(a->out, bank);
       std::cout << "wrote " << a->out << ": " << bank.poses.size() << " of " << a->p.candidates
                 << " poses (" << bank.Indices(Split::kTrain).size() << " training, "

@@ -8,6 +8,7 @@
 #include "lapreg/render/observation.h"
 #include "lapreg/util/atomic_output.h"
 #include "lapreg/util/errors.h"
+#include "lapreg/util/progress.h"
 #include "lapreg/util/seeding.h"
 
 namespace lapreg {
@@ -93,6 +94,22 @@ PoseBank GeneratePoseBank(const Patient& patient, const PoseBankParams& params,
     }
     if (on_progress) on_progress(start + n, int64_t(bank.poses.size()));
   }
+  return bank;
+}
+
+PoseBank GeneratePoseBankShown(const Patient& patient, const PoseBankParams& params,
+                               const std::string& label, const std::string& flag,
+                               const std::string& advice) {
+  Progress progress(label, params.candidates, "candidates");
+  int64_t kept = 0;
+  PoseBank bank = GeneratePoseBank(patient, params, [&](int64_t done, int64_t k) {
+    kept = k;
+    progress.Update(done, "kept " + std::to_string(k));
+  });
+  progress.Finish("kept " + std::to_string(kept));
+  if (bank.poses.size() < 20)
+    FailInput(flag, "only " + std::to_string(bank.poses.size()) +
+                        " poses passed the visibility filter; " + advice);
   return bank;
 }
 

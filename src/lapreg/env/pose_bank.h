@@ -20,6 +20,7 @@
 #include <filesystem>
 #include <functional>
 #include <random>
+#include <string>
 #include <vector>
 
 #include "lapreg/model/patient.h"
@@ -68,6 +69,12 @@ Mat4 CandidatePose(const Patient& patient, const PoseBankParams& params, int64_t
 /// Draws and filters the candidates (multithreaded); `on_progress(done)` is called now and then.
 PoseBank GeneratePoseBank(const Patient& patient, const PoseBankParams& params,
                           const std::function<void(int64_t done, int64_t kept)>& on_progress = {});
+
+/// GeneratePoseBank with a progress line labelled `label`; a bank of fewer than 20 poses is an
+/// InputError naming `flag`, with `advice`.
+PoseBank GeneratePoseBankShown(const Patient& patient, const PoseBankParams& params,
+                               const std::string& label, const std::string& flag,
+                               const std::string& advice);
 
 void WritePoseBank(const std::filesystem::path& path, const PoseBank& bank);
 /// InputError naming the file when it is not a pose bank, is truncated, of another version, or

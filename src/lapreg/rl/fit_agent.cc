@@ -133,13 +133,7 @@ FitAgentResult FitAgent(const Patient& patient, const FitAgentConfig& config, co
     params.candidates = config.bank_candidates;
     params.seed = config.seed;
     const auto b0 = std::chrono::steady_clock::now();
-    Progress progress("fit-agent 1/3 poses", params.candidates, "candidates");
-    bank = GeneratePoseBank(patient, params,
-                            [&](int64_t done, int64_t) { progress.Update(done, ""); });
-    progress.Finish("kept " + std::to_string(bank.poses.size()));
-    if (bank.poses.size() < 20)
-      FailInput("--bank", "only " + std::to_string(bank.poses.size()) +
-                              " poses passed the visibility filter; draw more");
+    bank = GeneratePoseBankShown(patient, params, "fit-agent 1/3 poses", "--bank", "draw more");
     WritePoseBank(bank_path, bank);
     state["bank"] = {
         {"done", true},
